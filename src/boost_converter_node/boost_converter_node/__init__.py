@@ -1,0 +1,1 @@
+"""Electric damper, rectifier, PWM boost converter and battery: what is really harvested."""

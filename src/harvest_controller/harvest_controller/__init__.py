@@ -1,0 +1,1 @@
+"""Harvest controller: roughness, state of charge and preference decide the mode."""

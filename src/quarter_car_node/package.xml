@@ -1,0 +1,24 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>quarter_car_node</name>
+  <version>0.1.0</version>
+  <description>Two-degree-of-freedom quarter car: dynamics, exact integrator, transfer functions and the analytic power oracle, as a ROS 2 node.</description>
+  <maintainer email="maintainers@regen-suspension.invalid">Regen suspension maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>road_profile_node</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

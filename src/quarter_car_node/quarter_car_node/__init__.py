@@ -1,0 +1,1 @@
+"""Two-degree-of-freedom quarter car: dynamics, integrator, transfer functions, oracle."""

@@ -1,0 +1,69 @@
+"""Quarter-car vehicle parameters: the one place that defines the default vehicle (SPEC 2)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+GRAVITY_MPS2: float = 9.80665
+"""Standard gravity (m/s²)."""
+
+
+class VehicleParameterError(ValueError):
+    """A non-physical quarter-car parameter."""
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Two-degree-of-freedom quarter car.
+
+    Attributes:
+        m1: Sprung mass, the body (kg).
+        m2: Unsprung mass, wheel and axle (kg).
+        k1: Suspension stiffness (N/m).
+        k2: Tyre stiffness (N/m).
+        c1: Suspension damping (N·s/m).
+        c2: Tyre damping (N·s/m).
+    """
+
+    m1: float = 343.75
+    m2: float = 40.0
+    k1: float = 20053.0
+    k2: float = 182087.0
+    c1: float = 1388.0
+    c2: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise VehicleParameterError(
+                    f"vehicle parameter {f.name} must be a finite number, got {value!r}"
+                )
+        for name in ("m1", "m2", "k1", "k2"):
+            if getattr(self, name) <= 0.0:
+                raise VehicleParameterError(
+                    f"vehicle parameter {name} must be > 0, got {getattr(self, name)!r}"
+                )
+        for name in ("c1", "c2"):
+            if getattr(self, name) < 0.0:
+                raise VehicleParameterError(
+                    f"vehicle parameter {name} must be >= 0, got {getattr(self, name)!r}"
+                )
+
+    @property
+    def static_tyre_load_n(self) -> float:
+        """Static tyre load (m1 + m2)·g (N)."""
+        return (self.m1 + self.m2) * GRAVITY_MPS2
+
+    def with_damping(self, c1: float) -> VehicleParams:
+        """Return a copy with another suspension damping c1 (N·s/m)."""
+        return VehicleParams(**{**asdict(self), "c1": c1})
+
+    def as_dict(self) -> dict[str, float]:
+        """Return the parameters as a plain dict."""
+        return asdict(self)
+
+
+DEFAULT_VEHICLE = VehicleParams()
+"""The default vehicle of SPEC 2."""

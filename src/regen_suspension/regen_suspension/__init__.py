@@ -1,0 +1,1 @@
+"""System package: launch files, runner, MCAP recording and replay, Rerun bridge, studies."""

@@ -1,0 +1,421 @@
+"""The graph contract: every topic name, message type, channel layout and QoS, defined once.
+
+Every package of the simulator depends on ``road_profile_node`` (the root of the
+dependency chain), so the contract lives here and is imported everywhere else.
+
+Conventions
+-----------
+*Signal blocks.* Time series that cross the physical loop travel as several samples per
+message, so that the message budget per simulated second stays small (rclpy receives
+about 5k messages/s on the SingleThreadedExecutor). A block is a standard
+``trajectory_msgs/JointTrajectory``:
+
+* ``header.stamp`` is the sim time t_k at the *start* of the block;
+* ``joint_names`` are the channel names (SI unit in the suffix, e.g. ``elevation_m``);
+* ``points[i].positions[j]`` is channel j at sample i, taken at
+  ``t_k + points[i].time_from_start`` (samples at t_k + dt, ..., t_k + N·dt: a block
+  covers the half-open interval (t_k, t_k + N·dt]).
+
+*Records.* Stamped named values that are not a multi-sample series (commands, laws,
+converter state) are ``sensor_msgs/JointState`` with ``name`` the channel names and
+``position`` the values, stamped at the sim time they apply from.
+
+*Mode codes.* The operating mode travels as a float code in the command record
+(:class:`Mode`) and as its name on ``/harvest/mode`` (``std_msgs/String``).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import BatteryState, Imu, JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+# --------------------------------------------------------------------------- QoS
+
+LOOP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""Closed-loop and recorded data: reliable, deep enough that nothing is lost in lockstep
+(at most a few blocks are in flight), transient-local so that a node or recorder that
+matches a moment late still receives the first blocks."""
+
+CLOCK_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""``/clock``: reliable so that sim-time timers see every step."""
+
+VIEW_QOS = qos_profile_sensor_data
+"""Only for what only feeds a viewer."""
+
+# --------------------------------------------------------------------------- modes
+
+
+class Mode(enum.IntEnum):
+    """Operating mode of the regenerative active suspension (SPEC 4)."""
+
+    PASSIVE = 0
+    """Machine open: only the mechanical damper acts."""
+    REGENERATIVE = 1
+    """Power flows from the suspension to the battery."""
+    ACTIVE = 2
+    """The machine draws power from the battery to make a commanded force."""
+
+    @property
+    def label(self) -> str:
+        """Lower-case name used on ``/harvest/mode`` and in parameters."""
+        return self.name.lower()
+
+    @classmethod
+    def from_label(cls, label: str) -> Mode:
+        """Parse a mode name (``passive``, ``regenerative``/``regen``, ``active``)."""
+        key = label.strip().lower()
+        if key == "regen":
+            key = "regenerative"
+        for mode in cls:
+            if mode.label == key:
+                return mode
+        raise ValueError(
+            f"unknown mode {label!r}: allowed are passive, regenerative (regen), active"
+        )
+
+
+# --------------------------------------------------------------------------- channels
+
+ROAD_CHANNELS: tuple[str, ...] = (
+    "elevation_m",  # y0, road elevation under the wheel
+    "elevation_rate_mps",  # dy0/dt = v * slope
+    "slope",  # dy0/ds (m/m)
+    "distance_m",  # s, distance travelled
+    "speed_mps",  # v, vehicle speed
+)
+
+STATE_CHANNELS: tuple[str, ...] = (
+    "body_position_m",  # y1
+    "wheel_position_m",  # y2
+    "body_velocity_mps",  # dy1/dt
+    "wheel_velocity_mps",  # dy2/dt
+    "body_acceleration_mps2",  # d2y1/dt2 (dynamic, gravity not included)
+    "wheel_acceleration_mps2",  # d2y2/dt2
+    "road_elevation_m",  # y0
+    "suspension_travel_m",  # y1 - y2
+    "tyre_deflection_m",  # y2 - y0
+    "damper_velocity_mps",  # v_d = dy2/dt - dy1/dt (compression positive)
+    "mechanical_damper_force_n",  # c_mech * v_d, on the body
+    "actuator_force_n",  # F_act, on the body (+), on the wheel (-)
+    "dynamic_tyre_load_n",  # k2 (y2 - y0) + c2 (dy2/dt - dy0/dt)
+    "damper_power_w",  # (mechanical force + actuator force) * v_d, absorbed from the motion
+    "actuator_power_w",  # F_act * v_d: > 0 the machine absorbs (harvests), < 0 it drives
+)
+
+LAW_CHANNELS: tuple[str, ...] = (
+    "gain_body_position_n_per_m",
+    "gain_wheel_position_n_per_m",
+    "gain_body_velocity_ns_per_m",
+    "gain_wheel_velocity_ns_per_m",
+    "damping_ns_per_m",
+    "dead_band_mps",
+    "force_limit_n",
+)
+"""The actuator force law for one exchange period, applied by the car at the physics rate:
+
+    F_act = clip(g · [y1, y2, ẏ1, ẏ2] + c_e · dz(v_d, v_db), ±F_max)
+    dz(v, v_db) = sign(v) · max(|v| − v_db, 0)
+
+The gains g carry the active control law (skyhook, LQR); c_e and the dead band v_db
+carry what the electric machine and converter do as a damper (the rectifier's diode
+drops, and without the boost converter the battery's dead zone)."""
+
+COMMAND_CHANNELS: tuple[str, ...] = (
+    "mode",  # Mode code
+    "target_damping_ns_per_m",  # regenerative mode: the damping to emulate
+    "gain_body_position_n_per_m",  # active mode: state feedback gains
+    "gain_wheel_position_n_per_m",
+    "gain_body_velocity_ns_per_m",
+    "gain_wheel_velocity_ns_per_m",
+    "force_limit_n",  # the controller's own force limit (the converter may lower it)
+)
+
+CONVERTER_CHANNELS: tuple[str, ...] = (
+    "mode",
+    "duty_cycle",
+    "emulated_damping_ns_per_m",
+    "machine_current_a",  # block mean of |i|
+    "rectified_voltage_v",  # block mean
+    "mechanical_power_w",  # F_act * v_d, block mean
+    "coil_loss_w",
+    "rectifier_loss_w",
+    "switch_loss_w",
+    "converter_loss_w",
+    "battery_internal_loss_w",
+    "harvested_power_w",  # into the battery's EMF (stored), block mean; < 0 when driving
+    "battery_current_a",  # block mean, > 0 charging
+)
+
+ROUGHNESS_CHANNELS: tuple[str, ...] = (
+    "phi0_m3_per_rad",
+    "class_index",  # 0 = A ... 7 = H
+    "valid",  # 1 once the window is full
+)
+
+# --------------------------------------------------------------------------- topics
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the graph: name, message type, QoS and who publishes it."""
+
+    name: str
+    msg_type: Any
+    qos: QoSProfile
+    publisher: str
+    description: str
+    channels: tuple[str, ...] = ()
+
+
+CLOCK = Topic("/clock", Clock, CLOCK_QOS, "road_profile_node", "Sim time; one owner.")
+ROAD_PROFILE = Topic(
+    "/road/profile",
+    JointTrajectory,
+    LOOP_QOS,
+    "road_profile_node",
+    "Road under the wheel, one block per exchange period at the physics rate.",
+    ROAD_CHANNELS,
+)
+SUSPENSION_STATE = Topic(
+    "/suspension/state",
+    JointTrajectory,
+    LOOP_QOS,
+    "quarter_car_node",
+    "Body and wheel motion, accelerometers, travel, damper velocity, forces and power, one "
+    "block per exchange period at the signal rate.",
+    STATE_CHANNELS,
+)
+BODY_IMU = Topic(
+    "/suspension/body/imu",
+    Imu,
+    LOOP_QOS,
+    "quarter_car_node",
+    "Body accelerometer (last sample of each block; specific force, gravity included).",
+)
+WHEEL_IMU = Topic(
+    "/suspension/wheel/imu",
+    Imu,
+    LOOP_QOS,
+    "quarter_car_node",
+    "Wheel accelerometer (last sample of each block; specific force, gravity included).",
+)
+ACTUATOR_LAW = Topic(
+    "/actuator/law",
+    JointState,
+    LOOP_QOS,
+    "boost_converter_node",
+    "Force law of the machine for the next exchange period (the physical loop).",
+    LAW_CHANNELS,
+)
+CONVERTER_STATE = Topic(
+    "/converter/state",
+    JointState,
+    LOOP_QOS,
+    "boost_converter_node",
+    "Duty cycle, emulated damping, voltages, power flow and losses over the last block.",
+    CONVERTER_CHANNELS,
+)
+BATTERY_STATE = Topic(
+    "/battery/state",
+    BatteryState,
+    LOOP_QOS,
+    "boost_converter_node",
+    "Battery voltage, current, charge and state of charge.",
+)
+HARVEST_COMMAND = Topic(
+    "/harvest/command",
+    JointState,
+    LOOP_QOS,
+    "harvest_controller",
+    "Mode and command for the machine and converter, for the next exchange period.",
+    COMMAND_CHANNELS,
+)
+HARVEST_MODE = Topic(
+    "/harvest/mode", String, LOOP_QOS, "harvest_controller", "Operating mode, on change."
+)
+ROUGHNESS = Topic(
+    "/harvest/roughness",
+    JointState,
+    LOOP_QOS,
+    "harvest_controller",
+    "Online estimate of the road's Φ0 and ISO 8608 class.",
+    ROUGHNESS_CHANNELS,
+)
+DIAGNOSTICS = Topic(
+    "/diagnostics", DiagnosticArray, LOOP_QOS, "every node", "Health and counters."
+)
+
+ALL_TOPICS: tuple[Topic, ...] = (
+    CLOCK,
+    ROAD_PROFILE,
+    SUSPENSION_STATE,
+    BODY_IMU,
+    WHEEL_IMU,
+    ACTUATOR_LAW,
+    CONVERTER_STATE,
+    BATTERY_STATE,
+    HARVEST_COMMAND,
+    HARVEST_MODE,
+    ROUGHNESS,
+    DIAGNOSTICS,
+)
+TOPICS_BY_NAME: dict[str, Topic] = {t.name: t for t in ALL_TOPICS}
+
+NODE_NAMES: tuple[str, ...] = (
+    "road_profile_node",
+    "quarter_car_node",
+    "harvest_controller",
+    "boost_converter_node",
+)
+
+# --------------------------------------------------------------------------- time
+
+
+def to_time_msg(t_ns: int) -> Time:
+    """Sim time (ns) to ``builtin_interfaces/Time``."""
+    return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+
+
+def from_time_msg(stamp: Time) -> int:
+    """``builtin_interfaces/Time`` to sim time (ns)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def to_duration_msg(d_ns: int) -> Duration:
+    """A duration (ns) to ``builtin_interfaces/Duration``."""
+    return Duration(sec=d_ns // 1_000_000_000, nanosec=d_ns % 1_000_000_000)
+
+
+def from_duration_msg(d: Duration) -> int:
+    """``builtin_interfaces/Duration`` to ns."""
+    return int(d.sec) * 1_000_000_000 + int(d.nanosec)
+
+
+# --------------------------------------------------------------------------- codecs
+
+
+class MessageContentError(ValueError):
+    """A message that does not follow the contract (channels, sizes, non-finite values)."""
+
+
+def pack_block(
+    start_ns: int, dt_ns: int, channels: Sequence[str], samples: npt.ArrayLike
+) -> JointTrajectory:
+    """Pack samples (shape N × channels) taken at start + (i+1)·dt into a signal block."""
+    data = np.asarray(samples, dtype=np.float64)
+    if data.ndim != 2 or data.shape[1] != len(channels):
+        raise MessageContentError(
+            f"block samples must have shape (N, {len(channels)}), got {data.shape}"
+        )
+    msg = JointTrajectory()
+    msg.header.stamp = to_time_msg(start_ns)
+    msg.joint_names = list(channels)
+    points = []
+    for i, row in enumerate(data.tolist()):
+        p = JointTrajectoryPoint()
+        p.positions = row
+        p.time_from_start = to_duration_msg((i + 1) * dt_ns)
+        points.append(p)
+    msg.points = points
+    return msg
+
+
+@dataclass(frozen=True)
+class Block:
+    """A decoded signal block."""
+
+    start_ns: int
+    times_ns: npt.NDArray[np.int64]  # absolute sample times
+    channels: tuple[str, ...]
+    data: npt.NDArray[np.float64]  # shape (N, len(channels))
+
+    def column(self, name: str) -> npt.NDArray[np.float64]:
+        """One channel's samples."""
+        try:
+            return self.data[:, self.channels.index(name)]
+        except ValueError:
+            raise MessageContentError(
+                f"block has no channel {name!r}; it has {', '.join(self.channels)}"
+            ) from None
+
+
+def unpack_block(msg: JointTrajectory, expected: Sequence[str] | None = None) -> Block:
+    """Decode a signal block; reject wrong channels and non-finite values."""
+    channels = tuple(msg.joint_names)
+    if expected is not None and tuple(expected) != channels:
+        raise MessageContentError(
+            f"block channels {list(channels)} differ from the contract {list(expected)}"
+        )
+    n = len(msg.points)
+    data = np.empty((n, len(channels)), dtype=np.float64)
+    times = np.empty(n, dtype=np.int64)
+    start = from_time_msg(msg.header.stamp)
+    for i, p in enumerate(msg.points):
+        if len(p.positions) != len(channels):
+            raise MessageContentError(
+                f"block sample {i} has {len(p.positions)} values for {len(channels)} channels"
+            )
+        data[i] = p.positions
+        times[i] = start + from_duration_msg(p.time_from_start)
+    if not np.all(np.isfinite(data)):
+        bad = sorted({channels[j] for j in np.argwhere(~np.isfinite(data))[:, 1]})
+        raise MessageContentError(f"non-finite values in channels {', '.join(bad)}")
+    return Block(start, times, channels, data)
+
+
+def pack_record(stamp_ns: int, channels: Sequence[str], values: Sequence[float]) -> JointState:
+    """Pack named values into a stamped record."""
+    if len(values) != len(channels):
+        raise MessageContentError(f"{len(values)} values for {len(channels)} channels")
+    msg = JointState()
+    msg.header.stamp = to_time_msg(stamp_ns)
+    msg.name = list(channels)
+    msg.position = [float(v) for v in values]
+    return msg
+
+
+def unpack_record(
+    msg: JointState, expected: Sequence[str] | None = None
+) -> tuple[int, dict[str, float]]:
+    """Decode a record into (stamp ns, {channel: value}); reject non-finite values."""
+    names = tuple(msg.name)
+    if expected is not None and tuple(expected) != names:
+        raise MessageContentError(
+            f"record channels {list(names)} differ from the contract {list(expected)}"
+        )
+    if len(msg.position) != len(names):
+        raise MessageContentError(f"{len(msg.position)} values for {len(names)} channels")
+    values = {n: float(v) for n, v in zip(names, msg.position, strict=True)}
+    bad = [n for n, v in values.items() if not math.isfinite(v)]
+    if bad:
+        raise MessageContentError(f"non-finite values in channels {', '.join(bad)}")
+    return from_time_msg(msg.header.stamp), values
