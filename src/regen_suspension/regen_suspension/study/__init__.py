@@ -1,0 +1,1 @@
+"""Batch studies: harvest potential, the power chain circuits and the controller comparison."""
