@@ -129,6 +129,7 @@ STATE_CHANNELS: tuple[str, ...] = (
     "dynamic_tyre_load_n",  # k2 (y2 - y0) + c2 (dy2/dt - dy0/dt)
     "damper_power_w",  # (mechanical force + actuator force) * v_d, absorbed from the motion
     "actuator_power_w",  # F_act * v_d: > 0 the machine absorbs (harvests), < 0 it drives
+    "speed_mps",  # vehicle speed (copied from the road block), for the controller
 )
 
 LAW_CHANNELS: tuple[str, ...] = (
