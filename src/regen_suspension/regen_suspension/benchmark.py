@@ -1,0 +1,55 @@
+"""``ros2 run regen_suspension benchmark {road,integrator,graph,all}``.
+
+Every benchmark runs its baseline and the project's method in the same process and prints
+their ratio, so the numbers compare like with like on whatever machine runs them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The benchmark command line."""
+    p = argparse.ArgumentParser(
+        prog="benchmark",
+        description="Speed benchmarks that print ratios against a baseline run in the same "
+        "process: road generation (direct sum vs chirp-z), the integrator (solve_ivp RK45 vs "
+        "the exact discretisation) and the graph (real-time factor, composed and multi-process).",
+    )
+    p.add_argument("which", nargs="?", default="all",
+                   choices=("road", "integrator", "graph", "all"))
+    p.add_argument("--json", type=Path, help="write the measured numbers as JSON")
+    p.add_argument("--duration", type=float, default=60.0,
+                   help="graph benchmark: simulated seconds per run")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the chosen benchmarks."""
+    args = build_parser().parse_args(argv)
+    results: dict[str, Any] = {}
+    if args.which in ("road", "all"):
+        from regen_suspension import bench_road
+
+        results["road"] = bench_road.run()
+    if args.which in ("integrator", "all"):
+        from regen_suspension import bench_integrator
+
+        results["integrator"] = bench_integrator.run()
+    if args.which in ("graph", "all"):
+        from regen_suspension import bench_graph
+
+        results["graph"] = bench_graph.run(duration_s=args.duration)
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, indent=2, default=float) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
