@@ -73,8 +73,12 @@ class ActuatorLaw:
         return self.dead_band_mps == 0.0 and math.isinf(self.force_limit_n)
 
     def as_values(self) -> list[float]:
-        """Values in the order of ``graph.LAW_CHANNELS``."""
-        return [*self.gains, self.damping_ns_per_m, self.dead_band_mps, self.force_limit_n]
+        """Values in the order of ``graph.LAW_CHANNELS``.
+
+        Messages carry finite numbers only: no force limit travels as 0.
+        """
+        limit = 0.0 if math.isinf(self.force_limit_n) else self.force_limit_n
+        return [*self.gains, self.damping_ns_per_m, self.dead_band_mps, limit]
 
     @classmethod
     def from_values(cls, values: Sequence[float]) -> ActuatorLaw:
@@ -82,7 +86,10 @@ class ActuatorLaw:
         if len(values) != 7:
             raise ActuatorLawError(f"an actuator law has 7 values, got {len(values)}")
         g = (float(values[0]), float(values[1]), float(values[2]), float(values[3]))
-        return cls(g, float(values[4]), float(values[5]), float(values[6]))
+        limit = float(values[6])
+        if limit == 0.0:
+            limit = math.inf
+        return cls(g, float(values[4]), float(values[5]), limit)
 
     def force(self, state: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Actuator force (N) for states [..., 4] = [y1, y2, ẏ1, ẏ2]."""

@@ -159,6 +159,11 @@ class RoadBlockSource:
         self.speed = speed
         self.schedule = schedule or RoughnessSchedule.uniform(spec.phi0)
         self.track = RoadTrack(RoadRealisation(spec, seed))
+        # Blocks are computed a chunk (about one simulated second) at a time: one chirp-z
+        # transform per chunk instead of one per block.
+        self.chunk_blocks = max(1, round(1.0 / (self.n * self.dt_s)))
+        self._chunk_index = -1
+        self._chunk: FloatArray = np.empty((0, 5))
 
     def times(self, k: int) -> FloatArray:
         """Sample times (s) of block k."""
@@ -166,7 +171,14 @@ class RoadBlockSource:
 
     def block(self, k: int) -> FloatArray:
         """Samples of block k, shape (N, 5), columns as ``graph.ROAD_CHANNELS``."""
-        t = self.times(k)
+        c, i = divmod(k, self.chunk_blocks)
+        if c != self._chunk_index:
+            self._chunk = self._samples(c * self.chunk_blocks, self.chunk_blocks)
+            self._chunk_index = c
+        return self._chunk[i * self.n : (i + 1) * self.n].copy()
+
+    def _samples(self, k0: int, n_blocks: int) -> FloatArray:
+        t = (k0 * self.n + np.arange(1, n_blocks * self.n + 1, dtype=np.float64)) * self.dt_s
         s = self.speed.distance(t)
         v = self.speed.speed(t)
         z, dz = self.track.sample(s)

@@ -8,13 +8,15 @@ Conventions
 *Signal blocks.* Time series that cross the physical loop travel as several samples per
 message, so that the message budget per simulated second stays small (rclpy receives
 about 5k messages/s on the SingleThreadedExecutor). A block is a standard
-``trajectory_msgs/JointTrajectory``:
+``sensor_msgs/PointCloud2``: one "point" per sample, one FLOAT64 field per channel. It is
+the standard stamped type for a table of N samples × C named values, and it packs and
+unpacks as one buffer (about 10× cheaper in rclpy than a JointTrajectory of N points):
 
 * ``header.stamp`` is the sim time t_k at the *start* of the block;
-* ``joint_names`` are the channel names (SI unit in the suffix, e.g. ``elevation_m``);
-* ``points[i].positions[j]`` is channel j at sample i, taken at
-  ``t_k + points[i].time_from_start`` (samples at t_k + dt, ..., t_k + N·dt: a block
-  covers the half-open interval (t_k, t_k + N·dt]).
+* the first field is ``time_offset_ns``: sample i is taken at t_k + time_offset_ns[i]
+  (samples at t_k + dt, ..., t_k + N·dt: a block covers the half-open (t_k, t_k + N·dt]);
+* the other fields are the channels, named with their SI unit as suffix
+  (e.g. ``elevation_m``); ``height`` = 1, ``width`` = N, little-endian, dense.
 
 *Records.* Stamped named values that are not a multi-sample series (commands, laws,
 converter state) are ``sensor_msgs/JointState`` with ``name`` the channel names and
@@ -44,9 +46,8 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import BatteryState, Imu, JointState
+from sensor_msgs.msg import BatteryState, Imu, JointState, PointCloud2, PointField
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 # --------------------------------------------------------------------------- QoS
 
@@ -148,7 +149,8 @@ LAW_CHANNELS: tuple[str, ...] = (
 
 The gains g carry the active control law (skyhook, LQR); c_e and the dead band v_db
 carry what the electric machine and converter do as a damper (the rectifier's diode
-drops, and without the boost converter the battery's dead zone)."""
+drops, and without the boost converter the battery's dead zone). Every value on the wire
+is finite: ``force_limit_n`` = 0 means no limit."""
 
 COMMAND_CHANNELS: tuple[str, ...] = (
     "mode",  # Mode code
@@ -200,7 +202,7 @@ class Topic:
 CLOCK = Topic("/clock", Clock, CLOCK_QOS, "road_profile_node", "Sim time; one owner.")
 ROAD_PROFILE = Topic(
     "/road/profile",
-    JointTrajectory,
+    PointCloud2,
     LOOP_QOS,
     "road_profile_node",
     "Road under the wheel, one block per exchange period at the physics rate.",
@@ -208,7 +210,7 @@ ROAD_PROFILE = Topic(
 )
 SUSPENSION_STATE = Topic(
     "/suspension/state",
-    JointTrajectory,
+    PointCloud2,
     LOOP_QOS,
     "quarter_car_node",
     "Body and wheel motion, accelerometers, travel, damper velocity, forces and power, one "
@@ -328,25 +330,46 @@ class MessageContentError(ValueError):
     """A message that does not follow the contract (channels, sizes, non-finite values)."""
 
 
+TIME_OFFSET_FIELD = "time_offset_ns"
+
+_FIELDS_CACHE: dict[tuple[str, ...], list[PointField]] = {}
+
+
+def _fields(channels: tuple[str, ...]) -> list[PointField]:
+    fields = _FIELDS_CACHE.get(channels)
+    if fields is None:
+        names = (TIME_OFFSET_FIELD, *channels)
+        fields = [
+            PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
+            for i, n in enumerate(names)
+        ]
+        _FIELDS_CACHE[channels] = fields
+    return fields
+
+
 def pack_block(
     start_ns: int, dt_ns: int, channels: Sequence[str], samples: npt.ArrayLike
-) -> JointTrajectory:
+) -> PointCloud2:
     """Pack samples (shape N × channels) taken at start + (i+1)·dt into a signal block."""
     data = np.asarray(samples, dtype=np.float64)
     if data.ndim != 2 or data.shape[1] != len(channels):
         raise MessageContentError(
             f"block samples must have shape (N, {len(channels)}), got {data.shape}"
         )
-    msg = JointTrajectory()
+    n, c = data.shape
+    table = np.empty((n, c + 1), dtype="<f8")
+    table[:, 0] = np.arange(1, n + 1, dtype=np.float64) * dt_ns
+    table[:, 1:] = data
+    msg = PointCloud2()
     msg.header.stamp = to_time_msg(start_ns)
-    msg.joint_names = list(channels)
-    points = []
-    for i, row in enumerate(data.tolist()):
-        p = JointTrajectoryPoint()
-        p.positions = row
-        p.time_from_start = to_duration_msg((i + 1) * dt_ns)
-        points.append(p)
-    msg.points = points
+    msg.height = 1
+    msg.width = n
+    msg.fields = _fields(tuple(channels))
+    msg.is_bigendian = False
+    msg.point_step = 8 * (c + 1)
+    msg.row_step = msg.point_step * n
+    msg.is_dense = True
+    msg.data = table.tobytes()
     return msg
 
 
@@ -369,28 +392,34 @@ class Block:
             ) from None
 
 
-def unpack_block(msg: JointTrajectory, expected: Sequence[str] | None = None) -> Block:
-    """Decode a signal block; reject wrong channels and non-finite values."""
-    channels = tuple(msg.joint_names)
+def unpack_block(msg: PointCloud2, expected: Sequence[str] | None = None) -> Block:
+    """Decode a signal block; reject a wrong layout, wrong channels and non-finite values."""
+    names = tuple(f.name for f in msg.fields)
+    if not names or names[0] != TIME_OFFSET_FIELD:
+        raise MessageContentError(f"block fields must start with {TIME_OFFSET_FIELD!r}")
+    channels = names[1:]
     if expected is not None and tuple(expected) != channels:
         raise MessageContentError(
             f"block channels {list(channels)} differ from the contract {list(expected)}"
         )
-    n = len(msg.points)
-    data = np.empty((n, len(channels)), dtype=np.float64)
-    times = np.empty(n, dtype=np.int64)
-    start = from_time_msg(msg.header.stamp)
-    for i, p in enumerate(msg.points):
-        if len(p.positions) != len(channels):
-            raise MessageContentError(
-                f"block sample {i} has {len(p.positions)} values for {len(channels)} channels"
-            )
-        data[i] = p.positions
-        times[i] = start + from_duration_msg(p.time_from_start)
-    if not np.all(np.isfinite(data)):
-        bad = sorted({channels[j] for j in np.argwhere(~np.isfinite(data))[:, 1]})
+    c = len(names)
+    n = int(msg.width) * int(msg.height)
+    if (
+        any(
+            f.datatype != PointField.FLOAT64 or f.offset != 8 * i for i, f in enumerate(msg.fields)
+        )
+        or msg.point_step != 8 * c
+        or msg.is_bigendian
+        or len(msg.data) != 8 * c * n
+    ):
+        raise MessageContentError("block layout is not dense little-endian FLOAT64 fields")
+    table = np.frombuffer(bytes(msg.data), dtype="<f8").reshape(n, c)
+    if not np.all(np.isfinite(table)):
+        bad = sorted({names[j] for j in np.argwhere(~np.isfinite(table))[:, 1]})
         raise MessageContentError(f"non-finite values in channels {', '.join(bad)}")
-    return Block(start, times, channels, data)
+    start = from_time_msg(msg.header.stamp)
+    times = start + table[:, 0].astype(np.int64)
+    return Block(start, times, channels, table[:, 1:].astype(np.float64))
 
 
 def pack_record(stamp_ns: int, channels: Sequence[str], values: Sequence[float]) -> JointState:

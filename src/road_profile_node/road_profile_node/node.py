@@ -18,7 +18,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
-from trajectory_msgs.msg import JointTrajectory
+from sensor_msgs.msg import PointCloud2
 
 from road_profile_node import graph
 from road_profile_node.drive import (
@@ -236,11 +236,11 @@ class RoadProfileNode(Node):
         self.health = Health(self)
         self.done: Future = Future()
         self._road_pub = self.create_publisher(
-            JointTrajectory, graph.ROAD_PROFILE.name, graph.ROAD_PROFILE.qos
+            PointCloud2, graph.ROAD_PROFILE.name, graph.ROAD_PROFILE.qos
         )
         self._clock_pub = self.create_publisher(Clock, graph.CLOCK.name, graph.CLOCK.qos)
         self.create_subscription(
-            JointTrajectory,
+            PointCloud2,
             graph.SUSPENSION_STATE.name,
             self._on_state,
             graph.SUSPENSION_STATE.qos,
@@ -300,9 +300,10 @@ class RoadProfileNode(Node):
             )
             self._road_pub.publish(msg)
             self.health.count("blocks_published")
+            self.health.published()
             self._next += 1
 
-    def _on_state(self, msg: JointTrajectory) -> None:
+    def _on_state(self, msg: PointCloud2) -> None:
         stamp = graph.from_time_msg(msg.header.stamp)
         if stamp % self.block_ns != 0:
             self.health.reject(graph.SUSPENSION_STATE.name, f"stamp {stamp} ns off the block grid")
@@ -328,6 +329,7 @@ class RoadProfileNode(Node):
 
     def _publish_clock(self, t_ns: int) -> None:
         self._clock_pub.publish(Clock(clock=graph.to_time_msg(t_ns)))
+        self.health.published()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -219,6 +219,10 @@ class Health:
         """Add ``n`` to a counter."""
         self.counters[name] = self.counters.get(name, 0) + n
 
+    def published(self, n: int = 1) -> None:
+        """Count ``n`` messages this node published on the graph's topics."""
+        self.count("messages_published", n)
+
     def reject(self, topic: str, reason: str) -> None:
         """A message was rejected (not propagated): count it and keep the reason."""
         self.count("messages_rejected")

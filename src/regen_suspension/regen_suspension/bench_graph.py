@@ -1,0 +1,99 @@
+"""Graph benchmark: real-time factor of the whole graph at 1 kHz physics.
+
+Runs ``simulate`` (each configuration in a process of its own, so that every run starts
+from a clean middleware) composed and multi-process in lockstep, and paced with the
+Rerun bridge attached, and in this process the reference closed loop without ROS: the
+ratio graph / closed loop is the cost of the middleware. Prints the real-time factor,
+the messages published per simulated second and the messages dropped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+
+def _simulate(extra: list[str], duration_s: float) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix="regen_bench_") as tmp:
+        out = Path(tmp) / "summary.json"
+        cmd = [
+            sys.executable,
+            "-m",
+            "regen_suspension.simulate",
+            "--duration",
+            str(duration_s),
+            "--quiet",
+            "--summary-json",
+            str(out),
+            "--out",
+            tmp,
+            *extra,
+        ]
+        env = dict(os.environ)
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        res = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+        if not out.exists():
+            raise RuntimeError(f"simulate {' '.join(extra)} failed:\n{res.stderr[-3000:]}")
+        data: dict[str, Any] = json.loads(out.read_text())
+        return data
+
+
+def _closed_loop(duration_s: float) -> float:
+    """Real-time factor of the reference closed loop (the same cores, no ROS)."""
+    from regen_suspension.closed_loop import Scenario, run_closed_loop
+
+    t0 = time.perf_counter()
+    run_closed_loop(Scenario(duration_s=duration_s))
+    return duration_s / (time.perf_counter() - t0)
+
+
+def run(duration_s: float = 60.0) -> dict[str, float]:
+    """Measure and print; returns the numbers."""
+    rows: dict[str, dict[str, Any]] = {}
+    with tempfile.TemporaryDirectory(prefix="regen_bench_rrd_") as tmp:
+        configs = {
+            "composed, lockstep (EventsExecutor)": ["--processes", "composed"],
+            "composed, lockstep (SingleThreadedExecutor)": [
+                "--processes",
+                "composed",
+                "--executor",
+                "single",
+            ],
+            "multi-process, lockstep": ["--processes", "multi"],
+            "composed, paced 1×, Rerun bridge saving": [
+                "--processes",
+                "composed",
+                "--time-mode",
+                "paced",
+                "--rerun",
+                f"save:{tmp}/bench.rrd",
+            ],
+        }
+        for name, extra in configs.items():
+            dur = duration_s if "paced" not in name else min(duration_s, 20.0)
+            rows[name] = _simulate(extra, dur)
+    core_rtf = _closed_loop(duration_s)
+    print(f"graph benchmark: {duration_s:g} s simulated, 1 kHz physics, default exchange rates")
+    print(f"{'configuration':46s} {'RTF':>8s} {'msgs/sim-s':>11s} {'dropped':>8s} {'vs core':>8s}")
+    out: dict[str, float] = {"closed_loop_rtf": core_rtf}
+    for name, row in rows.items():
+        d: dict[str, Any] = row
+        rtf = float(d["real_time_factor"])
+        mps = float(d.get("messages_published", 0)) / float(d["sim_time_s"])
+        print(
+            f"{name:46s} {rtf:8.1f} {mps:11.0f} {d['messages_dropped']:8d} {rtf / core_rtf:8.3f}"
+        )
+        key = name.split(",")[0].replace(" ", "_").replace("-", "_")
+        suffix = "paced" if "paced" in name else ("single" if "Single" in name else "")
+        out[f"{key}{'_' + suffix if suffix else ''}_rtf"] = rtf
+        out[f"{key}{'_' + suffix if suffix else ''}_dropped"] = float(d["messages_dropped"])
+        out["messages_per_sim_s"] = mps
+    print(f"{'reference closed loop (no ROS)':46s} {core_rtf:8.1f}")
+    print("goals: composed ≥ 20×, multi-process ≥ 5×, paced ≈ 1.0× with the bridge, 0 dropped")
+    return out

@@ -1,0 +1,81 @@
+"""ROS 2 params files: load, merge and write them (the runner's view of the configuration).
+
+A params file maps a node name (or the wildcard ``/**``) to ``ros__parameters``. Later
+files override earlier ones and a node's own section overrides the wildcard, as in rcl.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+WILDCARD = "/**"
+
+
+class ParamsFileError(ValueError):
+    """A params file that cannot be read or does not have the ROS 2 layout."""
+
+
+def read_params_file(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
+    """Read one params file into {node or wildcard: {param: value}}."""
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ParamsFileError(f"params file {p} does not exist") from None
+    except yaml.YAMLError as exc:
+        raise ParamsFileError(f"params file {p} is not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ParamsFileError(f"params file {p} must map node names to ros__parameters")
+    out: dict[str, dict[str, Any]] = {}
+    for node, section in data.items():
+        if not isinstance(section, dict) or "ros__parameters" not in section:
+            raise ParamsFileError(
+                f"params file {p}: section {node!r} has no ros__parameters mapping"
+            )
+        params = section["ros__parameters"] or {}
+        if not isinstance(params, dict):
+            raise ParamsFileError(f"params file {p}: {node}.ros__parameters must be a mapping")
+        out[str(node).lstrip("/") if node != WILDCARD else WILDCARD] = dict(params)
+    return out
+
+
+def effective_params(files: Iterable[str | os.PathLike[str]], node: str) -> dict[str, Any]:
+    """The parameters ``node`` gets from ``files`` (wildcard first, then its own section)."""
+    result: dict[str, Any] = {}
+    for f in files:
+        data = read_params_file(f)
+        result.update(data.get(WILDCARD, {}))
+        result.update(data.get(node, {}))
+    return result
+
+
+def write_params_file(
+    path: str | os.PathLike[str], sections: Mapping[str, Mapping[str, Any]]
+) -> Path:
+    """Write {node: {param: value}} as a ROS 2 params file."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    doc = {node: {"ros__parameters": dict(values)} for node, values in sections.items() if values}
+    p.write_text(yaml.safe_dump(doc, sort_keys=True), encoding="utf-8")
+    return p
+
+
+def installed_config(name: str) -> Path:
+    """A params file installed in ``share/regen_suspension/config`` (or the source tree)."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        share = Path(get_package_share_directory("regen_suspension")) / "config" / name
+        if share.exists():
+            return share
+    except (ImportError, LookupError, ValueError):
+        pass
+    here = Path(__file__).resolve().parents[1] / "config" / name
+    if here.exists():
+        return here
+    raise ParamsFileError(f"no installed params file named {name}")

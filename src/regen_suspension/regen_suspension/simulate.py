@@ -1,0 +1,359 @@
+"""``ros2 run regen_suspension simulate``: run the whole graph for one scenario.
+
+The four nodes run either composed in this process on one executor, or as one process
+per node (the installed executables, as ``ros2 run`` would start them). Either way the
+summary comes from what the graph published, collected by a node in this process, and
+is printed and optionally written as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.node import Node
+
+from regen_suspension.params import (
+    ParamsFileError,
+    effective_params,
+    installed_config,
+    write_params_file,
+)
+from regen_suspension.summary import Summary, SummaryCollector
+from road_profile_node import graph
+
+DEFAULT_PARAMS_FILES = ("vehicle_default.yaml", "scenario_default.yaml")
+
+
+class SimulationError(RuntimeError):
+    """The graph did not complete the run."""
+
+
+def ensure_local_discovery(env: dict[str, str] | None = None) -> dict[str, str]:
+    """Keep DDS on this host unless the user chose a discovery range."""
+    target = os.environ if env is None else env
+    target.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return dict(target)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The simulate command line."""
+    p = argparse.ArgumentParser(
+        prog="simulate",
+        description="Run the regenerative suspension graph (road, quarter car, controller, "
+        "converter) for one scenario and print the summary.",
+    )
+    p.add_argument(
+        "--params-file",
+        action="append",
+        default=None,
+        metavar="FILE",
+        help="ROS 2 params file (repeatable; later files win). Default: the "
+        "installed vehicle_default.yaml and scenario_default.yaml.",
+    )
+    road = p.add_mutually_exclusive_group()
+    road.add_argument("--road-class", metavar="A-H", help="ISO 8608 road class")
+    road.add_argument("--phi0", type=float, metavar="M3_PER_RAD", help="road roughness Φ0")
+    p.add_argument("--speed-kmh", type=float, help="constant vehicle speed (km/h)")
+    p.add_argument("--duration", type=float, help="simulated duration (s)")
+    p.add_argument("--seed", type=int, help="road seed")
+    p.add_argument(
+        "--preference",
+        choices=("battery_saving", "comfort", "handling"),
+        help="the controller's preference",
+    )
+    p.add_argument(
+        "--strategy",
+        choices=("adaptive", "regen", "active", "passive"),
+        help="the controller's strategy",
+    )
+    p.add_argument(
+        "--time-mode",
+        choices=("lockstep", "paced"),
+        help="lockstep: as fast as possible; paced: follow the wall clock",
+    )
+    p.add_argument("--rate-factor", type=float, help="paced mode: sim seconds per wall second")
+    p.add_argument(
+        "--processes",
+        choices=("composed", "multi"),
+        default="composed",
+        help="all nodes in this process, or one process per node",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("events", "single"),
+        default="events",
+        help="composed mode: rclpy EventsExecutor or SingleThreadedExecutor",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=VALUE",
+        help="override one parameter (value parsed as YAML)",
+    )
+    p.add_argument("--out", type=Path, help="directory for the summary and the overrides file")
+    p.add_argument("--summary-json", type=Path, help="write the summary as JSON")
+    p.add_argument("--record", type=Path, metavar="DIR", help="record the run as an MCAP bag")
+    p.add_argument(
+        "--rerun",
+        metavar="spawn|connect[:ADDR]|save:PATH",
+        help="stream the run to the Rerun viewer",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=0.0,
+        help="give up after this many wall seconds (0: 60 s + 10× sim time)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    return p
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    import yaml
+
+    o: dict[str, dict[str, Any]] = {n: {} for n in graph.NODE_NAMES}
+    road = o["road_profile_node"]
+    if args.road_class is not None:
+        road["road_class"] = args.road_class.upper()
+        road["phi0"] = 0.0
+    if args.phi0 is not None:
+        road["phi0"] = float(args.phi0)
+    for key, attr in (
+        ("speed_kmh", "speed_kmh"),
+        ("duration", "duration"),
+        ("seed", "seed"),
+        ("time_mode", "time_mode"),
+        ("rate_factor", "rate_factor"),
+    ):
+        value = getattr(args, attr)
+        if value is not None:
+            road[key] = value
+    if args.preference is not None:
+        o["harvest_controller"]["preference"] = args.preference
+    if args.strategy is not None:
+        o["harvest_controller"]["strategy"] = args.strategy
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        node, dot, param = key.partition(".")
+        if not sep or not dot or node not in o:
+            raise SystemExit(
+                f"error: --set {item!r}: expected NODE.PARAM=VALUE with NODE one of "
+                f"{', '.join(graph.NODE_NAMES)}"
+            )
+        o[node][param] = yaml.safe_load(value)
+    return o
+
+
+def _road_timing(files: Sequence[Path]) -> tuple[int, int]:
+    """(number of blocks, block duration ns) of the run described by ``files``."""
+    from road_profile_node.node import PARAMS
+
+    p: dict[str, Any] = {s.name: s.default for s in PARAMS}
+    p.update(effective_params(files, "road_profile_node"))
+    dt_ns = round(1e9 / float(p["physics_rate_hz"]))
+    n = round(float(p["physics_rate_hz"]) / float(p["exchange_rate_hz"]))
+    block_ns = n * dt_ns
+    duration_ns = round(float(p["duration"]) * 1e9)
+    if duration_ns <= 0:
+        raise SimulationError("simulate needs a finite duration (road_profile_node.duration > 0)")
+    return -(-duration_ns // block_ns), block_ns
+
+
+def _extra_nodes(args: argparse.Namespace) -> list[Node]:
+    nodes: list[Node] = []
+    if args.record is not None:
+        from regen_suspension.record import Recorder
+
+        nodes.append(Recorder(args.record))
+    if args.rerun is not None:
+        from regen_suspension.rerun_bridge import RerunBridge
+
+        nodes.append(RerunBridge.from_spec(args.rerun))
+    return nodes
+
+
+def _spin_until_done(
+    executor: rclpy.executors.Executor,
+    collector: SummaryCollector,
+    timeout_s: float,
+    quiet: bool,
+    children: Sequence[subprocess.Popen[bytes]] = (),
+) -> None:
+    t0 = time.monotonic()
+    last_print = t0
+    while not collector.done.done():
+        executor.spin_once(timeout_sec=0.1)
+        now = time.monotonic()
+        if not quiet and now - last_print > 2.0:
+            print(f"\r[simulate] {100 * collector.progress:5.1f} %", end="", file=sys.stderr)
+            last_print = now
+        for child in children:
+            if child.poll() is not None:
+                raise SimulationError(
+                    f"node process {child.args!r} ended early with exit code {child.returncode}"
+                )
+        if now - t0 > timeout_s:
+            raise SimulationError(
+                f"the run did not complete within {timeout_s:.0f} s wall time "
+                f"({100 * collector.progress:.1f} % done)"
+            )
+    if not quiet:
+        print("\r[simulate] 100.0 %", file=sys.stderr)
+
+
+def run_composed(
+    files: Sequence[Path], n_blocks: int, block_ns: int, args: argparse.Namespace
+) -> Summary:
+    """All four nodes in this process on one executor."""
+    from boost_converter_node.node import BoostConverterNode
+    from harvest_controller.node import HarvestControllerNode
+
+    from quarter_car_node.node import QuarterCarNode
+    from road_profile_node.node import RoadProfileNode
+    from road_profile_node.node_support import make_executor
+
+    ros_args = ["simulate", "--ros-args"]
+    for f in files:
+        ros_args += ["--params-file", str(f)]
+    rclpy.init(args=ros_args)
+    nodes: list[Node] = []
+    try:
+        collector = SummaryCollector(n_blocks, block_ns)
+        nodes.append(collector)
+        nodes.extend(_extra_nodes(args))
+        nodes.extend([BoostConverterNode(), HarvestControllerNode(), QuarterCarNode()])
+        executor = make_executor(args.executor)
+        for n in nodes:
+            executor.add_node(n)
+        collector.start_clock()
+        road = RoadProfileNode()
+        nodes.append(road)
+        executor.add_node(road)
+        timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
+        _spin_until_done(executor, collector, timeout, args.quiet)
+        # Let the last diagnostics and battery messages arrive.
+        for n in nodes:
+            health = getattr(n, "health", None)
+            if health is not None:
+                health.publish()
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        return collector.summary()
+    finally:
+        for n in reversed(nodes):
+            close = getattr(n, "close", None)
+            if callable(close):
+                close()
+            n.destroy_node()
+        rclpy.try_shutdown()
+
+
+def executable(package: str, name: str) -> Path:
+    """The installed executable ``install/<pkg>/lib/<pkg>/<name>`` that ``ros2 run`` runs."""
+    from ament_index_python.packages import get_package_prefix
+
+    path = Path(get_package_prefix(package)) / "lib" / package / name
+    if not path.exists():
+        raise SimulationError(f"executable {path} is not installed (colcon build first)")
+    return path
+
+
+def run_multiprocess(
+    files: Sequence[Path], n_blocks: int, block_ns: int, args: argparse.Namespace
+) -> Summary:
+    """One process per node, started from the installed executables."""
+    env = ensure_local_discovery(dict(os.environ))
+    ros_args = ["--ros-args"]
+    for f in files:
+        ros_args += ["--params-file", str(f)]
+    rclpy.init(args=["simulate", *ros_args])
+    nodes: list[Node] = []
+    children: list[subprocess.Popen[bytes]] = []
+    try:
+        collector = SummaryCollector(n_blocks, block_ns)
+        nodes.append(collector)
+        nodes.extend(_extra_nodes(args))
+        from road_profile_node.node_support import make_executor
+
+        executor = make_executor(args.executor)
+        for n in nodes:
+            executor.add_node(n)
+        for pkg in (
+            "boost_converter_node",
+            "harvest_controller",
+            "quarter_car_node",
+            "road_profile_node",
+        ):
+            children.append(subprocess.Popen([str(executable(pkg, pkg)), *ros_args], env=env))
+        collector.start_clock()
+        timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
+        _spin_until_done(executor, collector, timeout, args.quiet, children)
+        end = time.monotonic() + 1.5  # a diagnostics period, so the counters arrive
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        return collector.summary()
+    finally:
+        for child in children:
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+        for child in children:
+            try:
+                child.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+        for n in reversed(nodes):
+            close = getattr(n, "close", None)
+            if callable(close):
+                close()
+            n.destroy_node()
+        rclpy.try_shutdown()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one scenario; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    ensure_local_discovery()
+    try:
+        files = [
+            Path(f)
+            for f in (args.params_file or [installed_config(n) for n in DEFAULT_PARAMS_FILES])
+        ]
+        for f in files:
+            effective_params([f], "road_profile_node")  # reads and checks the layout
+        overrides = _overrides(args)
+        out_dir = args.out or Path(tempfile.mkdtemp(prefix="regen_simulate_"))
+        files.append(write_params_file(out_dir / "params_overrides.yaml", overrides))
+        n_blocks, block_ns = _road_timing(files)
+        run = run_composed if args.processes == "composed" else run_multiprocess
+        summary = run(files, n_blocks, block_ns, args)
+    except (ParamsFileError, SimulationError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(summary.text())
+    data = summary.as_dict()
+    data["processes"] = args.processes
+    text = json.dumps(data, indent=2, sort_keys=True)
+    if args.out is not None:
+        (args.out / "summary.json").write_text(text + "\n", encoding="utf-8")
+    if args.summary_json is not None:
+        args.summary_json.parent.mkdir(parents=True, exist_ok=True)
+        args.summary_json.write_text(text + "\n", encoding="utf-8")
+    return 0 if summary.messages_dropped == 0 else 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())
