@@ -16,7 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -213,8 +213,15 @@ def _spin_until_done(
         print("\r[simulate] 100.0 %", file=sys.stderr)
 
 
+NodeFactory = Callable[[], Node]
+
+
 def run_composed(
-    files: Sequence[Path], n_blocks: int, block_ns: int, args: argparse.Namespace
+    files: Sequence[Path],
+    n_blocks: int,
+    block_ns: int,
+    args: argparse.Namespace,
+    extra: Sequence[NodeFactory] = (),
 ) -> Summary:
     """All four nodes in this process on one executor."""
     from boost_converter_node.node import BoostConverterNode
@@ -233,6 +240,7 @@ def run_composed(
         collector = SummaryCollector(n_blocks, block_ns)
         nodes.append(collector)
         nodes.extend(_extra_nodes(args))
+        nodes.extend(f() for f in extra)
         nodes.extend([BoostConverterNode(), HarvestControllerNode(), QuarterCarNode()])
         executor = make_executor(args.executor)
         for n in nodes:
@@ -272,7 +280,11 @@ def executable(package: str, name: str) -> Path:
 
 
 def run_multiprocess(
-    files: Sequence[Path], n_blocks: int, block_ns: int, args: argparse.Namespace
+    files: Sequence[Path],
+    n_blocks: int,
+    block_ns: int,
+    args: argparse.Namespace,
+    extra: Sequence[NodeFactory] = (),
 ) -> Summary:
     """One process per node, started from the installed executables."""
     env = ensure_local_discovery(dict(os.environ))
@@ -286,6 +298,7 @@ def run_multiprocess(
         collector = SummaryCollector(n_blocks, block_ns)
         nodes.append(collector)
         nodes.extend(_extra_nodes(args))
+        nodes.extend(f() for f in extra)
         from road_profile_node.node_support import make_executor
 
         executor = make_executor(args.executor)
@@ -323,24 +336,37 @@ def run_multiprocess(
         rclpy.try_shutdown()
 
 
+def simulate(
+    argv: Sequence[str], extra: Sequence[NodeFactory] = ()
+) -> tuple[Summary, argparse.Namespace]:
+    """Run one scenario from command-line arguments; ``extra`` nodes join this process.
+
+    Raises:
+        ParamsFileError: a params file is missing or malformed.
+        SimulationError: the run did not complete.
+        StartupParameterError: a node refused its parameters.
+    """
+    args = build_parser().parse_args(list(argv))
+    ensure_local_discovery()
+    files = [
+        Path(f) for f in (args.params_file or [installed_config(n) for n in DEFAULT_PARAMS_FILES])
+    ]
+    for f in files:
+        effective_params([f], "road_profile_node")  # reads and checks the layout
+    out_dir = args.out or Path(tempfile.mkdtemp(prefix="regen_simulate_"))
+    files.append(write_params_file(out_dir / "params_overrides.yaml", _overrides(args)))
+    n_blocks, block_ns = _road_timing(files)
+    run = run_composed if args.processes == "composed" else run_multiprocess
+    return run(files, n_blocks, block_ns, args, extra), args
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one scenario; returns the exit code."""
-    args = build_parser().parse_args(argv)
-    ensure_local_discovery()
+    from road_profile_node.node_support import StartupParameterError
+
     try:
-        files = [
-            Path(f)
-            for f in (args.params_file or [installed_config(n) for n in DEFAULT_PARAMS_FILES])
-        ]
-        for f in files:
-            effective_params([f], "road_profile_node")  # reads and checks the layout
-        overrides = _overrides(args)
-        out_dir = args.out or Path(tempfile.mkdtemp(prefix="regen_simulate_"))
-        files.append(write_params_file(out_dir / "params_overrides.yaml", overrides))
-        n_blocks, block_ns = _road_timing(files)
-        run = run_composed if args.processes == "composed" else run_multiprocess
-        summary = run(files, n_blocks, block_ns, args)
-    except (ParamsFileError, SimulationError) as exc:
+        summary, args = simulate(sys.argv[1:] if argv is None else argv)
+    except (ParamsFileError, SimulationError, StartupParameterError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     print(summary.text())
