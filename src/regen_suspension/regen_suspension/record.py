@@ -1,0 +1,449 @@
+"""``ros2 run regen_suspension record``: record the graph into a rosbag2-compatible MCAP bag.
+
+:class:`Recorder` is a node: ``simulate --record DIR`` adds it to its executor, the launch
+file and ``ros2 run`` start it as a process. It subscribes with ``raw=True`` (the bytes as
+they arrived, never decoded) using the contract's QoS, so a late start still receives the
+transient-local history, and stores every message at its own sim stamp (see
+:mod:`regen_suspension.bag`). Chunks reach the file at least every ``flush_period_s`` of sim
+time (0.5 s by default) and every ``flush_wall_period_s`` of wall time, so a recorder
+killed with SIGKILL loses at most that much; ``record --recover BAG`` then makes the bag
+whole again.
+
+Topics: by default every topic of the contract (``graph.ALL_TOPICS``) and every other topic
+that appears on the graph (discovered once a second; ``/rosout``, ``/parameter_events`` and
+hidden topics excepted), each registered in the bag at its first message with the QoS its
+publishers offer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+from rclpy.utilities import remove_ros_args
+
+from regen_suspension.bag import (
+    BagError,
+    BagWriter,
+    StampReader,
+    StorageOptions,
+    TopicInfo,
+    default_bag_name,
+    leading_stamp_reader,
+    message_definition,
+    parse_topic_list,
+    qos_profile_dict,
+    recover_bag,
+)
+from road_profile_node import graph
+
+NODE_NAME = "recorder"
+IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events"})
+_TIMER_PERIOD_S = 0.25
+_DISCOVERY_PERIOD_S = 1.0
+
+
+def msg_type_name(cls: Any) -> str:
+    """``package/msg/Type`` of an rclpy message class."""
+    return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+
+
+def import_msg_type(name: str) -> Any:
+    """The rclpy message class of ``package/msg/Type``.
+
+    Raises:
+        BagError: the package or the type cannot be imported here.
+    """
+    parts = name.split("/")
+    if len(parts) != 3 or parts[1] != "msg":
+        raise BagError(f"{name!r} is not a message type name (package/msg/Type)")
+    try:
+        module = importlib.import_module(f"{parts[0]}.msg")
+        return getattr(module, parts[2])
+    except (ImportError, AttributeError) as exc:
+        raise BagError(f"message type {name} is not available here: {exc}") from exc
+
+
+def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
+    """An rclpy QoS profile in rosbag2's metadata v9 form."""
+    return qos_profile_dict(
+        history=qos.history.name.lower(),
+        depth=int(qos.depth),
+        reliability=qos.reliability.name.lower(),
+        durability=qos.durability.name.lower(),
+        deadline_ns=qos.deadline.nanoseconds,
+        lifespan_ns=qos.lifespan.nanoseconds,
+        liveliness=qos.liveliness.name.lower(),
+        liveliness_lease_duration_ns=qos.liveliness_lease_duration.nanoseconds,
+        avoid_ros_namespace_conventions=bool(qos.avoid_ros_namespace_conventions),
+    )
+
+
+def adapt_qos_to_offers(offers: Sequence[QoSProfile], depth: int = 1000) -> QoSProfile:
+    """rosbag2's rule: reliable / transient-local only when every publisher offers it."""
+    reliable = bool(offers) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
+    latched = bool(offers) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        liveliness=LivelinessPolicy.SYSTEM_DEFAULT,
+    )
+
+
+@dataclass
+class _Topic:
+    name: str
+    msg_type: str
+    qos: QoSProfile
+    stamp: StampReader | None
+    is_clock: bool
+    channel: int | None = None
+
+
+class Recorder(Node):
+    """Records topics into a bag directory, as the serialized bytes that arrived.
+
+    Args:
+        output: Bag directory to create (must not exist, or be empty).
+        topics: Topics to record; None records the contract's topics and, with
+            ``discover``, every other topic that appears.
+        discover: Also record topics found on the graph (default: only when ``topics`` is
+            None).
+        storage: Chunking, compression and flush options.
+        node_name: Node name.
+        **kwargs: Passed to :class:`rclpy.node.Node` (e.g. ``context``).
+
+    Raises:
+        BagError: the output exists and is not empty, a bad option, a topic name that is
+            not valid, or a contract type without a message definition.
+    """
+
+    def __init__(
+        self,
+        output: Path | str,
+        topics: Sequence[str] | None = None,
+        *,
+        discover: bool | None = None,
+        storage: StorageOptions | None = None,
+        node_name: str = NODE_NAME,
+        **kwargs: Any,
+    ) -> None:
+        wanted = None if topics is None else parse_topic_list(list(topics))
+        self._discover = (wanted is None) if discover is None else bool(discover)
+        self._bag = BagWriter(Path(output), storage, {"recorded_by": "regen_suspension record"})
+        super().__init__(node_name, **kwargs)
+        self.bag_path = self._bag.path
+        self._topics: dict[str, _Topic] = {}
+        self._wanted: set[str] | None = None if wanted is None else set(wanted)
+        self._sim_now_ns = 0
+        self._clock_seen = False
+        self._max_stamp_ns = 0
+        self._error: str | None = None
+        self._closed = False
+        for t in graph.ALL_TOPICS:
+            if wanted is None or t.name in wanted:
+                self._subscribe(t.name, msg_type_name(t.msg_type), t.msg_type, t.qos)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._flush_timer = self.create_timer(_TIMER_PERIOD_S, self._on_timer, clock=steady)
+        self._pending = set() if wanted is None else set(wanted) - set(self._topics)
+        self._discovery_timer = None
+        if self._discover or self._pending:
+            self._discovery_timer = self.create_timer(
+                _DISCOVERY_PERIOD_S, self._discover_topics, clock=steady
+            )
+        self.get_logger().info(
+            f"recording {len(self._topics)} topics into {self.bag_path}"
+            + (", and any other topic that appears" if self._discover else "")
+            + (
+                f"; waiting for publishers of {', '.join(sorted(self._pending))}"
+                if self._pending
+                else ""
+            )
+        )
+
+    # ------------------------------------------------------------------ subscriptions
+
+    def _subscribe(self, name: str, msg_type: str, cls: Any, qos: QoSProfile) -> None:
+        message_definition(msg_type)  # fail now, not at the first message
+        st = _Topic(
+            name,
+            msg_type,
+            qos,
+            leading_stamp_reader(msg_type),
+            msg_type == "rosgraph_msgs/msg/Clock",
+        )
+        self._topics[name] = st
+        self.create_subscription(cls, name, functools.partial(self._on_message, st), qos, raw=True)
+
+    def _discover_topics(self) -> None:
+        for name, types in self.get_topic_names_and_types():
+            if name in self._topics or name in IGNORED_TOPICS or topic_or_service_is_hidden(name):
+                continue
+            if self._wanted is not None and name not in self._wanted:
+                continue
+            if not self._discover and name not in self._pending:
+                continue
+            if len(types) != 1:
+                self.get_logger().warning(
+                    f"not recording {name}: it carries several types ({', '.join(types)})",
+                    once=True,
+                )
+                continue
+            try:
+                cls = import_msg_type(types[0])
+                offers = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
+                if not offers:
+                    continue
+                self._subscribe(name, types[0], cls, adapt_qos_to_offers(offers))
+            except BagError as exc:
+                self.get_logger().warning(f"not recording {name}: {exc}", once=True)
+                continue
+            self._pending.discard(name)
+            self.get_logger().info(f"recording {name} ({types[0]}) too")
+        if not self._discover and not self._pending and self._discovery_timer is not None:
+            self._discovery_timer.cancel()
+
+    def _open_channel(self, st: _Topic) -> int:
+        offers = [qos_to_dict(i.qos_profile) for i in self.get_publishers_info_by_topic(st.name)]
+        if not offers:  # the publisher is gone already: keep what we asked for
+            offers = [qos_to_dict(st.qos)]
+        st.channel = self._bag.add_topic(st.name, st.msg_type, offers)
+        return st.channel
+
+    # ------------------------------------------------------------------ hot path
+
+    def _on_message(self, st: _Topic, data: bytes) -> None:
+        if self._closed:
+            return
+        try:
+            cid = st.channel
+            if cid is None:
+                cid = self._open_channel(st)
+            t = st.stamp(data) if st.stamp is not None else None
+            if t is None:
+                t = self._sim_now_ns if self._clock_seen else self._max_stamp_ns
+            elif st.is_clock:
+                self._sim_now_ns = t
+                self._clock_seen = True
+            self._max_stamp_ns = max(self._max_stamp_ns, t)
+            self._bag.write(cid, t, data)
+        except (OSError, BagError) as exc:
+            self._fail(f"cannot write to {self.bag_path}: {exc}")
+
+    def _on_timer(self) -> None:
+        if self._closed:
+            return
+        try:
+            self._bag.flush_if_older()
+        except (OSError, BagError) as exc:
+            self._fail(f"cannot write to {self.bag_path}: {exc}")
+
+    def _fail(self, reason: str) -> None:
+        if self._error is None:
+            self._error = reason
+            self.get_logger().error(f"{reason}; recording stopped")
+        self._closed = True
+
+    # ------------------------------------------------------------------ results
+
+    @property
+    def error(self) -> str | None:
+        """Why recording stopped early, or None."""
+        return self._error
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        """Messages recorded so far, per topic."""
+        return self._bag.message_counts
+
+    @property
+    def sim_time_ns(self) -> int:
+        """The latest sim time seen (ns): the last ``/clock``, else the largest stamp."""
+        return self._sim_now_ns if self._clock_seen else self._max_stamp_ns
+
+    def topics(self) -> list[TopicInfo]:
+        """The topics in the bag with their counts."""
+        return self._bag.topics()
+
+    def flush(self) -> None:
+        """Write everything received so far to the file."""
+        if not self._bag.closed:
+            self._bag.flush()
+
+    def close(self) -> Path:
+        """Finish the bag (summary, ``metadata.yaml``); idempotent. Returns the bag dir."""
+        self._closed = True
+        if not self._bag.closed:
+            try:
+                self._bag.close()
+            except (OSError, BagError) as exc:
+                self.get_logger().error(
+                    f"cannot finish {self.bag_path}: {exc}; `record --recover` may repair it"
+                )
+                raise
+            n = sum(self._bag.message_counts.values())
+            self.get_logger().info(
+                f"recorded {n} messages on {len(self._bag.topics())} topics into {self.bag_path}"
+            )
+        return self.bag_path
+
+    def destroy_node(self) -> None:
+        """Finish the bag, then destroy the node."""
+        try:
+            self.close()
+        finally:
+            super().destroy_node()
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``record`` command line."""
+    p = argparse.ArgumentParser(
+        prog="record",
+        description="Record the graph's topics into a rosbag2-compatible MCAP bag "
+        "(a directory with metadata.yaml and the .mcap). Stop with Ctrl-C. "
+        "After a crash, `record --recover BAG` makes the bag whole again.",
+    )
+    p.add_argument(
+        "topics_pos",
+        nargs="*",
+        metavar="TOPIC",
+        help="topics to record (default: every topic of the graph contract, plus any other "
+        "topic that appears)",
+    )
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="bag directory to create (default: rosbag2_YYYY_MM_DD-HH_MM_SS)",
+    )
+    p.add_argument(
+        "--topics", action="append", default=[], metavar="T1,T2", help="topics, comma separated"
+    )
+    p.add_argument(
+        "--no-discover",
+        action="store_true",
+        help="record only the contract's (or the given) topics, not others that appear",
+    )
+    p.add_argument(
+        "--compression",
+        choices=("none", "zstd", "lz4"),
+        default="none",
+        help="chunk compression (default none, as rosbag2)",
+    )
+    p.add_argument(
+        "--chunk-size", type=int, default=768 * 1024, metavar="BYTES", help="chunk size"
+    )
+    p.add_argument(
+        "--flush-period",
+        type=float,
+        default=0.5,
+        metavar="SIM_S",
+        help="write the open chunk to disk at least every this much sim time (s, <= 1; "
+        "bounds what a crash loses)",
+    )
+    p.add_argument(
+        "--flush-wall-period",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="and at least every this much wall time (s)",
+    )
+    p.add_argument("--fsync", action="store_true", help="fsync after each flush (power loss)")
+    p.add_argument(
+        "--recover",
+        type=Path,
+        metavar="BAG",
+        help="do not record: repair BAG after a crash (rebuild a valid .mcap and "
+        "metadata.yaml from what is readable) and report what was kept and lost",
+    )
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Record until Ctrl-C (or repair a bag with ``--recover``); returns the exit code."""
+    full = list(sys.argv) if argv is None else ["record", *argv]
+    args = build_parser().parse_args(remove_ros_args(full)[1:])
+    if args.recover is not None:
+        try:
+            report = recover_bag(args.recover)
+        except BagError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        print(report.summary())
+        return 0
+    try:
+        storage = StorageOptions(
+            chunk_size=args.chunk_size,
+            compression=args.compression,
+            flush_period_s=args.flush_period,
+            flush_wall_period_s=args.flush_wall_period,
+            fsync=args.fsync,
+        )
+        topics = parse_topic_list([*args.topics_pos, *args.topics]) or None
+    except BagError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = args.out if args.out is not None else Path(default_bag_name())
+    rclpy.init(args=full)
+    node: Recorder | None = None
+    code = 0
+    try:
+        node = Recorder(out, topics, discover=False if args.no_discover else None, storage=storage)
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except BagError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            try:
+                node.close()
+                counts = node.message_counts
+                print(
+                    f"recorded {sum(counts.values())} messages on {len(counts)} topics "
+                    f"into {node.bag_path}"
+                )
+                if node.error:
+                    print(f"error: {node.error}", file=sys.stderr)
+                    code = 1
+            except (OSError, BagError) as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                code = 1
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
