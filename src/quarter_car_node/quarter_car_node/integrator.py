@@ -18,9 +18,11 @@ affine in the state. Its regime (inside the band; linear above or below it; satu
 +F_max or −F_max) is decided from the state at the start of each step, and the step uses
 that regime's exact affine discretisation. The law is continuous, so the only error is in
 the steps where the true trajectory crosses a regime boundary: there the force is wrong by
-at most |dF/dt|·dt during part of the step, an impulse of O(dt²) per crossing. Over a
-fixed time with a bounded number of crossings the state error therefore falls at least
-linearly with dt (first order; tests measure the rate), and is zero between crossings.
+at most |dF/dt|·dt during part of the step, an impulse of O(dt²) per crossing, and none
+is made between crossings. The scheme is therefore first order at worst in dt; in the unit
+test (a 2500 N·s/m damper with a 0.05 m/s dead band and a 250 N limit, crossed many times a
+second) halving dt divides the velocity error by about 3, and at dt = 1 ms it is 0.4 % of the
+velocity range (0.12 % at 0.5 ms). A dead band of 0 is no regime boundary (dz(v, 0) = v).
 
 Two entry points:
 
@@ -388,8 +390,10 @@ class QuarterCar:
 
     def _regime(self, law: ActuatorLaw, regime: int) -> tuple[float, ...]:
         c = self.mechanical_damping_ns_per_m
-        if regime == _INSIDE:
+        if regime == _INSIDE and law.dead_band_mps > 0.0:
             return discretise(self.vehicle, c, self.dt_s, law.gains).flat(0.0)
+        if regime == _INSIDE:  # no dead band: v_d = 0 exactly is the linear regime too
+            return discretise(self.vehicle, c, self.dt_s, linear_gains(law)).flat(0.0)
         if regime in (_ABOVE, _BELOW):
             offset = law.damping_ns_per_m * law.dead_band_mps
             step = discretise(self.vehicle, c, self.dt_s, linear_gains(law))
