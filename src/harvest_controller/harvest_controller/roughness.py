@@ -1,0 +1,262 @@
+"""Online estimate of the road roughness Φ0 and its ISO 8608 class from the accelerometers.
+
+Signal. The two accelerometers give the total vertical force on the quarter car,
+
+    F(t) = m1·ÿ1 + m2·ÿ2 = −(k2·(y2 − y0) + c2·(ẏ2 − ẏ0)),
+
+the dynamic tyre load: suspension spring, damper and actuator forces are internal and
+cancel. Above the wheel-hop frequency (≈ 11 Hz) the wheel cannot follow the road, so
+F ≈ −k2·y0 there whatever the suspension does. The estimator band-passes F over
+``band_hz`` (25-100 Hz by default, a digital Butterworth filter run block by block with
+its state carried over) and keeps the mean square over a sliding window.
+
+Model. At speed v the road's temporal PSD is S(ω) = Φ0 · Ω0^w · v^(w−1) · ω^(−w)
+(SPEC 1), so the band-passed variance is Φ0 times
+
+    σ²₁(v, law) = ∫ |H_bp(e^{jωΔt})|² · |H_F(jω)|² · S(ω)/Φ0 dω
+
+with H_F the closed-loop response of F to the road for the law in force (the mechanical
+damper plus the linear part of the actuator law). Each block adds its sum of squares and
+its number of samples times σ²₁ of its own speed and law, so a window that spans a mode
+switch or a change of speed is weighed right; Φ0 = Σ F_bp² / Σ σ²₁.
+
+Why this signal. The estimator sees the closed-loop car, whose damping and gains change
+with the mode. Over 25-100 Hz the model's σ²₁ changes by under 3 % between the open
+machine on a 300 N·s/m damper, the default passive car (1388 N·s/m) and a skyhook law,
+and by under 10 % for an extreme 8300 N·s/m damper, against a factor 2 for the wheel
+acceleration alone in the same band and a factor 3.6 for F over 2-40 Hz. So the
+estimate hardly depends on knowing the law exactly (dead band, saturation and the
+converter's deviation from the commanded damping are not modelled), and the model
+with the commanded law removes most of what is left.
+
+The estimate is valid once the window is full (after ``settle_s`` of start-up, left out
+of the window so that the car's and the filter's start transients do not count).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy import signal
+
+from harvest_controller.plant import (
+    TOTAL_FORCE,
+    ClosedLoop,
+    LinearLaw,
+    frequency_grid,
+    road_psd_per_phi0,
+)
+from quarter_car_node.vehicle import VehicleParams
+from road_profile_node.iso8608 import CLASS_LETTERS, DEFAULT_WAVINESS, classify_phi0
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class RoughnessError(ValueError):
+    """An invalid estimator parameter or input block."""
+
+
+@dataclass(frozen=True)
+class RoughnessParams:
+    """Settings of the roughness estimator.
+
+    Attributes:
+        window_s: Length of the sliding window (s).
+        band_hz: Pass band (low, high) of the tyre-load signal (Hz).
+        filter_order: Order of the Butterworth band-pass prototype.
+        settle_s: Start-up time left out of the window (s).
+        waviness: Road waviness w assumed by the model.
+        road_band_rad_per_m: Road wavenumber band (Ω_min, Ω_max) assumed (rad/m).
+    """
+
+    window_s: float = 5.0
+    band_hz: tuple[float, float] = (25.0, 100.0)
+    filter_order: int = 4
+    settle_s: float = 0.25
+    waviness: float = DEFAULT_WAVINESS
+    road_band_rad_per_m: tuple[float, float] = (0.01, 100.0)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.window_s) and self.window_s > 0.0):
+            raise RoughnessError(f"window_s must be > 0 s, got {self.window_s!r}")
+        lo, hi = self.band_hz
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
+            raise RoughnessError(f"band_hz must be 0 < low < high (Hz), got {self.band_hz!r}")
+        if not (1 <= self.filter_order <= 8):
+            raise RoughnessError(f"filter_order must be in 1..8, got {self.filter_order!r}")
+        if not (math.isfinite(self.settle_s) and self.settle_s >= 0.0):
+            raise RoughnessError(f"settle_s must be >= 0 s, got {self.settle_s!r}")
+        if not (math.isfinite(self.waviness) and self.waviness > 0.0):
+            raise RoughnessError(f"waviness must be > 0, got {self.waviness!r}")
+        a, b = self.road_band_rad_per_m
+        if not (0.0 < a < b and math.isfinite(b)):
+            raise RoughnessError(
+                f"road_band_rad_per_m must be 0 < low < high (rad/m), got {(a, b)!r}"
+            )
+
+
+@dataclass(frozen=True)
+class RoughnessEstimate:
+    """The estimate after a block.
+
+    Attributes:
+        phi0_m3_per_rad: Estimated Φ0 (m³/rad); 0 before any sample was counted.
+        class_index: ISO 8608 class, 0 = A ... 7 = H (0 before any sample).
+        valid: True once the window is full.
+        window_s: Time the estimate covers (s).
+    """
+
+    phi0_m3_per_rad: float
+    class_index: int
+    valid: bool
+    window_s: float
+
+    @property
+    def class_letter(self) -> str:
+        """ISO 8608 class letter."""
+        return CLASS_LETTERS[self.class_index]
+
+    def as_values(self) -> list[float]:
+        """Values in the order of ``graph.ROUGHNESS_CHANNELS``."""
+        return [self.phi0_m3_per_rad, float(self.class_index), 1.0 if self.valid else 0.0]
+
+
+def class_index_of(phi0: float) -> int:
+    """ISO 8608 class index (0 = A) of a Φ0 (m³/rad); 0 for Φ0 ≤ 0."""
+    if not (math.isfinite(phi0) and phi0 > 0.0):
+        return 0
+    return CLASS_LETTERS.index(classify_phi0(phi0))
+
+
+class RoughnessEstimator:
+    """Sliding-window estimate of Φ0 from body and wheel accelerometer blocks."""
+
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        mechanical_damping_ns_per_m: float,
+        dt_s: float,
+        params: RoughnessParams | None = None,
+    ) -> None:
+        """Build the estimator.
+
+        Args:
+            vehicle: Vehicle parameters (masses for the tyre-load signal, and the model).
+            mechanical_damping_ns_per_m: The car's mechanical damper (N·s/m).
+            dt_s: Sample interval of the accelerometer blocks (s).
+            params: Estimator settings.
+
+        Raises:
+            RoughnessError: for a bad time step or a band above the Nyquist frequency.
+        """
+        self.params = params or RoughnessParams()
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise RoughnessError(f"dt_s must be > 0 s, got {dt_s!r}")
+        nyquist = 0.5 / dt_s
+        if self.params.band_hz[1] >= 0.9 * nyquist:
+            raise RoughnessError(
+                f"band_hz high edge {self.params.band_hz[1]} Hz must be below 0.9 × the Nyquist "
+                f"frequency ({0.9 * nyquist:g} Hz at dt = {dt_s} s)"
+            )
+        self.vehicle = vehicle
+        self.mechanical_damping_ns_per_m = float(mechanical_damping_ns_per_m)
+        self.dt_s = float(dt_s)
+        self._sos = signal.butter(
+            self.params.filter_order, self.params.band_hz, btype="bandpass", fs=1.0 / dt_s,
+            output="sos",
+        )
+        self._window_n = max(1, round(self.params.window_s / dt_s))
+        self._settle_n = round(self.params.settle_s / dt_s)
+        self._cache: dict[tuple[float, ...], float] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every sample (a new run)."""
+        self._zi = np.zeros((self._sos.shape[0], 2))
+        self._seen = 0
+        self._blocks: deque[tuple[int, float, float]] = deque()
+        self._estimate = RoughnessEstimate(0.0, 0, False, 0.0)
+
+    @property
+    def estimate(self) -> RoughnessEstimate:
+        """The estimate after the last block."""
+        return self._estimate
+
+    def unit_variance(self, speed_mps: float, law: LinearLaw) -> float:
+        """Model variance of the band-passed tyre-load signal per unit Φ0 (N² per m³/rad).
+
+        Args:
+            speed_mps: Vehicle speed (m/s).
+            law: The linear actuator law in force.
+        """
+        key = (round(float(speed_mps), 9), *law.gains, law.damping_ns_per_m)
+        cached = self._cache.get(key)
+        if cached is not None:
+            return cached
+        loop = ClosedLoop(self.vehicle, self.mechanical_damping_ns_per_m, law)
+        p = self.params
+        omega = frequency_grid(speed_mps, p.road_band_rad_per_m, math.pi / self.dt_s)
+        # The sampled car: the road is a straight line between samples (the integrator's
+        # first-order hold), the accelerations take the road sample itself.
+        h = loop.road_response(TOTAL_FORCE, omega, hold_dt_s=self.dt_s)
+        _, hbp = signal.sosfreqz(self._sos, worN=omega * self.dt_s)
+        psd = road_psd_per_phi0(omega, speed_mps, p.waviness, p.road_band_rad_per_m)
+        value = float(np.trapezoid(np.abs(hbp) ** 2 * np.abs(h) ** 2 * psd, omega))
+        if len(self._cache) > 256:
+            self._cache.clear()
+        self._cache[key] = value
+        return value
+
+    def update(
+        self,
+        body_acc_mps2: npt.ArrayLike,
+        wheel_acc_mps2: npt.ArrayLike,
+        speed_mps: float,
+        law: LinearLaw,
+    ) -> RoughnessEstimate:
+        """Take one block of accelerometer samples and return the new estimate.
+
+        Args:
+            body_acc_mps2: Body vertical acceleration samples (m/s², gravity removed).
+            wheel_acc_mps2: Wheel vertical acceleration samples (m/s², gravity removed).
+            speed_mps: Vehicle speed over the block (m/s).
+            law: The linear actuator law in force over the block.
+
+        Raises:
+            RoughnessError: for blocks of different lengths, non-finite samples or a
+                non-positive speed.
+        """
+        a1 = np.asarray(body_acc_mps2, dtype=np.float64).reshape(-1)
+        a2 = np.asarray(wheel_acc_mps2, dtype=np.float64).reshape(-1)
+        if a1.shape != a2.shape:
+            raise RoughnessError(
+                f"body and wheel blocks must have the same length, got {a1.size} and {a2.size}"
+            )
+        if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):
+            raise RoughnessError("accelerometer samples must be finite")
+        if not (math.isfinite(speed_mps) and speed_mps > 0.0):
+            raise RoughnessError(f"speed must be > 0 m/s, got {speed_mps!r}")
+        if a1.size == 0:
+            return self._estimate
+        force = self.vehicle.m1 * a1 + self.vehicle.m2 * a2
+        filtered, self._zi = signal.sosfilt(self._sos, force, zi=self._zi)
+        start = max(0, self._settle_n - self._seen)
+        self._seen += a1.size
+        kept = filtered[start:]
+        if kept.size:
+            unit = self.unit_variance(speed_mps, law)
+            self._blocks.append((kept.size, float(np.dot(kept, kept)), unit * kept.size))
+            total = sum(b[0] for b in self._blocks)
+            while total - self._blocks[0][0] >= self._window_n:
+                total -= self._blocks.popleft()[0]
+            sumsq = sum(b[1] for b in self._blocks)
+            expected = sum(b[2] for b in self._blocks)
+            phi0 = sumsq / expected if expected > 0.0 else 0.0
+            self._estimate = RoughnessEstimate(
+                phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s
+            )
+        return self._estimate
