@@ -77,3 +77,23 @@ def resolve_phi0(road_class: str | None, phi0: float | None) -> float:
         return float(phi0)
     assert road_class is not None
     return phi0_for_class(road_class)
+
+
+N0_CYCLES_PER_M: float = 0.1
+"""Reference spatial frequency n0 of ISO 8608's own statement of the classes (cycles/m)."""
+
+
+def gd_n0_from_phi0(phi0: float, waviness: float = DEFAULT_WAVINESS) -> float:
+    """ISO 8608's Gd(n0) (m³, n0 = 0.1 cycles/m) of a road with Φ0 (m³/rad) and waviness w.
+
+    Φ(Ω) = Gd(n)/(2π) at n = Ω/(2π) (SPEC 1), so Gd(n0) = 2π·Φ0·(2π·n0/Ω0)^(−w); for class
+    A (Φ0 = 1e-6 m³/rad, w = 2) that is 15.9e-6 m³, ISO's 16e-6.
+    """
+    return (
+        2.0 * math.pi * phi0 * (2.0 * math.pi * N0_CYCLES_PER_M / OMEGA0_RAD_PER_M) ** (-waviness)
+    )
+
+
+def phi0_from_gd_n0(gd_n0: float, waviness: float = DEFAULT_WAVINESS) -> float:
+    """Φ0 (m³/rad) of a road given ISO 8608's Gd(n0) (m³, n0 = 0.1 cycles/m); see above."""
+    return gd_n0 / gd_n0_from_phi0(1.0, waviness)

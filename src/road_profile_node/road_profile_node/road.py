@@ -32,6 +32,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+import scipy.optimize
 import scipy.signal
 import scipy.special
 
@@ -61,7 +62,7 @@ def _positive_finite(name: str, value: float, unit: str) -> float:
     except (TypeError, ValueError):
         raise RoadParameterError(f"{name} must be a number ({unit}), got {value!r}") from None
     if not (math.isfinite(x) and x > 0.0):
-        raise RoadParameterError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
+        raise RoadParameterError(f"{name} must be a finite number > 0 {unit}, got {x!r}")
     return x
 
 
@@ -115,7 +116,7 @@ class RoadSpec:
                 f"waviness must be a finite number, got {self.waviness!r}"
             ) from None
         if not math.isfinite(w):
-            raise RoadParameterError(f"waviness must be a finite number, got {self.waviness!r}")
+            raise RoadParameterError(f"waviness must be a finite number, got {w!r}")
         lo = _positive_finite("omega_min", self.omega_min, "rad/m")
         try:
             hi = float(self.omega_max)
@@ -124,7 +125,8 @@ class RoadSpec:
         if not (math.isfinite(hi) and hi > lo):
             raise RoadParameterError(
                 f"omega_max must be a finite number > omega_min = {lo!r} rad/m, "
-                f"got {self.omega_max!r} (the band needs omega_min < omega_max)"
+                f"got {hi if not math.isnan(hi) else self.omega_max!r} "
+                "(the band needs omega_min < omega_max)"
             )
         step = _positive_finite("d_omega", self.d_omega, "rad/m")
         k = round((hi - lo) / step)
@@ -356,7 +358,7 @@ class RoadRealisation:
             raise RoadParameterError(f"s0 must be a finite distance (m), got {s0!r}")
         ds = _positive_finite("ds", ds, "m")
         if isinstance(n, bool) or int(n) != n or n < 0:
-            raise RoadParameterError(f"n must be an integer ≥ 0 samples, got {n!r}")
+            raise RoadParameterError(f"n must be an integer ≥ 0 samples, got {n}")
         n = int(n)
         rows = self._rows(want_elevation, want_slope)
         out = np.empty((rows.shape[0], n), dtype=np.complex128)
@@ -444,7 +446,7 @@ def distances_for_speed(speed_mps: npt.ArrayLike, dt_s: float, s0: float = 0.0) 
     v = np.asarray(speed_mps, dtype=np.float64).ravel()
     dt = _positive_finite("dt_s", dt_s, "s")
     if not np.all(np.isfinite(v)) or np.any(v < 0.0):
-        bad = v[~(np.isfinite(v) & (v >= 0.0))][0]
+        bad = float(v[~(np.isfinite(v) & (v >= 0.0))][0])
         raise RoadParameterError(f"speeds must be finite and ≥ 0 m/s, got {bad!r}")
     if not math.isfinite(float(s0)):
         raise RoadParameterError(f"s0 must be a finite distance (m), got {s0!r}")
@@ -519,8 +521,8 @@ class RoadTrack:
         if s.size > 1 and np.any(np.diff(s) < 0.0):
             i = int(np.argmax(np.diff(s) < 0.0))
             raise RoadParameterError(
-                f"distances must not decrease: s[{i + 1}] = {s[i + 1]!r} m after "
-                f"s[{i}] = {s[i]!r} m"
+                f"distances must not decrease: s[{i + 1}] = {float(s[i + 1])!r} m after "
+                f"s[{i}] = {float(s[i])!r} m"
             )
         ds = self._uniform_step(s)
         if ds is not None:
@@ -607,6 +609,28 @@ def _welch(
     return omega, phi, _welch_dof(window, nperseg - noverlap, n_seg)
 
 
+def _log_bias(residuals: FloatArray, n_params: int, welch_dof: float) -> float:
+    """E[log(Φ̂/Φ)] of the bins: ψ(ν/2) − log(ν/2) for a χ²_ν/ν estimate.
+
+    ν is taken from the scatter of the log residuals (var = ψ′(ν/2)), but no smaller than
+    the Welch equivalent degrees of freedom: a Gaussian road scatters as χ²_ν with the
+    Welch ν, a sum of sinusoids far less (its Welch bins average many fixed lines), and a
+    misfit of the power law only adds scatter, which must not be read as more bias.
+    """
+    dof = welch_dof
+    if residuals.size > n_params:
+        var = float(np.sum(residuals**2)) / (residuals.size - n_params)
+        if var <= 0.0:
+            return 0.0
+        if var < float(scipy.special.polygamma(1, dof / 2.0)):
+            # ψ′ decreases monotonically from +inf to 0: bracket and solve for ν/2.
+            half = scipy.optimize.brentq(
+                lambda h: float(scipy.special.polygamma(1, h)) - var, dof / 2.0, 1e12
+            )
+            dof = 2.0 * float(half)
+    return float(scipy.special.digamma(dof / 2.0)) - math.log(dof / 2.0)
+
+
 def _welch_dof(window: FloatArray, step: int, n_seg: int) -> float:
     """Equivalent χ² degrees of freedom of a Welch average (Percival & Walden eq. 292b)."""
     energy = float(np.dot(window, window))
@@ -643,8 +667,10 @@ def classify_profile(
     """Fit Φ0 (and optionally w) to a profile's Welch PSD and name its ISO 8608 class.
 
     Least squares on log Φ̂ = log Φ0 − w·log(Ω/Ω0) over the Welch bins inside ``band``,
-    with the bias of the log of a χ²_ν/ν estimate (ψ(ν/2) − log(ν/2), ν the equivalent
-    degrees of freedom of the Welch average) removed.
+    with the bias of the log of a χ²_ν/ν estimate (ψ(ν/2) − log(ν/2)) removed: ν from the
+    scatter of the residuals, no smaller than the equivalent degrees of freedom of the
+    Welch average (for a Gaussian road the bias is −2.8 % with 100 m segments on 1 km;
+    for a sum of sinusoids, whose estimate scatters much less, about −0.5 %).
 
     Args:
         z: Elevations (m) at uniform spacing 1/samples_per_m.
@@ -671,7 +697,7 @@ def classify_profile(
             f"rad/m); at least {need} needed: widen the band or lengthen the profile"
         )
     x = np.log(omega[inside] / iso8608.OMEGA0_RAD_PER_M)
-    y = np.log(phi[inside]) - (scipy.special.digamma(dof / 2.0) - math.log(dof / 2.0))
+    y = np.log(phi[inside])
     if waviness is None:
         slope, intercept = np.polyfit(x, y, 1)
         w = -float(slope)
@@ -681,6 +707,8 @@ def classify_profile(
         if not math.isfinite(w):
             raise RoadParameterError(f"waviness must be finite or None, got {waviness!r}")
         log_phi0 = float(np.mean(y + w * x))
+    residuals = y - (log_phi0 - w * x)
+    log_phi0 -= _log_bias(residuals, need, dof)
     phi0 = math.exp(log_phi0)
     return ProfileClass(phi0, iso8608.classify_phi0(phi0), w, int(np.count_nonzero(inside)))
 
