@@ -9,6 +9,7 @@ car has computed.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Any
@@ -209,6 +210,16 @@ def _cross_check(p: dict[str, Any]) -> str | None:
         return "speed_profile_times and speed_profile_kmh must have the same length"
     if len(p["segment_starts"]) != len(p["segment_classes"]):
         return "segment_starts and segment_classes must have the same length"
+    speeds = p["speed_profile_kmh"] or [p["speed_kmh"]]
+    v_max = max(speeds) / 3.6
+    nyquist = math.pi * p["physics_rate_hz"]
+    if v_max * p["omega_max"] >= nyquist:
+        return (
+            f"the road aliases in time: at {max(speeds):g} km/h the band up to omega_max = "
+            f"{p['omega_max']:g} rad/m reaches {v_max * p['omega_max']:.0f} rad/s, above the "
+            f"Nyquist frequency π·physics_rate_hz = {nyquist:.0f} rad/s; raise physics_rate_hz "
+            f"above {v_max * p['omega_max'] / math.pi:.0f} Hz or lower omega_max"
+        )
     bad = [c for c in p["segment_classes"] if c not in CLASS_LETTERS]
     if bad:
         return (
