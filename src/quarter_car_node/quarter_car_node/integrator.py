@@ -629,17 +629,22 @@ def _modal(
     beta = inv @ b
     eta0 = xi0 @ inv.T  # (R, 4)
     tol = 1e-12 * float(np.max(np.abs(lam)))
-    xi = np.zeros((*u.shape, 4))
+    u_complex = u.astype(np.complex128)
+    xi = np.zeros((4, *u.shape))  # component-major: contiguous accumulation
     for i, lam_i in enumerate(lam):
         if lam_i.imag < -tol:
             continue  # the conjugate of a mode already taken
         weight = 2.0 if lam_i.imag > tol else 1.0
         eta, _ = scipy.signal.lfilter(
-            [0.0, beta[i]], [1.0, -lam_i], u.astype(np.complex128), axis=-1, zi=eta0[:, i : i + 1]
+            [0.0, beta[i]], [1.0, -lam_i], u_complex, axis=-1, zi=eta0[:, i : i + 1]
         )
+        re, im = eta.real, eta.imag
         for j in range(4):
-            xi[:, :, j] += weight * np.real(eta * vec[j, i])
-    return xi
+            v = weight * vec[j, i]
+            xi[j] += v.real * re
+            if v.imag != 0.0:
+                xi[j] -= v.imag * im
+    return np.moveaxis(xi, 0, -1)
 
 
 def _recursion(phi: FloatArray, b: FloatArray, xi0: FloatArray, u: FloatArray) -> FloatArray:

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 import scipy.linalg
+import scipy.signal
 
 from quarter_car_node.iso2631 import wk_magnitude
 from quarter_car_node.model import Output, frequency_response, modes, state_space
@@ -247,6 +248,49 @@ def ride_statistics(
         relative_tyre_load=rms_load / vehicle.static_tyre_load_n,
         rms_travel_m=math.sqrt(var(Output.SUSPENSION_TRAVEL)),
     )
+
+
+def damper_power_psd(
+    vehicle: VehicleParams,
+    road: RoadSpec,
+    speed_mps: float,
+    df_hz: float = 0.01,
+    damping_ns_per_m: float | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """One-sided PSD of the fluctuation P(t) − E[P] of the damper power (W²/Hz).
+
+    For a zero-mean Gaussian v_d with autocovariance R(τ), P = c·v_d² has autocovariance
+    2·c²·R(τ)², so its two-sided PSD is 2·c²·(S_v ⋆ S_v) with S_v the two-sided PSD of v_d,
+    and the one-sided one 4·c²·(S_v ⋆ S_v)(f) for f > 0 (the mean E[P] is a line at f = 0,
+    not included). Its integral is Var(P) = 2·E[P]².
+
+    Args:
+        vehicle: Vehicle parameters.
+        road: Road PSD and band.
+        speed_mps: Vehicle speed (m/s), > 0.
+        df_hz: Frequency step of the convolution grid (Hz), > 0.
+        damping_ns_per_m: Damping c (N·s/m); the vehicle's c1 if None.
+
+    Returns:
+        (f, G): frequencies 0 ≤ f ≤ 2·v·Ω_max/(2π) (Hz) and the PSD (W²/Hz).
+
+    Raises:
+        OracleError: for a non-positive speed or frequency step.
+    """
+    v = _speed(speed_mps)
+    if not (math.isfinite(df_hz) and df_hz > 0.0):
+        raise OracleError(f"df_hz must be a positive finite number (Hz), got {df_hz!r}")
+    c = vehicle.c1 if damping_ns_per_m is None else float(damping_ns_per_m)
+    f_top = v * road.omega_max / (2.0 * math.pi)
+    k = math.ceil(f_top / df_hz)
+    f = df_hz * np.arange(-k, k + 1, dtype=np.float64)
+    omega = 2.0 * math.pi * np.abs(f)
+    s_omega = output_psd(vehicle, Output.DAMPER_VELOCITY, road, v, omega, c)
+    two_sided = math.pi * s_omega  # per Hz, over −∞ < f < ∞
+    conv = scipy.signal.fftconvolve(two_sided, two_sided) * df_hz  # at −2k..2k steps
+    f_out = df_hz * np.arange(0, 2 * k + 1, dtype=np.float64)
+    g = 4.0 * c * c * np.clip(conv[2 * k :], 0.0, None)
+    return f_out, np.asarray(g, dtype=np.float64)
 
 
 # --------------------------------------------------------------------------- checks
