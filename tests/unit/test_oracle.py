@@ -147,6 +147,18 @@ def test_output_psd_integrates_to_the_variance():
     )
 
 
+def test_spectrum_of_the_power_integrates_to_its_variance():
+    # P = c·v_d² with v_d Gaussian: Var(P) = 2·E[P]², and the spectrum holds it.
+    for kmh in (10.0, 120.0):
+        f, g = oracle.damper_power_psd(V, CLASS_C, kmh * KMH, df_hz=0.02)
+        mean = oracle.expected_damper_power_w(V, CLASS_C, kmh * KMH)
+        assert scipy.integrate.trapezoid(g, f) == pytest.approx(2 * mean**2, rel=1e-3)
+        top = kmh * KMH * CLASS_C.omega_max / (2 * np.pi)
+        assert f[-1] == pytest.approx(2 * top, abs=0.05) and np.all(g >= 0.0)
+    with pytest.raises(OracleError, match="df_hz"):
+        oracle.damper_power_psd(V, CLASS_C, 10.0, df_hz=0.0)
+
+
 def _ci(x: np.ndarray, confidence: float) -> tuple[float, float]:
     """Mean and half-width of the Student-t interval of the mean of independent runs."""
     t = scipy.stats.t.ppf(0.5 + confidence / 2, x.size - 1)
