@@ -42,7 +42,7 @@ import scipy.stats
 
 from quarter_car_node import oracle
 from quarter_car_node.integrator import simulate
-from quarter_car_node.model import modes
+from quarter_car_node.model import Output, frequency_response, modes
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
 from road_profile_node import iso8608
 from road_profile_node.road import RoadRealisation, RoadSpec
@@ -259,6 +259,29 @@ def simulate_cell(cell: CellRoads, vehicle: VehicleParams = DEFAULT_VEHICLE) -> 
     return power_statistics(result.damper_power_w, cell.n_lead)
 
 
+def interpolation_bias(speed_kmh: float, vehicle: VehicleParams = DEFAULT_VEHICLE) -> float:
+    """Relative change of the mean power from driving the road's samples as straight lines.
+
+    A first-order hold at dt = 1/(100·v) passes a road sinusoid at ω with the factor
+    sinc(ω·dt/2)² (its images lie far above wheel hop and barely move the car), so the mean
+    power is lowered by ∫ (sinc⁴ − 1)·c·|jω·H_rel|²·S dω / E[P]; the oracle gives it.
+    """
+    v = speed_kmh * KMH
+    dt = 1.0 / (SAMPLES_PER_M * v)
+    spec = RoadSpec(1e-6)
+
+    def h2(omega: FloatArray) -> FloatArray:
+        h = frequency_response(vehicle, Output.DAMPER_VELOCITY, omega)
+        out: FloatArray = np.abs(h) ** 2
+        return out
+
+    full = oracle.spectral_integral(vehicle, spec, v, h2)
+    held = oracle.spectral_integral(
+        vehicle, spec, v, lambda w: h2(w) * np.sinc(w * dt / (2 * math.pi)) ** 4
+    )
+    return held / full - 1.0
+
+
 def ci95_half_width(per_run: FloatArray) -> float:
     """Half-width of the Student-t 95 % interval of the mean of independent runs (nan if 1)."""
     n = per_run.size
@@ -470,6 +493,8 @@ def run_harvest_study(
         drawn, notes = figs.draw_harvest_figures(out, rows, vehicle, int(seed), length_m)
         files.extend(drawn)
         bar.step("figures")
+    for speed in speeds:
+        notes[f"interpolation_bias_{speed:g}"] = interpolation_bias(speed, vehicle)
     wall = time.perf_counter() - start
     files.insert(1, write_markdown(out / "harvest.md", rows, notes, wall, vehicle, int(seed)))
     return HarvestResult(rows, out, tuple(files), wall, notes)
@@ -538,12 +563,24 @@ def write_markdown(
         f"{seed}; run seeds from SeedSequence([seed, class, speed, run]).",
         "- A random-phase road has fixed amplitudes, so the run-to-run scatter of a run's "
         "time-averaged power is smaller than for a Gaussian road of the same PSD: the "
-        "intervals are those of this road model, and tight.",
+        "intervals are those of this road model.",
         "- Curves over 10-120 km/h and over Φ0 in the figures are the oracle; the markers are "
         "the Monte-Carlo means with their 95 % intervals.",
         "",
     ]
-    if notes:
+    biases = {k: v for k, v in notes.items() if k.startswith("interpolation_bias_")}
+    if biases:
+        worst_bias = min(biases.values())
+        lines.pop()  # continue the method list
+        lines += [
+            "- Between its 1 cm samples the road is driven as a straight line (first-order "
+            "hold), which passes a road sinusoid at ω with sinc²(ω·dt/2): the expected mean "
+            f"power is lowered by {100 * -worst_bias:.3f} % at most (at "
+            f"{min(biases, key=lambda k: biases[k]).rsplit('_', 1)[1]} km/h; oracle-computed), "
+            "a bias small against the intervals but not zero.",
+            "",
+        ]
+    if any(not k.startswith("interpolation_bias_") for k in notes):
         lines += ["## Checks", ""]
         if "psd_median_ratio" in notes:
             lines.append(
