@@ -43,27 +43,11 @@ Array = npt.NDArray[np.float64]
 _SERIES_X = 1.0e-2
 
 
-def _g1(x: Array) -> Array:
-    """(1 − e^−x)/x, stable at small x."""
-    xs = np.where(x < _SERIES_X, 1.0, x)
-    direct = -np.expm1(-xs) / xs
-    series = 1.0 - x / 2.0 + x * x / 6.0 - x**3 / 24.0
-    return np.where(x < _SERIES_X, series, direct)
-
-
 def _g2(x: Array) -> Array:
     """(x − 1 + e^−x)/x², stable at small x."""
     xs = np.where(x < _SERIES_X, 1.0, x)
     direct = (xs + np.expm1(-xs)) / (xs * xs)
     series = 0.5 - x / 6.0 + x * x / 24.0 - x**3 / 120.0
-    return np.where(x < _SERIES_X, series, direct)
-
-
-def _h3(x: Array) -> Array:
-    """3·(x − 2(1 − e^−x) + (1 − e^−2x)/2)/x³, stable at small x (→ 1)."""
-    xs = np.where(x < _SERIES_X, 1.0, x)
-    direct = 3.0 * (xs + 2.0 * np.expm1(-xs) - 0.5 * np.expm1(-2.0 * xs)) / xs**3
-    series = 1.0 - 0.75 * x + 0.35 * x * x - x**3 / 8.0
     return np.where(x < _SERIES_X, series, direct)
 
 
@@ -115,42 +99,132 @@ class BoostAverage:
         return self.inductor_loss_w + self.switch_loss_w + self.diode_loss_w
 
 
-def _conduction(
-    d: Array, v_in: Array, v2: Array, boost: BoostParams
-) -> tuple[Array, Array, Array, Array, Array, Array]:
-    """Valley and peak current, on and off time, ∫i dt on and off (the cheap part)."""
-    period = boost.period_s
-    ind = boost.inductance_h
-    r1 = boost.on_path_resistance_ohm
-    r2 = boost.off_path_resistance_ohm
-    t1 = d * period
-    t2 = period - t1
-    x1n = t1 * (-r1 / ind)
-    x2n = t2 * (-r2 / ind)
-    em1 = np.expm1(x1n)
-    em2 = np.expm1(x2n)
-    c1 = v_in * (-em1 / r1)
-    c2 = v2 * (-em2 / r2)
-    lead = c1 * (1.0 + em2) + c2
-    # Periodic CCM valley; a negative one means the current reaches zero: DCM, valley 0.
-    i0 = np.maximum(lead / -np.expm1(x1n + x2n), 0.0)
-    i1 = i0 * (1.0 + em1) + c1
-    # Off interval: until the current would cross zero (DCM), at most the whole off time.
-    y = i1 * (r2 / np.maximum(-v2, 1e-300))
-    t_off = np.minimum(np.log1p(y) * (ind / r2), t2)
-    q1 = (v_in * t1 - ind * (i1 - i0)) / r1
-    q2 = (v2 * t_off - ind * (i0 - i1)) / r2
-    return i0, i1, t1, t_off, q1, q2
+class _Stage:
+    """The boost stage at fixed V_in and V_out, with the per-point constants precomputed."""
+
+    def __init__(self, v_in: Array, v_out: Array, boost: BoostParams) -> None:
+        self.boost = boost
+        self.period = boost.period_s
+        self.ind = boost.inductance_h
+        self.r1 = boost.on_path_resistance_ohm
+        self.r2 = boost.off_path_resistance_ohm
+        self.v_in = v_in
+        self.v_out = v_out
+        self.v2 = v_in - boost.diode.forward_voltage_v - v_out
+        self.k1 = -self.period * self.r1 / self.ind
+        self.k2 = -self.period * self.r2 / self.ind
+        self.c1_per = v_in * (-1.0 / self.r1)
+        self.c2_per = self.v2 * (-1.0 / self.r2)
+        self.y_per = self.r2 / np.maximum(-self.v2, 1e-300)
+
+    def conduction(self, d: Array) -> tuple[Array, Array, Array, Array, Array]:
+        """Valley and peak current, off time, ∫i dt on and off, over one period at duty d.
+
+        On:  i = i0·e^−x + (V_in/R1)·(1 − e^−x);  off: from the peak towards (V2/R2) < 0.
+        The valley i0 is the periodic (CCM) one, or 0 when that would be negative (DCM:
+        the current reaches zero within the off interval, which then ends early).
+        """
+        x1n = d * self.k1
+        x2n = self.k2 - x1n * (self.k2 / self.k1)
+        em1 = np.expm1(x1n)
+        em2 = np.expm1(x2n)
+        c1 = self.c1_per * em1
+        lead = c1 + c1 * em2 + self.c2_per * em2
+        i0 = np.maximum(lead / -np.expm1(x1n + x2n), 0.0)
+        i1 = i0 + i0 * em1 + c1
+        di = i1 - i0
+        t1 = d * self.period
+        t_off = np.minimum(np.log1p(i1 * self.y_per) * (self.ind / self.r2), self.period - t1)
+        q1 = (self.v_in * t1 - self.ind * di) / self.r1
+        q2 = (self.v2 * t_off + self.ind * di) / self.r2
+        return i0, i1, t_off, q1, q2
+
+    def average(self, d: Array) -> BoostAverage:
+        """Period averages at duty d (the losses from ∫i² by the period's energy identity)."""
+        i0, i1, _, q1, q2 = self.conduction(d)
+        return self._average(d, i0, i1, q1, q2)
+
+    def _average(self, d: Array, i0: Array, i1: Array, q1: Array, q2: Array) -> BoostAverage:
+        # Multiplying L·di/dt = V − R·i by i and integrating over an interval:
+        # V·∫i dt = R·∫i² dt + L·(i_end² − i_start²)/2.
+        half_l_dsq = 0.5 * self.ind * (i1 * i1 - i0 * i0)
+        s1 = np.maximum((self.v_in * q1 - half_l_dsq) / self.r1, 0.0)
+        s2 = np.maximum((self.v2 * q2 + half_l_dsq) / self.r2, 0.0)
+        b = self.boost
+        inv_t = 1.0 / self.period
+        return BoostAverage(
+            duty=d,
+            input_current_a=(q1 + q2) * inv_t,
+            switch_current_a=q1 * inv_t,
+            diode_current_a=q2 * inv_t,
+            peak_current_a=i1,
+            valley_current_a=i0,
+            ccm=i0 > 0.0,
+            inductor_loss_w=b.inductor_resistance_ohm * inv_t * (s1 + s2),
+            switch_loss_w=b.switch_resistance_ohm * inv_t * s1,
+            diode_loss_w=(b.diode.forward_voltage_v * q2 + b.diode.on_resistance_ohm * s2) * inv_t,
+            input_voltage_v=self.v_in,
+            output_voltage_v=self.v_out,
+        )
+
+    def solve(self, i_t: Array, iterations: int) -> tuple[BoostAverage, npt.NDArray[np.bool_]]:
+        """The duty at which the input draws i_t; the averages there; where D < 0 is needed."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return self._solve(i_t, iterations)
+
+    def _solve(self, i_t: Array, iterations: int) -> tuple[BoostAverage, npt.NDArray[np.bool_]]:
+        b = self.boost
+        r_l = b.inductor_resistance_ohm
+        r_sw = b.switch_resistance_ohm
+        r_d = b.diode.on_resistance_ohm
+        inv_v_oe = 1.0 / np.maximum(self.v_out + b.diode.forward_voltage_v, 1e-12)
+        v2 = self.v2
+        d_hi = 1.0 - 1e-9
+        # Closed-form starts: lossless DCM, and CCM with the resistances (σ = 1 − D).
+        frac = np.minimum(np.maximum(-v2 * inv_v_oe, 0.0), 1.0)
+        d_dcm = np.sqrt((2.0 * self.ind / self.period) * i_t * frac / self.v_in)
+        d_ccm = (i_t * (r_l + r_d) - v2) / np.maximum(
+            self.v_out + b.diode.forward_voltage_v - i_t * (r_sw - r_d), 1e-12
+        )
+        d = np.where(d_ccm > 0.0, np.minimum(d_dcm, d_ccm), d_dcm)
+        d = np.minimum(np.where(np.isfinite(d), d, 0.0), d_hi)
+        # CCM update: V_in − (1 − D)·V_o' = (R_L + R_sw·(1 − σ) + R_D·σ)·I, σ = ⟨i_D⟩/⟨i⟩.
+        ccm0 = 1.0 - (self.v_in - (r_l + r_sw) * i_t) * inv_v_oe
+        ccm1 = (r_d - r_sw) * inv_v_oe * i_t
+        target_q = i_t * self.period
+        p_inv: Array | float = 0.5
+        prev_d = prev_q = None
+        for _ in range(iterations):
+            i0, _, _, q1, q2 = self.conduction(d)
+            q = q1 + q2
+            if prev_d is not None and prev_q is not None:
+                # DCM: I ∝ D^p (p = 2 without losses); p from the last two iterates.
+                log_d = np.log(d / prev_d)
+                slope_inv = log_d / np.log(q / prev_q)
+                good = (slope_inv > 1.0 / 3.0) & (slope_inv < 1.0) & (np.abs(log_d) > 1e-9)
+                p_inv = np.where(good, slope_inv, p_inv)
+            prev_d, prev_q = d, q
+            d_new = np.where(i0 > 0.0, ccm0 + ccm1 * (q2 / q), d * (target_q / q) ** p_inv)
+            d = np.minimum(np.maximum(np.where(np.isfinite(d_new), d_new, d), 0.0), d_hi)
+        needs_negative = np.maximum(v2, 0.0) > i_t * self.r2
+        active = (i_t > 0.0) & (self.v_in > 0.0)
+        d = np.where(active & ~needs_negative, d, 0.0)
+        i0, i1, _, q1, q2 = self.conduction(d)
+        return self._average(d, i0, i1, q1, q2), needs_negative & active
 
 
-def _square_integral(
-    i_start: Array, i_end: Array, q: Array, drive_v: Array, r: float, ind: float
-) -> Array:
-    """∫i² dt of L·di/dt = V − R·i over an interval, from its charge and end currents.
-
-    Multiplying the equation by i and integrating: V·∫i dt = R·∫i² dt + L·(i_end² − i_start²)/2.
-    """
-    return (drive_v * q - 0.5 * ind * (i_end * i_end - i_start * i_start)) / r
+def _stage(
+    input_voltage_v: npt.ArrayLike,
+    output_voltage_v: npt.ArrayLike,
+    boost: BoostParams,
+    *more: npt.ArrayLike,
+) -> tuple[_Stage, list[Array]]:
+    arrays = np.broadcast_arrays(
+        np.maximum(np.asarray(input_voltage_v, dtype=np.float64), 0.0),
+        np.asarray(output_voltage_v, dtype=np.float64),
+        *(np.asarray(m, dtype=np.float64) for m in more),
+    )
+    return _Stage(arrays[0], arrays[1], boost), list(arrays[2:])
 
 
 def boost_average(
@@ -170,32 +244,8 @@ def boost_average(
     Returns:
         The period averages, broadcast over the inputs.
     """
-    d, v_in, v_out = np.broadcast_arrays(
-        np.asarray(duty, dtype=np.float64),
-        np.maximum(np.asarray(input_voltage_v, dtype=np.float64), 0.0),
-        np.asarray(output_voltage_v, dtype=np.float64),
-    )
-    vd = boost.diode.forward_voltage_v
-    v2 = v_in - vd - v_out
-    i0, i1, _, _, q1, q2 = _conduction(d, v_in, v2, boost)
-    ind = boost.inductance_h
-    s1 = np.maximum(_square_integral(i0, i1, q1, v_in, boost.on_path_resistance_ohm, ind), 0.0)
-    s2 = np.maximum(_square_integral(i1, i0, q2, v2, boost.off_path_resistance_ohm, ind), 0.0)
-    period = boost.period_s
-    return BoostAverage(
-        duty=d,
-        input_current_a=(q1 + q2) / period,
-        switch_current_a=q1 / period,
-        diode_current_a=q2 / period,
-        peak_current_a=i1,
-        valley_current_a=i0,
-        ccm=i0 > 0.0,
-        inductor_loss_w=boost.inductor_resistance_ohm * (s1 + s2) / period,
-        switch_loss_w=boost.switch_resistance_ohm * s1 / period,
-        diode_loss_w=(vd * q2 + boost.diode.on_resistance_ohm * s2) / period,
-        input_voltage_v=v_in,
-        output_voltage_v=v_out,
-    )
+    stage, (d,) = _stage(input_voltage_v, output_voltage_v, boost, duty)
+    return stage.average(d)
 
 
 def direct_current_a(
@@ -210,21 +260,22 @@ def direct_current_a(
     return np.maximum(v2, 0.0) / boost.off_path_resistance_ohm
 
 
-def duty_for_input_current(
+def boost_at_input_current(
     input_current_a: npt.ArrayLike,
     input_voltage_v: npt.ArrayLike,
     output_voltage_v: npt.ArrayLike,
     boost: BoostParams,
     iterations: int = 4,
-) -> tuple[Array, npt.NDArray[np.bool_]]:
-    """Duty cycle at which the boost input draws a given mean current (inverse of the model).
+) -> tuple[BoostAverage, npt.NDArray[np.bool_]]:
+    """The boost stage at the duty cycle where its input draws a given mean current.
 
-    Started from the closed forms of the lossless DCM (D² = 2·L·I·(V_o' − V_in)/(V_in·T·V_o'),
-    V_o' = V_out + V_D) and of the resistive CCM, then a fixed-point iteration on the exact
-    model that uses, at each iterate, the update of the mode it is in: in CCM the
-    period's volt-second balance V_in − (1 − D)·V_o' = (R_L + R_sw·(1 − σ) + R_D·σ)·I
-    (σ = ⟨i_D⟩/⟨i⟩ from the iterate; nearly linear in D), in DCM the power law I ∝ D^p
-    (p = 2 without losses; estimated from the iterates).
+    The inversion of :func:`boost_average`: started from the closed forms of the lossless
+    DCM (D² = 2·L·I·(V_o' − V_in)/(V_in·T·V_o'), V_o' = V_out + V_D) and of the resistive
+    CCM, then a fixed-point iteration on the exact model with, at each iterate, the update
+    of the mode it is in: in CCM the period's volt-second balance
+    V_in − (1 − D)·V_o' = (R_L + R_sw·(1 − σ) + R_D·σ)·I (σ = ⟨i_D⟩/⟨i⟩ from the iterate,
+    nearly linear in D), in DCM the power law I ∝ D^p (p = 2 without losses, estimated
+    from the iterates). Four steps reach ~1e-7 relative for practical stages.
 
     Args:
         input_current_a: Target mean input current(s) >= 0 (A).
@@ -234,52 +285,33 @@ def duty_for_input_current(
         iterations: Fixed-point steps.
 
     Returns:
-        (duty, needs_negative): the duty in [0, 1) (not limited to D_max: compare it with
-        ``boost.max_duty``), and a mask of the points where even D = 0 lets more current
-        through than asked (a boost cannot buck; D is 0 there).
+        (averages, needs_negative): the averages at the duty found (``duty`` in [0, 1),
+        not limited to D_max: compare with ``boost.max_duty``), and a mask of the points
+        where even D = 0 lets more current through than asked (a boost cannot buck; D is
+        0 there).
     """
-    i_t, v_in, v_out = np.broadcast_arrays(
-        np.maximum(np.asarray(input_current_a, dtype=np.float64), 0.0),
-        np.maximum(np.asarray(input_voltage_v, dtype=np.float64), 0.0),
-        np.asarray(output_voltage_v, dtype=np.float64),
+    stage, (i_t,) = _stage(input_voltage_v, output_voltage_v, boost, input_current_a)
+    return stage.solve(np.maximum(i_t, 0.0), iterations)
+
+
+def duty_for_input_current(
+    input_current_a: npt.ArrayLike,
+    input_voltage_v: npt.ArrayLike,
+    output_voltage_v: npt.ArrayLike,
+    boost: BoostParams,
+    iterations: int = 4,
+) -> tuple[Array, npt.NDArray[np.bool_]]:
+    """Duty cycle at which the boost input draws a given mean current.
+
+    See :func:`boost_at_input_current`.
+
+    Returns:
+        (duty, needs_negative).
+    """
+    avg, neg = boost_at_input_current(
+        input_current_a, input_voltage_v, output_voltage_v, boost, iterations
     )
-    period = boost.period_s
-    ind = boost.inductance_h
-    r_l = boost.inductor_resistance_ohm
-    r_sw = boost.switch_resistance_ohm
-    r_d = boost.diode.on_resistance_ohm
-    v_oe = np.maximum(v_out + boost.diode.forward_voltage_v, 1e-12)
-    v2 = v_in - v_oe
-    d_hi = 1.0 - 1e-9
-    # Closed-form starts: lossless DCM, and CCM with the resistances (σ = 1 − D).
-    frac = np.clip(-v2 / v_oe, 0.0, 1.0)
-    d_dcm = np.sqrt(2.0 * ind * i_t * frac / (np.maximum(v_in, 1e-12) * period))
-    denom = np.maximum(v_oe - i_t * (r_sw - r_d), 1e-12)
-    d_ccm = (i_t * (r_l + r_d) - v2) / denom
-    d = np.clip(np.where(d_ccm > 0.0, np.minimum(d_dcm, d_ccm), d_dcm), 0.0, d_hi)
-    i_safe = np.maximum(i_t, 1e-300)
-    p = np.full_like(d, 2.0)
-    prev_d = np.zeros_like(d)
-    prev_i = np.zeros_like(d)
-    for k in range(iterations):
-        i0, _, _, _, q1, q2 = _conduction(d, v_in, v2, boost)
-        q = np.maximum(q1 + q2, 1e-300)
-        i_in = q * (1.0 / period)
-        sigma = q2 / q
-        d_ccm = 1.0 - (v_in - (r_l + r_sw * (1.0 - sigma) + r_d * sigma) * i_t) / v_oe
-        if k > 0:
-            log_d = np.log(np.maximum(d, 1e-300) / np.maximum(prev_d, 1e-300))
-            ok = np.abs(log_d) > 1e-9
-            slope = np.log(i_in / np.maximum(prev_i, 1e-300)) / np.where(ok, log_d, 1.0)
-            p = np.where(ok & (slope > 1.0) & (slope < 3.0), slope, p)
-        d_dcm = d * (i_safe / i_in) ** (1.0 / p)
-        prev_d, prev_i = d, i_in
-        d = np.clip(np.where(i0 > 0.0, d_ccm, d_dcm), 0.0, d_hi)
-    direct = direct_current_a(v_in, v_out, boost)
-    needs_negative = direct > i_t
-    active = (i_t > 0.0) & (v_in > 0.0)
-    duty = np.where(active & ~needs_negative, d, 0.0)
-    return duty, needs_negative & active
+    return avg.duty, neg
 
 
 def low_current_input_resistance_ohm(duty: float, boost: BoostParams) -> float:

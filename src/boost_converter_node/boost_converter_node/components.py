@@ -349,6 +349,15 @@ class Battery:
         self._stored_j += counted * 3600.0 * self.params.open_circuit_voltage_v
         return clipped
 
+    def restore(self, soc: float, current_a: float = 0.0, stored_energy_j: float = 0.0) -> None:
+        """Set the state: state of charge in [0, 1], last current (A), stored energy (J)."""
+        s = require_non_negative("soc", soc)
+        if s > 1.0:
+            raise PowerChainError(f"soc must lie in [0, 1], got {soc!r}")
+        self._charge_ah = s * self.params.capacity_ah
+        self._current_a = float(current_a)
+        self._stored_j = float(stored_energy_j)
+
     def reset(self, soc: float | None = None) -> None:
         """Start again at ``soc`` (default: the initial state of charge)."""
         s = self.params.initial_soc if soc is None else require_non_negative("soc", soc)
