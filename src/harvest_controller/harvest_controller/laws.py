@@ -27,8 +27,8 @@ groundhook −c_gnd·ẏ2).
 damper c_mech; the damping is chosen by preference (:func:`regen_damping`): the total
 damping that minimises the ISO 2631-1 W_k-weighted body acceleration (comfort) or the
 dynamic tyre load (handling) on the model, and for battery saving the damping that
-harvests most (given by the power chain, the largest damping the machine can emulate when
-it gives none). For w = 2 these optima depend on neither Φ0 nor the speed: the road rate is
+harvests most (:func:`harvest_damping`: the mechanical damper's share against the coil's
+loss). For w = 2 these optima depend on neither Φ0 nor the speed: the road rate is
 white noise, whose intensity only scales every variance.
 
 **Passive mode**: the machine open (no command force); only c_mech acts.
@@ -396,6 +396,34 @@ def regen_damping(
     return float(min(max(c_e, 0.0), max_damping_ns_per_m))
 
 
+def harvest_damping(
+    vehicle: VehicleParams,
+    mechanical_damping_ns_per_m: float,
+    max_damping_ns_per_m: float,
+    short_circuit_damping_ns_per_m: float,
+) -> float:
+    """The emulated damping c_e (N·s/m) that puts most power into the battery.
+
+    For w = 2 the power the road gives is the same for every linear suspension (SPEC 2,
+    (π/2)·k2·Φ0·v), and the machine receives the share c_e/(c_mech + c_e) of it. Of that,
+    the coil dissipates the share R_coil·i²/(F·v) = c_e/c_sc (c_sc = K²/R_coil, the
+    short-circuit damping), so the power stored grows as
+
+        h(c_e) = c_e/(c_mech + c_e) · (1 − c_e/c_sc),
+
+    which is largest at c_e = √(c_mech² + c_sc·c_mech) − c_mech.
+
+    Softer than the comfort optimum would only lose comfort and road holding too, so c_e
+    is kept at or above it, and at most ``max_damping_ns_per_m``. (Rectifier and
+    converter losses shift the optimum little: they fall with the current as the coil's do.)
+    """
+    c_m = float(mechanical_damping_ns_per_m)
+    c_sc = float(short_circuit_damping_ns_per_m)
+    best = math.sqrt(c_m * c_m + c_sc * c_m) - c_m
+    floor = regen_damping(Preference.COMFORT, vehicle, c_m, max_damping_ns_per_m)
+    return float(min(max(best, floor), max_damping_ns_per_m))
+
+
 __all__ = [
     "COMFORT_WEIGHTS",
     "HANDLING_WEIGHTS",
@@ -405,6 +433,7 @@ __all__ = [
     "PlantError",
     "RideFigures",
     "design_lqr",
+    "harvest_damping",
     "lqr_full_state",
     "optimal_passive_damping",
     "predict",

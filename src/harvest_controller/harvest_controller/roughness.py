@@ -47,6 +47,7 @@ from harvest_controller.plant import (
     TOTAL_FORCE,
     ClosedLoop,
     LinearLaw,
+    PlantError,
     frequency_grid,
     road_psd_per_phi0,
 )
@@ -247,8 +248,13 @@ class RoughnessEstimator:
         start = max(0, self._settle_n - self._seen)
         self._seen += a1.size
         kept = filtered[start:]
-        if kept.size:
+        try:
             unit = self.unit_variance(speed_mps, law)
+        except PlantError:
+            # No stationary model (an undamped car: the machine open with no mechanical
+            # damper): the block cannot be weighed, so it is left out of the window.
+            kept = kept[:0]
+        if kept.size:
             self._blocks.append((kept.size, float(np.dot(kept, kept)), unit * kept.size))
             total = sum(b[0] for b in self._blocks)
             while total - self._blocks[0][0] >= self._window_n:
