@@ -167,12 +167,16 @@ class _Stage:
             output_voltage_v=self.v_out,
         )
 
-    def solve(self, i_t: Array, iterations: int) -> tuple[BoostAverage, npt.NDArray[np.bool_]]:
+    def solve(
+        self, i_t: Array, iterations: int, start: Array | None = None
+    ) -> tuple[BoostAverage, npt.NDArray[np.bool_]]:
         """The duty at which the input draws i_t; the averages there; where D < 0 is needed."""
         with np.errstate(divide="ignore", invalid="ignore"):
-            return self._solve(i_t, iterations)
+            return self._solve(i_t, iterations, start)
 
-    def _solve(self, i_t: Array, iterations: int) -> tuple[BoostAverage, npt.NDArray[np.bool_]]:
+    def _solve(
+        self, i_t: Array, iterations: int, start: Array | None
+    ) -> tuple[BoostAverage, npt.NDArray[np.bool_]]:
         b = self.boost
         r_l = b.inductor_resistance_ohm
         r_sw = b.switch_resistance_ohm
@@ -187,6 +191,8 @@ class _Stage:
             self.v_out + b.diode.forward_voltage_v - i_t * (r_sw - r_d), 1e-12
         )
         d = np.where(d_ccm > 0.0, np.minimum(d_dcm, d_ccm), d_dcm)
+        if start is not None:
+            d = np.where(start > 0.0, start, d)
         d = np.minimum(np.where(np.isfinite(d), d, 0.0), d_hi)
         # CCM update: V_in − (1 − D)·V_o' = (R_L + R_sw·(1 − σ) + R_D·σ)·I, σ = ⟨i_D⟩/⟨i⟩.
         ccm0 = 1.0 - (self.v_in - (r_l + r_sw) * i_t) * inv_v_oe
@@ -243,8 +249,14 @@ def boost_average(
 
     Returns:
         The period averages, broadcast over the inputs.
+
+    Raises:
+        PowerChainError: If a duty cycle lies outside [0, 1).
     """
     stage, (d,) = _stage(input_voltage_v, output_voltage_v, boost, duty)
+    if not np.all((d >= 0.0) & (d < 1.0)):
+        bad = d[~((d >= 0.0) & (d < 1.0))].reshape(-1)[0]
+        raise PowerChainError(f"duty must lie in [0, 1), got {float(bad)!r}")
     return stage.average(d)
 
 
@@ -266,6 +278,7 @@ def boost_at_input_current(
     output_voltage_v: npt.ArrayLike,
     boost: BoostParams,
     iterations: int = 4,
+    start: npt.ArrayLike | None = None,
 ) -> tuple[BoostAverage, npt.NDArray[np.bool_]]:
     """The boost stage at the duty cycle where its input draws a given mean current.
 
@@ -283,6 +296,8 @@ def boost_at_input_current(
         output_voltage_v: Output voltage(s) (V).
         boost: The boost stage.
         iterations: Fixed-point steps.
+        start: Duty cycle(s) to start from (e.g. a previous solution), instead of the
+            closed forms.
 
     Returns:
         (averages, needs_negative): the averages at the duty found (``duty`` in [0, 1),
@@ -291,7 +306,8 @@ def boost_at_input_current(
         0 there).
     """
     stage, (i_t,) = _stage(input_voltage_v, output_voltage_v, boost, input_current_a)
-    return stage.solve(np.maximum(i_t, 0.0), iterations)
+    d0 = None if start is None else np.broadcast_to(np.asarray(start, dtype=np.float64), i_t.shape)
+    return stage.solve(np.maximum(i_t, 0.0), iterations, d0)
 
 
 def duty_for_input_current(

@@ -25,8 +25,9 @@ suspension band (body 1.2 Hz, wheel hop 11 Hz), so the averaged model can treat 
 machine current as quasi-static at the physics rate; the switched model keeps L.
 
 The boost stage of the damper runs at 20 kHz (inaudible) with 10 µH: in discontinuous
-conduction at D_max = 0.95 its input looks like a resistor of 2·L·f/D² = 0.44 Ω, which
-allows damping up to K²/(0.5 + 0.04 + 0.44) ≈ 1630 N·s/m, above c1.
+conduction at D_max = 0.95 its input looks like a resistor of about 2·L·f/D² = 0.44 Ω (0.46 Ω
+with the switch and inductor resistance), which
+allows damping up to c_max ≈ 1600 N·s/m (K²/(0.5 + 0.04 + 0.46)), above c1.
 """
 
 from __future__ import annotations

@@ -35,7 +35,6 @@ import numpy as np
 import numpy.typing as npt
 
 from boost_converter_node.averaged import (
-    boost_at_input_current,
     chain_operating_point,
     low_current_input_resistance_ohm,
 )
@@ -327,7 +326,7 @@ class EmulationDutyController:
         params: PowerChainParams,
         damping_ns_per_m: float,
         velocity: Callable[[float], float],
-        feedback_per_a: float = 0.002,
+        feedback_per_a: float = 0.05,
     ) -> None:
         if not params.converter_enabled:
             raise PowerChainError("the duty controller needs the converter (converter_enabled)")
@@ -345,15 +344,12 @@ class EmulationDutyController:
     def __call__(self, t_s: float, state: Array) -> float:
         """Duty for the PWM period that starts at t_s, given the circuit state then."""
         p = self.params
-        boost, bat = p.boost, p.battery
-        i_t = self.target_current_a(self.velocity(t_s + 0.5 * boost.period_s))
+        boost = p.boost
+        speed = self.velocity(t_s + 0.5 * boost.period_s)
+        i_t = self.target_current_a(speed)
         if i_t <= 0.0:
             return self.range.low_velocity_duty
-        v_in = self.range.input_resistance_ohm * i_t
-        v_o = bat.open_circuit_voltage_v + bat.internal_resistance_ohm * float(
-            bat.current_for_terminal_power(v_in * i_t)
-        )
-        avg, neg = boost_at_input_current(i_t, v_in, v_o, boost, iterations=3)
-        d = 0.0 if bool(neg) else float(avg.duty)
+        flows = boost_flows(p, np.array([abs(speed)]), np.array([i_t]))
+        d = float(flows.duty[0]) if bool(flows.feasible[0]) else 0.0
         d += self.feedback_per_a * (i_t - abs(float(state[0])))
         return min(max(d, 0.0), boost.max_duty)

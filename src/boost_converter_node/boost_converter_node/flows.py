@@ -99,14 +99,15 @@ def _battery_side(
     v = battery.open_circuit_voltage_v
     r = battery.internal_resistance_ohm + extra_resistance_ohm
     disc = v * v + 4.0 * r * power_w
-    i_b = 2.0 * power_w / (v + np.sqrt(np.maximum(disc, 0.0)))
-    delivered = v * i_b + r * i_b * i_b
-    unmet = np.minimum(power_w - delivered, 0.0)
+    limited = disc < 0.0
+    # Beyond the power limit (no real root) the battery gives its most, V²/(4·R), at V/(2·R).
+    i_b = np.where(limited, -v / (2.0 * r), 2.0 * power_w / (v + np.sqrt(np.maximum(disc, 0.0))))
+    unmet = np.where(limited, power_w + v * v / (4.0 * r), 0.0)
     return i_b, extra_resistance_ohm * i_b * i_b, unmet
 
 
 def boost_flows(
-    params: PowerChainParams, speed_mps: Array, current_a: Array, iterations: int = 3
+    params: PowerChainParams, speed_mps: Array, current_a: Array, iterations: int = 2
 ) -> SampleFlows:
     """Passive bridge and boost stage carrying |i| at |v| (regenerative, converter on).
 
@@ -114,7 +115,7 @@ def boost_flows(
         params: The chain.
         speed_mps: |v_d| per sample (m/s).
         current_a: |i| per sample (A), the current the force asks for.
-        iterations: Steps of the duty-cycle inversion.
+        iterations: Steps of the first duty-cycle inversion (the second, warm, takes 2).
 
     Returns:
         The flows; ``feasible`` marks samples with V_in > 0, 0 <= D <= D_max.
@@ -126,12 +127,16 @@ def boost_flows(
     v_in = k * speed_mps - (r_c + 2.0 * r_on) * current_a - rect.drop_v
     v_in_pos = np.maximum(v_in, 0.0)
     p_in = v_in_pos * current_a
-    # Output voltage from the lossless power balance (the losses move it by a few mV).
-    v_o = bat.open_circuit_voltage_v + bat.internal_resistance_ohm * (
-        bat.current_for_terminal_power(p_in)
-    )
+    # The output voltage depends on what reaches the battery, which depends on the duty's
+    # losses: solve at the lossless output voltage, then again (warm) at the corrected one.
+    v_oc, r_b = bat.open_circuit_voltage_v, bat.internal_resistance_ohm
+    v_o = v_oc + r_b * bat.current_for_terminal_power(p_in)
     avg, needs_negative = boost_at_input_current(
         current_a, v_in_pos, v_o, boost, iterations=iterations
+    )
+    v_o = v_oc + r_b * bat.current_for_terminal_power(p_in - avg.loss_w)
+    avg, needs_negative = boost_at_input_current(
+        current_a, v_in_pos, v_o, boost, iterations=2, start=avg.duty
     )
     duty = avg.duty
     # Scale the converter's losses to the asked current (the inversion leaves ~1e-7).

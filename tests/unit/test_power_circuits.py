@@ -1,0 +1,98 @@
+"""Circuit study: `study circuits --out DIR` writes the CSV, figures and report it promises."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import pytest
+
+from regen_suspension.study.circuits import (
+    CIRCUIT_COLUMNS,
+    add_circuit_arguments,
+    main_circuits,
+)
+
+
+@pytest.fixture(scope="module")
+def study_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("circuits")
+    parser = argparse.ArgumentParser()
+    add_circuit_arguments(parser)
+    assert main_circuits(parser.parse_args(["--out", str(out), "--quick"])) == 0
+    return out
+
+
+def read(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    with path.open(newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], [dict(zip(rows[0], r, strict=True)) for r in rows[1:]]
+
+
+def test_circuits_csv_has_the_four_circuits_and_exactly_the_columns(study_dir: Path) -> None:
+    header, rows = read(study_dir / "circuits.csv")
+    assert header == list(CIRCUIT_COLUMNS)
+    expected = "circuit,load,v_rect_v,v_out_v,load_power_w,battery_power_w,efficiency"
+    assert ",".join(header) == expected
+    by = {r["circuit"]: r for r in rows}
+    assert list(by) == ["A", "B", "A-battery", "B-battery"]
+    a, b, ab, bb = (by[k] for k in ("A", "B", "A-battery", "B-battery"))
+    # A: rectified 7 V amplitude less two diode drops, on 1 kΩ
+    assert 5.0 < float(a["v_rect_v"]) < 5.6
+    # B boosts the same source well above it
+    assert float(b["v_out_v"]) > 3.0 * float(a["v_out_v"])
+    assert float(b["load_power_w"]) > 10.0 * float(a["load_power_w"])
+    # A cannot charge the 12 V battery; B does
+    assert float(ab["battery_power_w"]) == 0.0 and float(ab["efficiency"]) == 0.0
+    assert float(bb["battery_power_w"]) > 1.0
+    assert 0.0 < float(bb["efficiency"]) < 1.0
+    assert {r["load"] for r in rows} == {"resistor", "battery"}
+
+
+def test_dead_zone_sweep_shows_harvesting_only_with_the_converter(study_dir: Path) -> None:
+    _, rows = read(study_dir / "dead_zone.csv")
+    for r in rows:
+        v = float(r["velocity_mps"])
+        if 0.05 < v < 0.33:  # EMF below 12 V + 2·0.7 V, above the diode drops
+            assert float(r["without_harvested_w"]) == 0.0
+            assert float(r["without_force_n"]) == 0.0
+            assert float(r["with_harvested_w"]) > 0.0
+            assert float(r["with_force_n"]) > 0.0
+
+
+def test_sensitivity_and_energy_tables_and_figures_are_written(study_dir: Path) -> None:
+    header, rows = read(study_dir / "sensitivity.csv")
+    assert header[:3] == ["parameter", "value", "unit"]
+    assert {r["parameter"] for r in rows} == {
+        "source_resistance_ohm",
+        "boost_inductance_h",
+        "filter_capacitance_f",
+        "diode",
+    }
+    _, energy = read(study_dir / "energy.csv")
+    balance = {r["quantity"]: r for r in energy}["balance error"]
+    assert abs(float(balance["with converter"])) < 1e-6
+    for name in (
+        "waveforms_A.png",
+        "waveforms_B.png",
+        "waveforms_A-battery.png",
+        "waveforms_B-battery.png",
+        "dead_zone.png",
+        "sensitivity.png",
+    ):
+        data = (study_dir / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    for name in ("A", "B", "A-battery", "B-battery"):
+        assert "sidiode" in (study_dir / "netlists" / f"{name}.cir").read_text()
+    md = (study_dir / "circuits.md").read_text()
+    for needle in (
+        "source resistance",
+        "boost inductance",
+        "filter capacitance",
+        "diodes",
+        "dead band",
+        "Sensitivity",
+        "Energy over a quarter-car run",
+    ):
+        assert needle in md
