@@ -111,12 +111,9 @@ class Command:
 
     def as_values(self) -> list[float]:
         """Values in the order of ``graph.COMMAND_CHANNELS`` (the mode as its code)."""
-        return [
-            float(int(self.mode)),
-            self.target_damping_ns_per_m,
-            *self.gains,
-            self.force_limit_n,
-        ]
+        # Messages carry finite numbers only: no force limit travels as 0.
+        limit = 0.0 if math.isinf(self.force_limit_n) else self.force_limit_n
+        return [float(int(self.mode)), self.target_damping_ns_per_m, *self.gains, limit]
 
     @classmethod
     def from_values(cls, values: Sequence[float]) -> Command:
@@ -127,7 +124,8 @@ class Command:
                 f"got {len(values)}"
             )
         v = [float(x) for x in values]
-        return cls(mode_from_code(v[0]), v[1], v[2], v[3], v[4], v[5], v[6])
+        limit = math.inf if v[6] == 0.0 else v[6]
+        return cls(mode_from_code(v[0]), v[1], v[2], v[3], v[4], v[5], limit)
 
 
 @dataclass(frozen=True)
