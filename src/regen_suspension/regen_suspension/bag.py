@@ -417,11 +417,12 @@ class McapFileWriter:
         self._chunk_indexes: list[bytes] = []
         self._metadata_indexes: list[bytes] = []
         self._counts: dict[int, int] = {}
-        self._seq: dict[int, int] = {}
         self._start_ns: int | None = None
         self._end_ns = 0
         self._chunk = bytearray()
-        self._chunk_index: dict[int, list[int]] = {}
+        self._entries: list[tuple[int, int, int]] = []  # channel, log time, offset in chunk
+        self._flush_at_ns = 0
+        self._last_flushed_ns = 0
         self._chunk_start_ns = 0
         self._chunk_end_ns = 0
         self._chunk_opened_wall = 0.0
@@ -445,12 +446,15 @@ class McapFileWriter:
     @property
     def message_counts(self) -> dict[int, int]:
         """Messages written per channel id (including the open chunk)."""
-        return dict(self._counts)
+        counts = dict(self._counts)
+        for cid, _t, _o in self._entries:
+            counts[cid] += 1
+        return counts
 
     @property
     def pending_messages(self) -> int:
         """Messages in the open chunk, not yet in the file."""
-        return sum(len(v) for v in self._chunk_index.values()) // 2
+        return len(self._entries)
 
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
         """Add a schema; returns its id (written and flushed at once)."""
@@ -473,7 +477,6 @@ class McapFileWriter:
         c = _Channel(cid, schema_id, topic, encoding, dict(metadata))
         self._channels[cid] = c
         self._counts[cid] = 0
-        self._seq[cid] = 0
         self._emit(_channel_record(c))
         self._file.flush()
         return cid
@@ -489,39 +492,34 @@ class McapFileWriter:
             data: Serialized message.
             publish_time_ns: Publish time (ns); defaults to the log time.
         """
-        seq = self._seq[channel_id] + 1  # KeyError for an unknown channel: a caller's bug
-        self._seq[channel_id] = seq
         chunk = self._chunk
         if not chunk:
-            self._chunk_start_ns = log_time_ns
-            self._chunk_end_ns = log_time_ns
-            self._chunk_opened_wall = time.monotonic()
-            if self._flushed_through_ns is None:
-                self._flushed_through_ns = log_time_ns
-        elif log_time_ns < self._chunk_start_ns:
-            self._chunk_start_ns = log_time_ns
-        elif log_time_ns > self._chunk_end_ns:
-            self._chunk_end_ns = log_time_ns
-        idx = self._chunk_index.get(channel_id)
-        if idx is None:
-            idx = self._chunk_index[channel_id] = []
-        idx.append(log_time_ns)
-        idx.append(len(chunk))
+            self._open_chunk(log_time_ns)
+        self._entries.append((channel_id, log_time_ns, len(chunk)))
         chunk += _MSG_HEAD.pack(
             OP_MESSAGE,
             22 + len(data),
             channel_id,
-            seq,
+            0,
             log_time_ns,
             log_time_ns if publish_time_ns is None else publish_time_ns,
         )
         chunk += data
-        self._counts[channel_id] += 1
-        if (
-            len(chunk) >= self._chunk_size
-            or self._chunk_end_ns - self._flushed_through_ns >= self._flush_period_ns  # type: ignore[operator]
-        ):
+        if len(chunk) >= self._chunk_size or log_time_ns >= self._flush_at_ns:
             self.flush()
+
+    def _open_chunk(self, log_time_ns: int) -> None:
+        self._chunk_opened_wall = time.monotonic()
+        if self._flushed_through_ns is None:
+            self._flushed_through_ns = log_time_ns
+        self._flush_at_ns = max(self._flushed_through_ns, log_time_ns) + self._flush_period_ns
+
+    @property
+    def last_log_time_ns(self) -> int:
+        """Log time of the last message written (ns); 0 before the first."""
+        if self._entries:
+            return self._entries[-1][1]
+        return self._last_flushed_ns
 
     def flush(self) -> None:
         """Close the open chunk (if any), write its message indexes and flush the file."""
@@ -542,6 +540,23 @@ class McapFileWriter:
         return True
 
     def _write_chunk(self) -> None:
+        entries = self._entries
+        per_channel: dict[int, list[int]] = {}
+        start_ns = end_ns = entries[0][1]
+        for cid, t, off in entries:
+            idx = per_channel.get(cid)
+            if idx is None:
+                idx = per_channel[cid] = []
+            idx.append(t)
+            idx.append(off)
+            if t < start_ns:
+                start_ns = t
+            elif t > end_ns:
+                end_ns = t
+        for cid, idx in per_channel.items():
+            self._counts[cid] += len(idx) // 2
+        self._chunk_start_ns = start_ns
+        self._chunk_end_ns = end_ns
         data = bytes(self._chunk)
         compressed = self._compress(data)
         chunk_start = self._pos
@@ -558,9 +573,9 @@ class McapFileWriter:
         chunk_length = self._pos - chunk_start
         index_offsets: list[tuple[int, int]] = []
         index_start = self._pos
-        for cid, entries in self._chunk_index.items():
+        for cid, pairs_list in sorted(per_channel.items()):
             index_offsets.append((cid, self._pos))
-            pairs = struct.pack(f"<{len(entries)}Q", *entries)
+            pairs = struct.pack(f"<{len(pairs_list)}Q", *pairs_list)
             self._emit(_record(OP_MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(pairs)) + pairs))
         index_length = self._pos - index_start
         offsets = b"".join(_U16.pack(c) + _U64.pack(o) for c, o in index_offsets)
@@ -582,9 +597,10 @@ class McapFileWriter:
         if self._start_ns is None or self._chunk_start_ns < self._start_ns:
             self._start_ns = self._chunk_start_ns
         self._end_ns = max(self._end_ns, self._chunk_end_ns)
-        self._flushed_through_ns = max(self._flushed_through_ns or 0, self._chunk_end_ns)
+        self._flushed_through_ns = max(self._flushed_through_ns or 0, end_ns)
+        self._last_flushed_ns = entries[-1][1]
         self._chunk = bytearray()
-        self._chunk_index = {}
+        self._entries = []
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """Write a metadata record (e.g. rosbag2's ``serialized_metadata``)."""
@@ -901,6 +917,11 @@ class BagWriter:
         self._topics[cid] = TopicInfo(name, msg_type, "cdr", qos, type_hash, 0)
         self._channel_by_topic[name] = cid
         return cid
+
+    @property
+    def mcap(self) -> McapFileWriter:
+        """The ``.mcap`` writer (its ``write`` is the hot path a recorder binds to)."""
+        return self._mcap
 
     def channel_of(self, topic: str) -> int | None:
         """The channel id of a registered topic, or None."""

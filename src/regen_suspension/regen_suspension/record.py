@@ -18,17 +18,17 @@ publishers offer.
 from __future__ import annotations
 
 import argparse
-import functools
 import importlib
+import struct
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -37,6 +37,7 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.task import Future
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rclpy.utilities import remove_ros_args
 
@@ -58,6 +59,7 @@ from road_profile_node import graph
 NODE_NAME = "recorder"
 IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events"})
 _TIMER_PERIOD_S = 0.25
+_STAMP_LE = struct.Struct("<iI")
 _DISCOVERY_PERIOD_S = 1.0
 
 
@@ -159,7 +161,6 @@ class Recorder(Node):
         self._wanted: set[str] | None = None if wanted is None else set(wanted)
         self._sim_now_ns = 0
         self._clock_seen = False
-        self._max_stamp_ns = 0
         self._error: str | None = None
         self._closed = False
         for t in graph.ALL_TOPICS:
@@ -195,7 +196,42 @@ class Recorder(Node):
             msg_type == "rosgraph_msgs/msg/Clock",
         )
         self._topics[name] = st
-        self.create_subscription(cls, name, functools.partial(self._on_message, st), qos, raw=True)
+        self.create_subscription(cls, name, self._callback(st), qos, raw=True)
+
+    def _callback(self, st: _Topic) -> Callable[[bytes], None]:
+        """The per-topic hot path: read the stamp from the bytes, append them to the chunk.
+
+        A closure over locals, since every attribute lookup counts at ~10k messages/s.
+        """
+        write = self._bag.mcap.write
+        unpack = _STAMP_LE.unpack_from
+        slow_stamp = st.stamp
+        is_clock = st.is_clock
+        cid = -1
+
+        def on_message(data: bytes) -> None:
+            nonlocal cid
+            if self._closed:
+                return
+            try:
+                if cid < 0:
+                    cid = self._open_channel(st)
+                if slow_stamp is None:  # std_msgs/String and other stampless types
+                    t = self.sim_time_ns
+                elif data[1] == 1 and len(data) >= 12:  # little-endian CDR, the usual case
+                    sec, nsec = unpack(data, 4)
+                    t = sec * 1_000_000_000 + nsec if sec >= 0 else self.sim_time_ns
+                else:
+                    stamp = slow_stamp(data)
+                    t = self.sim_time_ns if stamp is None else stamp
+                if is_clock:
+                    self._sim_now_ns = t
+                    self._clock_seen = True
+                write(cid, t, data)
+            except (OSError, BagError) as exc:
+                self._fail(f"cannot write to {self.bag_path}: {exc}")
+
+        return on_message
 
     def _discover_topics(self) -> None:
         for name, types in self.get_topic_names_and_types():
@@ -232,26 +268,6 @@ class Recorder(Node):
         st.channel = self._bag.add_topic(st.name, st.msg_type, offers)
         return st.channel
 
-    # ------------------------------------------------------------------ hot path
-
-    def _on_message(self, st: _Topic, data: bytes) -> None:
-        if self._closed:
-            return
-        try:
-            cid = st.channel
-            if cid is None:
-                cid = self._open_channel(st)
-            t = st.stamp(data) if st.stamp is not None else None
-            if t is None:
-                t = self._sim_now_ns if self._clock_seen else self._max_stamp_ns
-            elif st.is_clock:
-                self._sim_now_ns = t
-                self._clock_seen = True
-            self._max_stamp_ns = max(self._max_stamp_ns, t)
-            self._bag.write(cid, t, data)
-        except (OSError, BagError) as exc:
-            self._fail(f"cannot write to {self.bag_path}: {exc}")
-
     def _on_timer(self) -> None:
         if self._closed:
             return
@@ -280,8 +296,8 @@ class Recorder(Node):
 
     @property
     def sim_time_ns(self) -> int:
-        """The latest sim time seen (ns): the last ``/clock``, else the largest stamp."""
-        return self._sim_now_ns if self._clock_seen else self._max_stamp_ns
+        """The latest sim time seen (ns): the last ``/clock``, else the last stamp recorded."""
+        return self._sim_now_ns if self._clock_seen else self._bag.mcap.last_log_time_ns
 
     def topics(self) -> list[TopicInfo]:
         """The topics in the bag with their counts."""
@@ -303,10 +319,12 @@ class Recorder(Node):
                     f"cannot finish {self.bag_path}: {exc}; `record --recover` may repair it"
                 )
                 raise
-            n = sum(self._bag.message_counts.values())
-            self.get_logger().info(
-                f"recorded {n} messages on {len(self._bag.topics())} topics into {self.bag_path}"
-            )
+            if self.context.ok():  # after Ctrl-C the logger's /rosout is gone
+                n = sum(self._bag.message_counts.values())
+                self.get_logger().info(
+                    f"recorded {n} messages on {len(self._bag.topics())} topics into "
+                    f"{self.bag_path}"
+                )
         return self.bag_path
 
     def destroy_node(self) -> None:
@@ -318,6 +336,26 @@ class Recorder(Node):
 
 
 # --------------------------------------------------------------------------- CLI
+
+
+def spin_until_shutdown(node: Node, executor: Executor | None = None) -> None:
+    """Spin ``node`` until Ctrl-C / SIGTERM or ``rclpy.shutdown``.
+
+    rclpy's EventsExecutor (the fastest here) never returns from a blocking ``spin()`` on
+    SIGINT, so this spins in steps of 0.2 s that let the signal through (and, unlike
+    ``spin_once``, do not return to Python after every message).
+    """
+    if executor is None:
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    never: Future = Future()
+    try:
+        while node.context.ok():
+            executor.spin_until_future_complete(never, timeout_sec=0.2)
+    finally:
+        executor.remove_node(node)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -415,11 +453,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     code = 0
     try:
         node = Recorder(out, topics, discover=False if args.no_discover else None, storage=storage)
-        from rclpy.experimental import EventsExecutor
-
-        executor = EventsExecutor()
-        executor.add_node(node)
-        executor.spin()
+        spin_until_shutdown(node)
     except BagError as exc:
         print(f"error: {exc}", file=sys.stderr)
         code = 1
