@@ -9,4 +9,5 @@
     k2: 182087.0        # tyre stiffness (N/m)
     c1: 1388.0          # design suspension damping, mechanical + electric (N·s/m)
     c2: 0.0             # tyre damping (N·s/m)
-    mechanical_damping: 0.0  # mechanical damper in parallel with the machine (N·s/m)
+    mechanical_damping: 400.0  # mechanical damper in parallel with the machine (N·s/m);
+                               # the machine emulates the rest of c1 in regenerative mode

@@ -152,8 +152,32 @@ def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
                 f"error: --set {item!r}: expected NODE.PARAM=VALUE with NODE one of "
                 f"{', '.join(graph.NODE_NAMES)}"
             )
-        o[node][param] = yaml.safe_load(value)
+        spec = _node_specs(node).get(param)
+        if spec is None:
+            raise SystemExit(
+                f"error: --set {item!r}: {node} has no parameter {param!r}; it has "
+                f"{', '.join(sorted(_node_specs(node)))}"
+            )
+        parsed = yaml.safe_load(value)
+        if isinstance(spec.default, float) and isinstance(parsed, int):
+            parsed = float(parsed)  # YAML reads 50 as an integer; the parameter is a double
+        o[node][param] = parsed
     return o
+
+
+def _node_specs(node: str) -> dict[str, Any]:
+    """The declared parameters of one of the graph's nodes, by name."""
+    import importlib
+
+    module = importlib.import_module(
+        {
+            "road_profile_node": "road_profile_node.node",
+            "quarter_car_node": "quarter_car_node.node",
+            "harvest_controller": "harvest_controller.node",
+            "boost_converter_node": "boost_converter_node.node",
+        }[node]
+    )
+    return {s.name: s for s in module.PARAMS}
 
 
 def _road_timing(files: Sequence[Path]) -> tuple[int, int]:
@@ -194,7 +218,9 @@ def _spin_until_done(
     t0 = time.monotonic()
     last_print = t0
     while not collector.done.done():
-        executor.spin_once(timeout_sec=0.1)
+        # Spinning in slices keeps the executor's own loop hot (spin_once per event costs
+        # more than the whole block) and still lets us print progress and watch children.
+        executor.spin_until_future_complete(collector.done, timeout_sec=1.0)
         now = time.monotonic()
         if not quiet and now - last_print > 2.0:
             print(f"\r[simulate] {100 * collector.progress:5.1f} %", end="", file=sys.stderr)
@@ -226,7 +252,6 @@ def run_composed(
     """All four nodes in this process on one executor."""
     from boost_converter_node.node import BoostConverterNode
     from harvest_controller.node import HarvestControllerNode
-
     from quarter_car_node.node import QuarterCarNode
     from road_profile_node.node import RoadProfileNode
     from road_profile_node.node_support import make_executor
