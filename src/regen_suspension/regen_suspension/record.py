@@ -99,6 +99,25 @@ def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
     )
 
 
+def _deep(qos: QoSProfile, depth: int = 1000) -> QoSProfile:
+    """The contract's QoS with a reader history of at least ``depth``.
+
+    Only reliability, durability, deadline and liveliness decide whether a reader matches;
+    the depth is the reader's own, and a deep one keeps a recorder that falls behind for a
+    moment (e.g. ``/clock``, depth 100 in the contract) from losing messages.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=max(int(qos.depth), depth),
+        reliability=qos.reliability,
+        durability=qos.durability,
+        deadline=qos.deadline,
+        lifespan=qos.lifespan,
+        liveliness=qos.liveliness,
+        liveliness_lease_duration=qos.liveliness_lease_duration,
+    )
+
+
 def adapt_qos_to_offers(offers: Sequence[QoSProfile], depth: int = 1000) -> QoSProfile:
     """rosbag2's rule: reliable / transient-local only when every publisher offers it."""
     reliable = bool(offers) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
@@ -165,7 +184,7 @@ class Recorder(Node):
         self._closed = False
         for t in graph.ALL_TOPICS:
             if wanted is None or t.name in wanted:
-                self._subscribe(t.name, msg_type_name(t.msg_type), t.msg_type, t.qos)
+                self._subscribe(t.name, msg_type_name(t.msg_type), t.msg_type, _deep(t.qos))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._flush_timer = self.create_timer(_TIMER_PERIOD_S, self._on_timer, clock=steady)
         self._pending = set() if wanted is None else set(wanted) - set(self._topics)

@@ -1,0 +1,153 @@
+"""The recorder on a live graph (rclpy over real Fast DDS, the synthetic lockstep graph)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import rclpy
+import yaml
+from rclpy.executors import Executor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
+
+from regen_suspension import synthetic_graph as sg
+from regen_suspension.bag import BagReader, leading_stamp_reader
+from regen_suspension.record import Recorder
+from road_profile_node import graph
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture()
+def ros() -> Iterator[None]:
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+class Tap(Node):
+    """The serialized bytes of every contract topic as they arrived, by topic."""
+
+    def __init__(self) -> None:
+        super().__init__("test_tap")
+        self.raw: dict[str, list[bytes]] = {t.name: [] for t in graph.ALL_TOPICS}
+        for t in graph.ALL_TOPICS:
+            self.create_subscription(t.msg_type, t.name, self.raw[t.name].append, t.qos, raw=True)
+
+
+def spin_for(executor: Executor, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
+
+
+def test_records_every_message_as_it_arrived(tmp_path: Path, ros: None) -> None:
+    tap = Tap()
+    rec = Recorder(tmp_path / "bag")
+    res = sg.run(150, [tap, rec])
+    assert res.blocks == 150
+    rec.close()
+    with BagReader(tmp_path / "bag") as r:
+        assert r.complete and r.problems == []
+        for topic, sent in tap.raw.items():
+            got = [m.data for m in r.messages([topic])] if topic in r.topics else []
+            assert got == sent, topic  # same bytes, same order
+        assert r.topics[graph.SUSPENSION_STATE.name].message_count == 150
+        assert r.topics[graph.CLOCK.name].message_count == 151
+        # log time = the message's own sim stamp
+        read = leading_stamp_reader("sensor_msgs/msg/PointCloud2")
+        assert read is not None
+        for m in r.messages([graph.SUSPENSION_STATE.name, graph.ROAD_PROFILE.name]):
+            assert m.log_time_ns == read(m.data)
+            stamp = deserialize_message(m.data, PointCloud2).header.stamp
+            assert m.log_time_ns == graph.from_time_msg(stamp)
+        # a stampless message (std_msgs/String) gets the sim time of the last /clock
+        modes = [m.log_time_ns for m in r.messages([graph.HARVEST_MODE.name])]
+        assert modes and modes == sorted(modes) and modes[-1] <= 150 * sg.BLOCK_NS
+        assert r.end_ns == 150 * sg.BLOCK_NS  # the last /clock
+        qos = {t: i.offered_qos_profiles[0] for t, i in r.topics.items()}
+    assert qos[graph.SUSPENSION_STATE.name]["durability"] == "transient_local"
+    assert qos[graph.SUSPENSION_STATE.name]["reliability"] == "reliable"
+    assert qos[graph.CLOCK.name]["durability"] == "volatile"
+    # discovered offers carry no history depth (DDS does not tell it), as in rosbag2
+    assert qos[graph.SUSPENSION_STATE.name]["history"] == "unknown"
+    info = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())
+    counts = {
+        t["topic_metadata"]["name"]: t["message_count"]
+        for t in info["rosbag2_bagfile_information"]["topics_with_message_count"]
+    }
+    assert counts == {t: len(v) for t, v in tap.raw.items() if v}
+    for n in (tap, rec):
+        n.destroy_node()
+
+
+def test_late_start_gets_transient_local_history_and_filters(tmp_path: Path, ros: None) -> None:
+    pub_node = Node("early_publisher")
+    road = pub_node.create_publisher(PointCloud2, graph.ROAD_PROFILE.name, graph.LOOP_QOS)
+    extra = pub_node.create_publisher(String, "/extra/notes", graph.LOOP_QOS)
+    for k in range(30):
+        road.publish(
+            graph.pack_block(k * sg.BLOCK_NS, sg.DT_NS, graph.ROAD_CHANNELS, sg.road_samples(k))
+        )
+    extra.publish(String(data="not in the contract"))
+    executor = EventsExecutor()
+    executor.add_node(pub_node)
+    spin_for(executor, 0.2)
+    everything = Recorder(tmp_path / "all", node_name="rec_all")
+    only_road = Recorder(tmp_path / "road", [graph.ROAD_PROFILE.name], node_name="rec_road")
+    for n in (everything, only_road):
+        executor.add_node(n)
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and "/extra/notes" not in everything.message_counts:
+        spin_for(executor, 0.1)
+    spin_for(executor, 0.3)
+    executor.shutdown()
+    for n in (everything, only_road):
+        n.close()
+        n.destroy_node()
+    pub_node.destroy_node()
+    with BagReader(tmp_path / "all") as r:
+        assert r.topics[graph.ROAD_PROFILE.name].message_count == 30  # published before
+        assert r.topics["/extra/notes"].message_count == 1  # discovered, not in the contract
+        assert r.topics["/extra/notes"].msg_type == "std_msgs/msg/String"
+        assert "/rosout" not in r.topics and "/parameter_events" not in r.topics
+    with BagReader(tmp_path / "road") as r:
+        assert set(r.topics) == {graph.ROAD_PROFILE.name}
+        assert r.topics[graph.ROAD_PROFILE.name].message_count == 30
+
+
+def test_recorder_hot_path_cost(tmp_path: Path, ros: None) -> None:
+    """The recorder's own work per message (bytes in, chunk on disk), without DDS."""
+    rec = Recorder(tmp_path / "bag", [graph.SUSPENSION_STATE.name])
+    import numpy as np
+    from rclpy.serialization import serialize_message
+
+    state = np.zeros((sg.SAMPLES, len(graph.STATE_CHANNELS)))
+    datas = [
+        bytes(
+            serialize_message(
+                graph.pack_block(k * sg.BLOCK_NS, sg.DT_NS, graph.STATE_CHANNELS, state)
+            )
+        )
+        for k in range(3000)
+    ]
+    callback = rec._callback(rec._topics[graph.SUSPENSION_STATE.name])
+    callback(datas[0])  # registers the channel
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for d in datas[1:]:
+            callback(d)
+        best = min(best, (time.perf_counter() - t0) / (len(datas) - 1))
+    rec.close()
+    with BagReader(tmp_path / "bag") as r:
+        assert r.topics[graph.SUSPENSION_STATE.name].message_count == 1 + 3 * 2999
+    print(f"recorder hot path: {best * 1e6:.2f} us per {len(datas[0])} B message")
+    assert best < 20e-6, f"{best * 1e6:.1f} us per message"
+    rec.destroy_node()
