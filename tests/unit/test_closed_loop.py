@@ -123,6 +123,27 @@ def test_battery_limits_in_the_loop() -> None:
     assert full.final_soc == pytest.approx(0.97, abs=1e-6)
 
 
+def test_node_parameters_reach_the_loop() -> None:
+    """The node's regen_damping and active_law parameters have their scenario twins."""
+    fixed = run_closed_loop(ClosedLoopScenario(duration_s=0.2, strategy="regen",
+                                               mechanical_damping_ns_per_m=0.0,
+                                               regen_damping_ns_per_m=1388.0))
+    vd = fixed.damper_velocity_mps
+    force = fixed.actuator_force_n
+    moving = np.abs(vd) > 0.05  # beyond the diode dead band 2·V_f/K = 0.035 m/s
+    dead_band = 2 * 0.7 / 40.0
+    np.testing.assert_allclose(force[moving], 1388.0 * (vd[moving] - np.sign(vd[moving])
+                                                         * dead_band), rtol=1e-9)
+    sky = run_closed_loop(ClosedLoopScenario(duration_s=0.2, strategy="active",
+                                             active_law="skyhook",
+                                             skyhook_damping_ns_per_m=1000.0))
+    assert np.all(np.abs(sky.actuator_force_n) <= sky.force_limit_n.max() + 1e-9)
+    unsaturated = np.abs(sky.actuator_force_n) < 0.99 * sky.force_limit_n.min()
+    body_velocity = np.cumsum(sky.body_acceleration_mps2) * 1e-3  # rough, from rest
+    assert np.corrcoef(sky.actuator_force_n[unsaturated],
+                       -body_velocity[unsaturated])[0, 1] > 0.99
+
+
 def test_figures_of_merit() -> None:
     res = run_closed_loop(ClosedLoopScenario(road_class="C", duration_s=6.0, strategy="regen"))
     assert 0.0 < res.travel_rms_m() < res.travel_peak_m()

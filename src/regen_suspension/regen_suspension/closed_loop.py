@@ -75,6 +75,10 @@ class ClosedLoopScenario:
         decision: Decision thresholds, hysteresis and dwell.
         roughness: Roughness estimator settings.
         active_law: ``lqr`` or ``skyhook``.
+        skyhook_damping_ns_per_m: c_sky of the skyhook law (N·s/m).
+        regen_damping_ns_per_m: Damping emulated in regenerative mode for every
+            preference (N·s/m); None chooses it by preference (the node's
+            ``regen_damping`` = 0).
         road_spec_kwargs: Extra :class:`RoadSpec` fields (band, ΔΩ, waviness).
     """
 
@@ -96,6 +100,8 @@ class ClosedLoopScenario:
     decision: DecisionParams = field(default_factory=DecisionParams)
     roughness: RoughnessParams = field(default_factory=RoughnessParams)
     active_law: str = "lqr"
+    skyhook_damping_ns_per_m: float = 2500.0
+    regen_damping_ns_per_m: float | None = None
     road_spec_kwargs: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
@@ -151,6 +157,8 @@ class ClosedLoopScenario:
             speed_mps=speed,
             chain=self.chain_params(),
             active_law=self.active_law,
+            skyhook_damping_ns_per_m=self.skyhook_damping_ns_per_m,
+            regen_damping_ns_per_m=self.regen_damping_ns_per_m,
         )
 
 
