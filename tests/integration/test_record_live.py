@@ -151,3 +151,34 @@ def test_recorder_hot_path_cost(tmp_path: Path, ros: None) -> None:
     print(f"recorder hot path: {best * 1e6:.2f} us per {len(datas[0])} B message")
     assert best < 20e-6, f"{best * 1e6:.1f} us per message"
     rec.destroy_node()
+
+
+def test_stamps_from_another_clock_are_filed_at_sim_time(tmp_path: Path, ros: None) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
+
+    rec = Recorder(tmp_path / "bag", [graph.CLOCK.name, graph.DIAGNOSTICS.name])
+    pub_node = Node("wall_stamper")
+    clock = pub_node.create_publisher(Clock, graph.CLOCK.name, graph.CLOCK.qos)
+    diag = pub_node.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, graph.LOOP_QOS)
+    executor = EventsExecutor()
+    for n in (rec, pub_node):
+        executor.add_node(n)
+    deadline = time.monotonic() + 10.0
+    while pub_node.count_subscribers(graph.CLOCK.name) < 1 and time.monotonic() < deadline:
+        spin_for(executor, 0.05)
+    clock.publish(Clock(clock=graph.to_time_msg(5 * 10**9)))
+    spin_for(executor, 0.3)
+    wall = DiagnosticArray()
+    wall.header.stamp = pub_node.get_clock().now().to_msg()  # not on sim time
+    diag.publish(wall)
+    near = DiagnosticArray()
+    near.header.stamp = graph.to_time_msg(5 * 10**9 + 40_000_000)
+    diag.publish(near)
+    spin_for(executor, 0.5)
+    executor.shutdown()
+    rec.destroy_node()
+    pub_node.destroy_node()
+    with BagReader(tmp_path / "bag") as r:
+        times = [m.log_time_ns for m in r.messages([graph.DIAGNOSTICS.name])]
+    assert times == [5 * 10**9, 5 * 10**9 + 40_000_000]

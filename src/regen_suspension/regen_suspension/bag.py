@@ -9,7 +9,8 @@ message definitions, ``cdr`` message encoding, and per channel the offered QoS
 
 Times. ``log_time`` (rosbag2's receive time) is *sim time* (ns): the recorder stamps a
 message with its own ``header.stamp`` (or, for ``rosgraph_msgs/Clock``, its ``clock``), read
-straight from the serialized bytes; see :func:`leading_stamp_reader`.
+straight from the serialized bytes (:func:`leading_stamp_reader`); ``publish_time`` holds
+the same. Messages are indexed by it, so readers and replay see them in sim-time order.
 
 Crash safety. :class:`McapFileWriter` closes a chunk and flushes it to the file whenever
 its messages span ``flush_period_ns`` of sim time (and on :meth:`McapFileWriter.flush`), and
@@ -335,7 +336,7 @@ def _parse_channel(body: bytes | memoryview) -> _Channel:
     return _Channel(cid, sid, topic, enc, meta)
 
 
-def _compressor(name: str) -> Callable[[bytes], bytes]:
+def _compressor(name: str) -> Callable[[memoryview], bytes | memoryview]:
     if name == "none":
         return lambda b: b
     if name == "zstd":
@@ -434,7 +435,7 @@ class McapFileWriter:
 
     # -- low level
 
-    def _emit(self, b: bytes) -> None:
+    def _emit(self, b: bytes | memoryview) -> None:
         self._file.write(b)
         self._pos += len(b)
 
@@ -557,7 +558,7 @@ class McapFileWriter:
             self._counts[cid] += len(idx) // 2
         self._chunk_start_ns = start_ns
         self._chunk_end_ns = end_ns
-        data = bytes(self._chunk)
+        data = memoryview(self._chunk)  # no copy: the bytearray is replaced below
         compressed = self._compress(data)
         chunk_start = self._pos
         body = (
@@ -599,6 +600,7 @@ class McapFileWriter:
         self._end_ns = max(self._end_ns, self._chunk_end_ns)
         self._flushed_through_ns = max(self._flushed_through_ns or 0, end_ns)
         self._last_flushed_ns = entries[-1][1]
+        data.release()
         self._chunk = bytearray()
         self._entries = []
 

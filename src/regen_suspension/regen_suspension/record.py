@@ -9,6 +9,11 @@ time (0.5 s by default) and every ``flush_wall_period_s`` of wall time, so a rec
 killed with SIGKILL loses at most that much; ``record --recover BAG`` then makes the bag
 whole again.
 
+Times: a message is filed at its own sim stamp (``header.stamp``, or ``clock`` for
+``/clock``), read from the bytes; a stampless one (``std_msgs/String``) at the last
+``/clock``; a stamp more than 10 s away from the last ``/clock`` (a node stamping with the
+wall clock) is replaced by the last ``/clock`` too, and counted in a warning at the end.
+
 Topics: by default every topic of the contract (``graph.ALL_TOPICS``) and every other topic
 that appears on the graph (discovered once a second; ``/rosout``, ``/parameter_events`` and
 hidden topics excepted), each registered in the bag at its first message with the QoS its
@@ -60,6 +65,9 @@ NODE_NAME = "recorder"
 IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events"})
 _TIMER_PERIOD_S = 0.25
 _STAMP_LE = struct.Struct("<iI")
+_FOREIGN_STAMP_NS = 10 * 1_000_000_000
+"""A stamp this far from the last ``/clock`` is not sim time (10 s; lockstep runs ahead by
+a few blocks at most)."""
 _DISCOVERY_PERIOD_S = 1.0
 
 
@@ -180,6 +188,7 @@ class Recorder(Node):
         self._wanted: set[str] | None = None if wanted is None else set(wanted)
         self._sim_now_ns = 0
         self._clock_seen = False
+        self._foreign_stamps = 0
         self._error: str | None = None
         self._closed = False
         for t in graph.ALL_TOPICS:
@@ -246,6 +255,11 @@ class Recorder(Node):
                 if is_clock:
                     self._sim_now_ns = t
                     self._clock_seen = True
+                elif self._clock_seen and abs(t - self._sim_now_ns) > _FOREIGN_STAMP_NS:
+                    # stamped from another clock (a node not on sim time: the wall clock,
+                    # or 0): file it at the sim time it arrived instead
+                    t = self._sim_now_ns
+                    self._foreign_stamps += 1
                 write(cid, t, data)
             except (OSError, BagError) as exc:
                 self._fail(f"cannot write to {self.bag_path}: {exc}")
@@ -338,6 +352,12 @@ class Recorder(Node):
                     f"cannot finish {self.bag_path}: {exc}; `record --recover` may repair it"
                 )
                 raise
+            if self._foreign_stamps and self.context.ok():
+                self.get_logger().warning(
+                    f"{self._foreign_stamps} messages were stamped more than 10 s away from "
+                    "/clock (a node not on sim time?): they are filed at the sim time they "
+                    "arrived"
+                )
             if self.context.ok():  # after Ctrl-C the logger's /rosout is gone
                 n = sum(self._bag.message_counts.values())
                 self.get_logger().info(
