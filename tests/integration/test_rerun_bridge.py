@@ -141,3 +141,31 @@ def test_sink_specs() -> None:
 def test_bridge_refuses_topics_outside_the_contract(tmp_path: Path, ros: None) -> None:
     with pytest.raises(RerunBridgeError, match="/not/ours"):
         RerunBridge(f"save:{tmp_path / 'x.rrd'}", ["/not/ours"])
+
+
+def test_logger_files_foreign_stamps_at_sim_time(tmp_path: Path) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+
+    from regen_suspension.rerun_bridge import RerunLogger, open_recording
+
+    rrd = tmp_path / "x.rrd"
+    rec = open_recording(f"save:{rrd}", blueprint=False)
+    logger = RerunLogger(rec)
+    logger.log_message("/clock", Clock(clock=graph.to_time_msg(5 * 10**9)))
+    diag = DiagnosticArray(status=[DiagnosticStatus(name="/node", message="ok")])
+    diag.header.stamp = graph.to_time_msg(1_797_000_000 * 10**9)  # a wall-clock stamp
+    logger.log_message("/diagnostics", diag)
+    record = graph.pack_record(5 * 10**9 + 40_000_000, ["duty_cycle"], [0.4])
+    logger.log_message("/converter/state", record)
+    logger.log_message("/harvest/mode", String(data="regenerative"))
+    logger.flush()
+    rec.flush()
+    rec.disconnect()
+    rows, times, _, _ = read_rrd(rrd)
+    assert rows == {"/diagnostics/node": 1, "/converter/state/duty_cycle": 1, "/harvest/mode": 1}
+    assert times["/diagnostics/node"].tolist() == [5 * 10**9]
+    assert times["/converter/state/duty_cycle"].tolist() == [5 * 10**9 + 40_000_000]
+    assert times["/harvest/mode"].tolist() == [5 * 10**9]
+    assert logger.foreign_stamps == 1

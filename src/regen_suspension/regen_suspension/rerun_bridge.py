@@ -6,9 +6,10 @@ never the wall clock: a signal block's samples each at ``t_k + time_offset_ns[i]
 record at its stamp. Entity paths follow the topics and channels
 (``/suspension/state/body_position_m``, ``/converter/state/duty_cycle``,
 ``/battery/state/percentage``, ``/suspension/body/imu/linear_acceleration/z``, ...);
-``/harvest/mode`` and ``/diagnostics`` are text logs. Samples are buffered and sent with
-``send_columns`` a few times a second, so a block costs one array append, not one log
-call per sample.
+``/harvest/mode`` and ``/diagnostics`` are text logs (the mode at the last ``/clock``; a
+stamp more than 10 s from ``/clock``, e.g. wall-clock diagnostics, also goes there).
+Samples are buffered and sent with ``send_columns`` a few times a second, so a block
+costs one array append, not one log call per sample.
 
 The blueprint (:func:`default_blueprint`) has panels for road and body/wheel motion,
 damper power, battery state of charge and current, and mode and duty cycle.
@@ -44,6 +45,9 @@ TIMELINE = "sim_time"
 APPLICATION_ID = "regen_suspension"
 DEFAULT_GRPC = "rerun+http://127.0.0.1:9876/proxy"
 _LEVELS = {0: "INFO", 1: "WARN", 2: "ERROR", 3: "WARN"}
+FOREIGN_STAMP_NS = 10 * 1_000_000_000
+"""A stamp this far from the last ``/clock`` is from another clock (a node not on sim
+time): such a message is logged at the last ``/clock`` instead, as the recorder does."""
 
 
 class RerunBridgeError(ValueError):
@@ -184,7 +188,9 @@ class RerunLogger:
         self._named: set[str] = set()
         self._pending = 0
         self.sim_now_ns = 0
+        self._clock_seen = False
         self.rejected = 0
+        self.foreign_stamps = 0
 
     # -- buffering
 
@@ -278,10 +284,16 @@ class RerunLogger:
         return True
 
     def _stamp(self, msg: Any) -> int:
-        return graph.from_time_msg(msg.header.stamp)
+        """The header stamp, unless it is from another clock (see ``record``)."""
+        t = graph.from_time_msg(msg.header.stamp)
+        if self._clock_seen and abs(t - self.sim_now_ns) > FOREIGN_STAMP_NS:
+            self.foreign_stamps += 1
+            return self.sim_now_ns
+        return t
 
     def _log_Clock(self, topic: str, msg: Any) -> None:
         self.sim_now_ns = max(self.sim_now_ns, graph.from_time_msg(msg.clock))
+        self._clock_seen = True
 
     def _log_PointCloud2(self, topic: str, msg: Any) -> None:
         block = graph.unpack_block(msg)
