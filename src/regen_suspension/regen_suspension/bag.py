@@ -110,6 +110,7 @@ def _typestore() -> Any:
     return get_typestore(Stores.ROS2_JAZZY)
 
 
+@cache
 def message_definition(msgtype: str) -> tuple[str, str]:
     """The full ``ros2msg`` definition of a type and its RIHS01 type hash.
 
