@@ -4,4 +4,4 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 source scripts/env.sh
-exec simulate --params-file config/scenario_default.yaml --out results/default "$@"
+exec install/regen_suspension/lib/regen_suspension/simulate --out results/default "$@"

@@ -63,13 +63,15 @@ def test_executables_where_ros2_run_finds_them(install_dir: Path, pkg: str, exe:
 @pytest.mark.parametrize("tool", TOOLS)
 def test_tools_answer_help(install_dir: Path, tool: str) -> None:
     path = install_dir / "regen_suspension" / "lib" / "regen_suspension" / tool
-    res = subprocess.run([str(path), "--help"], capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [str(path), "--help"], capture_output=True, text=True, timeout=60, check=False
+    )
     assert res.returncode == 0, res.stderr
     assert "usage" in res.stdout.lower()
 
 
 @pytest.mark.parametrize("node", NODES)
-def test_nodes_start_and_end_cleanly_on_sigint(install_dir: Path, repo_root: Path, node: str) -> None:
+def test_nodes_start_and_end_cleanly_on_sigint(install_dir: Path, node: str) -> None:
     path = install_dir / node / "lib" / node / node
     cfg = install_dir / "regen_suspension" / "share" / "regen_suspension" / "config"
     proc = subprocess.Popen(
@@ -80,7 +82,7 @@ def test_nodes_start_and_end_cleanly_on_sigint(install_dir: Path, repo_root: Pat
     time.sleep(3.0)
     assert proc.poll() is None, proc.communicate()[1]
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=20)
+    _, err = proc.communicate(timeout=20)
     assert proc.returncode == 0, err
     assert "Traceback" not in err
 
@@ -98,7 +100,7 @@ def test_bad_start_parameter_ends_node_with_a_reason(
     path = install_dir / node / "lib" / node / node
     res = subprocess.run(
         [str(path), "--ros-args", "-p", f"{param}:={value}"],
-        capture_output=True, text=True, timeout=30,
+        capture_output=True, text=True, timeout=30, check=False,
     )
     assert res.returncode != 0
     assert param in res.stderr and value.lstrip("-").rstrip("0").rstrip(".") in res.stderr

@@ -14,7 +14,6 @@ import sys
 from typing import Any
 
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import BatteryState, JointState, PointCloud2
 
@@ -42,8 +41,7 @@ def _spec(s: Any) -> ParamSpec:
         s.unit,
         low=s.minimum,
         high=s.maximum,
-        # Physical sizes are > 0; only fractions (duty, SOC) may be 0.
-        low_exclusive=s.minimum == 0.0 and s.maximum is None and float(default) > 0.0,
+        # Which sizes must be strictly positive is the core's to say (the cross-check).
     )
 
 
@@ -90,7 +88,7 @@ class BoostConverterNode(Node):
         self.create_subscription(
             JointState, graph.HARVEST_COMMAND.name, self._on_command, graph.HARVEST_COMMAND.qos
         )
-        self.create_timer(1.0, self.health.publish, clock=rclpy.clock.Clock())
+        self.create_timer(1.0, self.health.publish)
         self._publish_battery(0)
 
     def _on_params(self, p: dict[str, Any]) -> None:

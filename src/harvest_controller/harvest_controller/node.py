@@ -13,7 +13,6 @@ import math
 import sys
 from typing import Any
 
-import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import BatteryState, JointState, PointCloud2
 from std_msgs.msg import String
@@ -228,7 +227,7 @@ class HarvestControllerNode(Node):
         self.create_subscription(
             BatteryState, graph.BATTERY_STATE.name, self._on_battery, graph.BATTERY_STATE.qos
         )
-        self.create_timer(1.0, self.health.publish, clock=rclpy.clock.Clock())
+        self.create_timer(1.0, self.health.publish)
         self._publish_command(0, self.controller.initial_command())
 
     def _on_params(self, p: dict[str, Any]) -> None:

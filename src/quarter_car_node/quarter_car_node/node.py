@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 
@@ -114,7 +113,7 @@ class QuarterCarNode(Node):
         self.create_subscription(
             JointState, graph.ACTUATOR_LAW.name, self._on_law, graph.ACTUATOR_LAW.qos
         )
-        self.create_timer(1.0, self.health.publish, clock=rclpy.clock.Clock())
+        self.create_timer(1.0, self.health.publish)
 
     def _on_params(self, p: dict[str, Any]) -> None:
         # Applied from the next block on, keeping the car's state.

@@ -73,7 +73,7 @@ def installed_config(name: str) -> Path:
         share = Path(get_package_share_directory("regen_suspension")) / "config" / name
         if share.exists():
             return share
-    except (ImportError, LookupError, ValueError):
+    except (ImportError, LookupError, ValueError, OSError):
         pass
     here = Path(__file__).resolve().parents[1] / "config" / name
     if here.exists():

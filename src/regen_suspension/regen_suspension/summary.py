@@ -90,8 +90,9 @@ class SummaryCollector(Node):
         self._node_rejected: dict[str, int] = {}
         self._node_published: dict[str, int] = {}
         self._modes: list[str] = []
-        self._wall0 = time.monotonic()
+        self._wall0: float | None = None  # set by the first state block: start-up excluded
         self._wall_end: float | None = None
+        self._first_k = 0
         q = graph.LOOP_QOS
         self.create_subscription(PointCloud2, graph.SUSPENSION_STATE.name, self._on_state, q)
         self.create_subscription(JointState, graph.CONVERTER_STATE.name, self._on_conv, q)
@@ -100,8 +101,8 @@ class SummaryCollector(Node):
         self.create_subscription(String, graph.HARVEST_MODE.name, self._on_mode, q)
 
     def start_clock(self) -> None:
-        """Start the wall-time measurement now."""
-        self._wall0 = time.monotonic()
+        """Forget any earlier start: the wall time counts from the next first state block."""
+        self._wall0 = None
 
     def _block_index(self, stamp_ns: int, last: int) -> int | None:
         k = stamp_ns // self.block_ns
@@ -119,6 +120,10 @@ class SummaryCollector(Node):
         k = self._block_index(block.start_ns, self._state_k)
         if k is None:
             return
+        if self._wall0 is None:
+            # The first block took about one block's share of the run: count it as such.
+            self._wall0 = time.monotonic()
+            self._first_k = k
         self._state_k = k
         p = block.column("damper_power_w")
         self._p_sum += float(np.sum(p))
@@ -171,7 +176,14 @@ class SummaryCollector(Node):
         """The summary of what arrived so far."""
         n = max(self._n_samples, 1)
         sim_s = (self._state_k + 1) * self.block_ns * 1e-9
-        wall = (self._wall_end or time.monotonic()) - self._wall0
+        # Wall time from the first state block to the end, scaled to the whole run (the
+        # first block's own time is not measured): start-up and discovery excluded.
+        blocks = self._state_k + 1
+        measured = blocks - 1 - self._first_k
+        if self._wall0 is None or measured <= 0:
+            wall = 0.0
+        else:
+            wall = ((self._wall_end or time.monotonic()) - self._wall0) * blocks / measured
         modes = self._modes
         changes = sum(1 for a, b in itertools.pairwise(modes) if a != b)
         return Summary(

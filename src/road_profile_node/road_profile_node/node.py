@@ -244,7 +244,8 @@ class RoadProfileNode(Node):
         duration_ns = round(self.p["duration"] * 1e9)
         self.n_blocks = -(-duration_ns // self.block_ns) if duration_ns > 0 else None
         self.clock_every = max(1, round(self.p["exchange_rate_hz"] / self.p["clock_rate_hz"]))
-        self.health = Health(self)
+        # The road owns sim time: its diagnostics carry the time the car has reached.
+        self.health = Health(self, stamp_ns=lambda: (self._acked + 1) * self.block_ns)
         self.done: Future = Future()
         self._road_pub = self.create_publisher(
             PointCloud2, graph.ROAD_PROFILE.name, graph.ROAD_PROFILE.qos
@@ -260,9 +261,9 @@ class RoadProfileNode(Node):
         self._acked = -1  # last block the car has computed
         self._wall0: float | None = None
         self._publish_clock(0)
-        self.create_timer(1.0, self.health.publish, clock=rclpy.clock.Clock())
+        self.create_timer(1.0, self.health.publish)
         period = 0.5 / self.p["exchange_rate_hz"] if self.p["time_mode"] == "paced" else 0.05
-        self.create_timer(period, self._pump, clock=rclpy.clock.Clock())
+        self.create_timer(period, self._pump)
         self.get_logger().info(
             f"road Φ0 = {self.source.spec.phi0:.3g} m³/rad, {self.n} samples per block at "
             f"{self.p['physics_rate_hz']:g} Hz, {self.p['time_mode']}, "
@@ -350,7 +351,7 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = RoadProfileNode()
-        executor = make_executor("events")
+        executor = make_executor()
         executor.add_node(node)
         if node.p["shutdown_when_done"]:
             executor.spin_until_future_complete(node.done)

@@ -209,6 +209,7 @@ class Health:
     hardware_id: str = "regen_suspension"
     counters: dict[str, int] = field(default_factory=dict)
     last_error: str = ""
+    stamp_ns: Callable[[], int] | None = None  # the sim time to stamp with; node clock if None
 
     def __post_init__(self) -> None:
         self._pub = self.node.create_publisher(
@@ -249,13 +250,20 @@ class Health:
     def publish(self) -> None:
         """Publish the status on ``/diagnostics``."""
         msg = DiagnosticArray()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
+        if self.stamp_ns is not None:
+            msg.header.stamp = graph.to_time_msg(self.stamp_ns())
+        else:
+            msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.status = [self.status()]
         self._pub.publish(msg)
 
 
-def make_executor(kind: str = "events") -> rclpy.executors.Executor:
-    """The executor to spin the graph on: ``events`` (fastest here) or ``single``."""
+def make_executor(kind: str | None = None) -> rclpy.executors.Executor:
+    """The executor to spin on: ``events`` or ``single`` (default: $REGEN_EXECUTOR or single)."""
+    if kind is None:
+        import os
+
+        kind = os.environ.get("REGEN_EXECUTOR", "single")
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
@@ -276,7 +284,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     code = 0
     try:
         node = factory()
-        executor = make_executor("events")
+        executor = make_executor()
         executor.add_node(node)
         executor.spin()
     except StartupParameterError as exc:

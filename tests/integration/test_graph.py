@@ -1,0 +1,143 @@
+"""The four nodes over real rclpy and Fast DDS, in lockstep (issue 5).
+
+Each run goes through ``simulate()`` (the code behind ``ros2 run regen_suspension
+simulate``); a tap node in the same process keeps the serialized bytes of every loop
+message, so streams can be compared byte for byte.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+
+from road_profile_node import graph
+
+pytestmark = pytest.mark.ros
+
+LOOP_TOPICS = (
+    graph.ROAD_PROFILE,
+    graph.SUSPENSION_STATE,
+    graph.ACTUATOR_LAW,
+    graph.HARVEST_COMMAND,
+    graph.CONVERTER_STATE,
+    graph.BATTERY_STATE,
+    graph.BODY_IMU,
+    graph.WHEEL_IMU,
+    graph.ROUGHNESS,
+    graph.HARVEST_MODE,
+)
+
+# The electric damper emulating the passive c1 ideally: no mechanical damper, no diode
+# drops, no force limit within reach, the regenerative damping fixed at c1.
+IDEAL = [
+    "--set", "quarter_car_node.mechanical_damping=0.0",
+    "--set", "harvest_controller.mechanical_damping=0.0",
+    "--set", "harvest_controller.strategy=regen",
+    "--set", "harvest_controller.regen_damping=1388.0",
+    "--set", "boost_converter_node.diode_forward_voltage_v=0.0",
+    "--set", "boost_converter_node.machine_current_limit_a=1000000.0",
+]
+
+
+class Tap(Node):
+    """Keeps the serialized bytes of every message on the loop topics, by topic."""
+
+    def __init__(self) -> None:
+        super().__init__("test_tap")
+        self.raw: dict[str, list[bytes]] = {t.name: [] for t in LOOP_TOPICS}
+        for t in LOOP_TOPICS:
+            self.create_subscription(
+                t.msg_type, t.name, lambda m, n=t.name: self.raw[n].append(bytes(m)), t.qos,
+                raw=True,
+            )
+
+
+def run(tmp_path: Path, *argv: str, processes: str = "composed") -> tuple[dict, Tap]:
+    from regen_suspension.simulate import simulate
+
+    taps: list[Tap] = []
+
+    def make_tap() -> Tap:
+        taps.append(Tap())
+        return taps[-1]
+
+    summary, _ = simulate(
+        ["--quiet", "--processes", processes, "--out", str(tmp_path), *argv], extra=[make_tap]
+    )
+    return summary.as_dict(), taps[0]
+
+
+def state_column(tap: Tap, channel: str) -> np.ndarray:
+    cols = []
+    for raw in tap.raw[graph.SUSPENSION_STATE.name]:
+        block = graph.unpack_block(deserialize_message(raw, graph.SUSPENSION_STATE.msg_type))
+        cols.append(block.column(channel))
+    return np.concatenate(cols)
+
+
+def test_ideal_emulation_matches_the_pure_core_and_the_oracle(tmp_path: Path) -> None:
+    from quarter_car_node.actuator import ActuatorLaw
+    from quarter_car_node.integrator import QuarterCar
+    from quarter_car_node.oracle import expected_damper_power_w
+    from quarter_car_node.vehicle import DEFAULT_VEHICLE
+    from road_profile_node.drive import RoadBlockSource, SpeedProfile
+    from road_profile_node.road import RoadSpec
+
+    summary, tap = run(tmp_path, "--duration", "120", *IDEAL)
+    assert summary["messages_dropped"] == 0
+    assert summary["blocks"] == 6000
+    power = state_column(tap, "damper_power_w")
+    assert len(power) == 120_000
+
+    # The pure core on the same road: the passive car with its mechanical c1.
+    speed = SpeedProfile.constant(60 / 3.6)
+    source = RoadBlockSource(RoadSpec.from_class("C"), 1, 1e-3, 20, speed)
+    car = QuarterCar(DEFAULT_VEHICLE, 1e-3)
+    core = np.concatenate(
+        [car.step_block(source.block(k)[:, 0], ActuatorLaw.open_circuit()).damper_power_w
+         for k in range(6000)]
+    )
+    assert np.mean(power) == pytest.approx(np.mean(core), rel=1e-9)
+    np.testing.assert_allclose(power, core, rtol=1e-6, atol=1e-9 * np.max(core))
+
+    # The oracle, within the run's own Monte-Carlo error (batch means over 10 s batches,
+    # much longer than the correlation time of P(t)).
+    oracle = expected_damper_power_w(DEFAULT_VEHICLE, RoadSpec.from_class("C"), 60 / 3.6)
+    batches = power.reshape(12, -1).mean(axis=1)
+    ci95 = 1.96 * batches.std(ddof=1) / math.sqrt(len(batches))
+    assert abs(np.mean(power) - oracle) < max(ci95, 0.02 * oracle)
+
+
+def test_two_runs_with_the_same_seed_give_identical_streams(tmp_path: Path) -> None:
+    _, a = run(tmp_path / "a", "--duration", "6")
+    _, b = run(tmp_path / "b", "--duration", "6")
+    for t in LOOP_TOPICS:
+        assert a.raw[t.name] == b.raw[t.name], t.name
+    assert len(a.raw[graph.SUSPENSION_STATE.name]) == 300
+
+
+def test_composed_and_multiprocess_give_identical_streams(tmp_path: Path) -> None:
+    sa, a = run(tmp_path / "a", "--duration", "4")
+    sb, b = run(tmp_path / "b", "--duration", "4", processes="multi")
+    assert sa["messages_dropped"] == sb["messages_dropped"] == 0
+    for t in LOOP_TOPICS:
+        assert a.raw[t.name] == b.raw[t.name], t.name
+    assert sa["mean_damper_power_w"] == sb["mean_damper_power_w"]
+
+
+def test_summary_keys_and_energy_flow(tmp_path: Path) -> None:
+    summary, _ = run(tmp_path, "--duration", "10")
+    for key in ("mean_damper_power_w", "rms_damper_power_w", "mean_harvested_power_w",
+                "battery_energy_j", "final_soc", "sim_time_s", "wall_time_s",
+                "real_time_factor", "messages_dropped"):
+        assert key in summary
+    assert summary["sim_time_s"] == pytest.approx(10.0)
+    assert summary["messages_dropped"] == 0
+    assert 0.0 <= summary["final_soc"] <= 1.0
+    # What reaches the battery is less than what the damper absorbed.
+    assert summary["mean_harvested_power_w"] < summary["mean_damper_power_w"]
