@@ -57,6 +57,14 @@ class Tap(Node):
             )
 
 
+def same_payload(a: bytes, b: bytes) -> bool:
+    """Equal CDR payloads: Fast DDS pads a payload to a multiple of 4 bytes when it
+    crosses processes, so a trailing pad of up to 3 zero bytes is not a difference."""
+    short, long_ = sorted((a, b), key=len)
+    pad = long_[len(short):]
+    return long_.startswith(short) and len(pad) < 4 and pad.strip(b"\x00") == b""
+
+
 def run(tmp_path: Path, *argv: str, processes: str = "composed") -> tuple[dict, Tap]:
     from regen_suspension.simulate import simulate
 
@@ -126,7 +134,8 @@ def test_composed_and_multiprocess_give_identical_streams(tmp_path: Path) -> Non
     sb, b = run(tmp_path / "b", "--duration", "4", processes="multi")
     assert sa["messages_dropped"] == sb["messages_dropped"] == 0
     for t in LOOP_TOPICS:
-        assert a.raw[t.name] == b.raw[t.name], t.name
+        assert len(a.raw[t.name]) == len(b.raw[t.name]), t.name
+        assert all(same_payload(x, y) for x, y in zip(a.raw[t.name], b.raw[t.name])), t.name
     assert sa["mean_damper_power_w"] == sb["mean_damper_power_w"]
 
 
@@ -141,3 +150,66 @@ def test_summary_keys_and_energy_flow(tmp_path: Path) -> None:
     assert 0.0 <= summary["final_soc"] <= 1.0
     # What reaches the battery is less than what the damper absorbed.
     assert summary["mean_harvested_power_w"] < summary["mean_damper_power_w"]
+
+
+def test_road_changing_class_switches_mode_with_hysteresis(tmp_path: Path) -> None:
+    # B -> D -> B at 60 km/h (changes at 20 s and 45 s), comfort preference: row 4 (smooth:
+    # regenerative) and row 5 (rough: active) of the decision table.
+    summary, tap = run(
+        tmp_path, "--duration", "65", "--preference", "comfort",
+        "--set", "road_profile_node.segment_starts=[0.0, 333.333, 750.0]",
+        "--set", "road_profile_node.segment_classes=[B, D, B]",
+    )
+    from std_msgs.msg import String
+
+    modes = [deserialize_message(r, String).data for r in tap.raw[graph.HARVEST_MODE.name]]
+    assert modes == ["regenerative", "active", "regenerative"]
+    # When: the command stamps of the switches, after the road changed and within the
+    # estimator's window (5 s) plus the dwell (2 s).
+    switches = []
+    last = None
+    for raw in tap.raw[graph.HARVEST_COMMAND.name]:
+        msg = deserialize_message(raw, graph.HARVEST_COMMAND.msg_type)
+        stamp, values = graph.unpack_record(msg)
+        if last is not None and values["mode"] != last:
+            switches.append(stamp * 1e-9)
+        last = values["mode"]
+    assert len(switches) == 2
+    assert 20.0 < switches[0] < 20.0 + 7.0
+    assert 45.0 < switches[1] < 45.0 + 7.0
+    assert summary["mode_changes"] == 2
+
+
+def test_non_finite_values_are_rejected_counted_and_not_propagated(tmp_path: Path) -> None:
+    class Poison(Node):
+        """Sends a road block full of NaN for a time the car has not reached."""
+
+        def __init__(self) -> None:
+            super().__init__("poison")
+            pub = self.create_publisher(graph.ROAD_PROFILE.msg_type, graph.ROAD_PROFILE.name,
+                                        graph.ROAD_PROFILE.qos)
+            bad = np.full((20, len(graph.ROAD_CHANNELS)), np.nan)
+            pub.publish(graph.pack_block(3_000_000_000, 1_000_000, graph.ROAD_CHANNELS, bad))
+            self.diag: list[dict[str, str]] = []
+            self.create_subscription(graph.DIAGNOSTICS.msg_type, graph.DIAGNOSTICS.name,
+                                     self._on_diag, graph.DIAGNOSTICS.qos)
+
+        def _on_diag(self, msg) -> None:
+            for s in msg.status:
+                if s.name.endswith("quarter_car_node"):
+                    self.diag.append({kv.key: kv.value for kv in s.values})
+
+    poisons: list[Poison] = []
+
+    def make() -> Poison:
+        poisons.append(Poison())
+        return poisons[-1]
+
+    from regen_suspension.simulate import simulate
+
+    summary, _ = simulate(["--quiet", "--duration", "6", "--out", str(tmp_path)],
+                          extra=[make])
+    assert summary.messages_rejected >= 1
+    assert any(int(d.get("messages_rejected", 0)) >= 1 for d in poisons[0].diag)
+    assert summary.messages_dropped == 0
+    assert math.isfinite(summary.mean_damper_power_w)
