@@ -292,6 +292,11 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # SIGINT shuts the context down; a take already under way then fails inside
+        # rclpy. That is the clean end of the run, anything else is not.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -1,0 +1,113 @@
+"""The installed executables as separate processes, as ``ros2 run`` starts them (issue 5)."""
+
+from __future__ import annotations
+
+import itertools
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from road_profile_node import graph
+
+pytestmark = [pytest.mark.e2e, pytest.mark.ros]
+
+NODES = ("boost_converter_node", "harvest_controller", "quarter_car_node", "road_profile_node")
+
+
+def _type_name(msg_type: type) -> str:
+    module = msg_type.__module__.split(".")[0]
+    return f"{module}/msg/{msg_type.__name__}"
+
+
+def test_installed_nodes_as_processes(install_dir: Path, tmp_path: Path) -> None:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    cfg = install_dir / "regen_suspension" / "share" / "regen_suspension" / "config"
+    params = tmp_path / "run.yaml"
+    params.write_text("road_profile_node:\n  ros__parameters:\n    duration: 0.0\n")
+    procs = [
+        subprocess.Popen(
+            [str(install_dir / n / "lib" / n / n), "--ros-args",
+             "--params-file", str(cfg / "vehicle_default.yaml"),
+             "--params-file", str(cfg / "scenario_default.yaml"),
+             "--params-file", str(params)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        for n in NODES
+    ]
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("e2e_probe", context=context)
+    counts: dict[str, int] = {}
+    stamps: dict[str, list[int]] = {}
+    for t in (graph.SUSPENSION_STATE, graph.ROAD_PROFILE, graph.BATTERY_STATE, graph.CLOCK):
+        def cb(msg, name=t.name) -> None:
+            counts[name] = counts.get(name, 0) + 1
+            stamp = msg.clock if name == graph.CLOCK.name else msg.header.stamp
+            stamps.setdefault(name, []).append(graph.from_time_msg(stamp))
+        node.create_subscription(t.msg_type, t.name, cb, t.qos)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and counts.get(graph.SUSPENSION_STATE.name, 0) < 250:
+            executor.spin_once(timeout_sec=0.1)
+        assert all(p.poll() is None for p in procs), [p.communicate()[1] for p in procs]
+        # Topics and types as the contract says.
+        found = dict(node.get_topic_names_and_types())
+        for t in graph.ALL_TOPICS:
+            assert t.name in found, t.name
+            assert _type_name(t.msg_type) in found[t.name], (t.name, found[t.name])
+        # Rates, in sim time: 50 state blocks of 20 samples per simulated second.
+        state = stamps[graph.SUSPENSION_STATE.name]
+        assert len(state) >= 250
+        steps = {b - a for a, b in itertools.pairwise(state)}
+        assert steps == {20_000_000}
+        assert stamps[graph.CLOCK.name][-1] >= state[200]
+        assert counts[graph.BATTERY_STATE.name] >= 250
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+        errors = []
+        for p in procs:
+            _, err = p.communicate(timeout=30)
+            if p.returncode != 0 or "Traceback" in err:
+                errors.append((p.args[0], p.returncode, err[-2000:]))
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert errors == []
+
+
+def test_simulate_multiprocess_summary_json(install_dir: Path, tmp_path: Path) -> None:
+    import json
+
+    exe = install_dir / "regen_suspension" / "lib" / "regen_suspension" / "simulate"
+    out = tmp_path / "summary.json"
+    res = subprocess.run(
+        [str(exe), "--processes", "multi", "--duration", "5", "--quiet",
+         "--summary-json", str(out), "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=180, check=False,
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    data = json.loads(out.read_text())
+    assert data["messages_dropped"] == 0
+    assert data["sim_time_s"] == pytest.approx(5.0)
+    assert data["processes"] == "multi"
+    assert "mean damper power" in res.stdout
+
+
+def test_simulate_rejects_a_bad_parameter_with_its_name(install_dir: Path, tmp_path: Path) -> None:
+    exe = install_dir / "regen_suspension" / "lib" / "regen_suspension" / "simulate"
+    res = subprocess.run(
+        [str(exe), "--duration", "2", "--quiet", "--out", str(tmp_path),
+         "--set", "boost_converter_node.battery_capacity_ah=-3.0"],
+        capture_output=True, text=True, timeout=120, check=False,
+    )
+    assert res.returncode != 0
+    assert "battery_capacity_ah" in res.stderr and "-3" in res.stderr
