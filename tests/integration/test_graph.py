@@ -213,3 +213,22 @@ def test_non_finite_values_are_rejected_counted_and_not_propagated(tmp_path: Pat
     assert any(int(d.get("messages_rejected", 0)) >= 1 for d in poisons[0].diag)
     assert summary.messages_dropped == 0
     assert math.isfinite(summary.mean_damper_power_w)
+
+
+def test_what_if_replays_the_recorded_road_into_the_live_graph(tmp_path: Path) -> None:
+    from regen_suspension.simulate import simulate
+
+    bag = tmp_path / "bag"
+    base = ["--quiet", "--duration", "8"]
+    rec, _ = simulate([*base, "--record", str(bag), "--out", str(tmp_path / "a"),
+                       "--preference", "battery_saving"])
+    same, _ = simulate(["--quiet", "--replay-road", str(bag), "--out", str(tmp_path / "b"),
+                        "--preference", "battery_saving"])
+    other, _ = simulate(["--quiet", "--replay-road", str(bag), "--out", str(tmp_path / "c"),
+                         "--preference", "comfort"])
+    assert (bag / "metadata.yaml").is_file()
+    assert same.blocks == rec.blocks == 400
+    # The same road and the same graph give the same run; another preference another one.
+    assert same.battery_energy_j == rec.battery_energy_j
+    assert same.mean_damper_power_w == rec.mean_damper_power_w
+    assert other.battery_energy_j < 0.8 * rec.battery_energy_j

@@ -106,6 +106,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-json", type=Path, help="write the summary as JSON")
     p.add_argument("--record", type=Path, metavar="DIR", help="record the run as an MCAP bag")
     p.add_argument(
+        "--replay-road",
+        type=Path,
+        metavar="BAG",
+        help="what-if: drive the road recorded in BAG (in lockstep, owning /clock) "
+        "instead of generating one; the rest of the graph runs live",
+    )
+    p.add_argument(
         "--rerun",
         metavar="spawn|connect[:ADDR]|save:PATH",
         help="stream the run to the Rerun viewer",
@@ -271,7 +278,13 @@ def run_composed(
         for n in nodes:
             executor.add_node(n)
         collector.start_clock()
-        road = RoadProfileNode()
+        road: Node
+        if args.replay_road is not None:
+            from regen_suspension.replay import Replayer
+
+            road = Replayer(args.replay_road, [graph.ROAD_PROFILE.name], lockstep=True)
+        else:
+            road = RoadProfileNode()
         nodes.append(road)
         executor.add_node(road)
         timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
@@ -380,18 +393,28 @@ def simulate(
         effective_params([f], "road_profile_node")  # reads and checks the layout
     out_dir = args.out or Path(tempfile.mkdtemp(prefix="regen_simulate_"))
     files.append(write_params_file(out_dir / "params_overrides.yaml", _overrides(args)))
-    n_blocks, block_ns = _road_timing(files)
+    if args.replay_road is not None:
+        if args.processes != "composed":
+            raise SimulationError(
+                "--replay-road runs composed (the replayer lives in this process)"
+            )
+        from regen_suspension.replay import road_timing
+
+        n_blocks, block_ns = road_timing(args.replay_road)
+    else:
+        n_blocks, block_ns = _road_timing(files)
     run = run_composed if args.processes == "composed" else run_multiprocess
     return run(files, n_blocks, block_ns, args, extra), args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one scenario; returns the exit code."""
+    from regen_suspension.bag import BagError
     from road_profile_node.node_support import StartupParameterError
 
     try:
         summary, args = simulate(sys.argv[1:] if argv is None else argv)
-    except (ParamsFileError, SimulationError, StartupParameterError) as exc:
+    except (ParamsFileError, SimulationError, StartupParameterError, BagError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     print(summary.text())
