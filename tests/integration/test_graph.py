@@ -135,7 +135,7 @@ def test_composed_and_multiprocess_give_identical_streams(tmp_path: Path) -> Non
     assert sa["messages_dropped"] == sb["messages_dropped"] == 0
     for t in LOOP_TOPICS:
         assert len(a.raw[t.name]) == len(b.raw[t.name]), t.name
-        assert all(same_payload(x, y) for x, y in zip(a.raw[t.name], b.raw[t.name])), t.name
+        assert all(same_payload(x, y) for x, y in zip(a.raw[t.name], b.raw[t.name], strict=True))
     assert sa["mean_damper_power_w"] == sb["mean_damper_power_w"]
 
 
