@@ -46,10 +46,10 @@ def _simulate(extra: list[str], duration_s: float) -> dict[str, Any]:
 
 def _closed_loop(duration_s: float) -> float:
     """Real-time factor of the reference closed loop (the same cores, no ROS)."""
-    from regen_suspension.closed_loop import Scenario, run_closed_loop
+    from regen_suspension.closed_loop import ClosedLoopScenario, run_closed_loop
 
     t0 = time.perf_counter()
-    run_closed_loop(Scenario(duration_s=duration_s))
+    run_closed_loop(ClosedLoopScenario(duration_s=duration_s, mechanical_damping_ns_per_m=400.0))
     return duration_s / (time.perf_counter() - t0)
 
 

@@ -71,6 +71,10 @@ class ParamSpec:
         """Human description of the allowed values."""
         if self.choices is not None:
             return "one of " + ", ".join(repr(c) for c in self.choices)
+        if isinstance(self.default, bool):
+            return "true or false"
+        if isinstance(self.default, str) or self.array_type == "string":
+            return "text"
         lo = "-inf" if self.low is None else f"{self.low:g}"
         hi = "inf" if self.high is None else f"{self.high:g}"
         left = "(" if self.low_exclusive or self.low is None else "["
