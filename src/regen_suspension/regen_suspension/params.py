@@ -79,3 +79,36 @@ def installed_config(name: str) -> Path:
     if here.exists():
         return here
     raise ParamsFileError(f"no installed params file named {name}")
+
+
+def parameters_markdown() -> str:
+    """The parameter reference of every node (docs/parameters.md), from their declarations."""
+    import importlib
+
+    lines = [
+        "# Node parameters",
+        "",
+        "Generated from the nodes' declarations (`python -m regen_suspension.params`);",
+        "a test checks that this file matches them. Every parameter is declared with a",
+        "descriptor (`ros2 param describe`), is checked at start (a bad value ends the node",
+        "with its name, value and range) and, unless read-only, may change at run time (a",
+        "bad value is refused with the reason and the node keeps its last good set).",
+    ]
+    for node in ("road_profile_node", "quarter_car_node", "harvest_controller",
+                 "boost_converter_node"):
+        module = importlib.import_module(f"{node}.node")
+        lines += ["", f"## {node}", "", "| parameter | default | allowed | description |",
+                  "|---|---|---|---|"]
+        for spec in module.PARAMS:
+            default = "[]" if spec.default == [] else spec.default
+            ro = " (read-only)" if spec.read_only else ""
+            lines.append(
+                f"| `{spec.name}` | {default} | {spec.allowed()} | {spec.description}{ro} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.stdout.write(parameters_markdown())
