@@ -27,6 +27,7 @@ from harvest_controller.controller import (
 )
 from harvest_controller.decision import DecisionError, DecisionParams, Preference
 from harvest_controller.roughness import RoughnessParams
+from quarter_car_node.node import VEHICLE_PARAMS
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
 from road_profile_node import graph
 from road_profile_node.graph import Mode
@@ -128,34 +129,10 @@ PARAMS: tuple[ParamSpec, ...] = (
         low=0.5,
         high=600.0,
     ),
-    ParamSpec(
-        "m1", DEFAULT_VEHICLE.m1, "Sprung mass", "kg", low=0.0, high=1e5, low_exclusive=True
-    ),
-    ParamSpec(
-        "m2", DEFAULT_VEHICLE.m2, "Unsprung mass", "kg", low=0.0, high=1e4, low_exclusive=True
-    ),
-    ParamSpec(
-        "k1",
-        DEFAULT_VEHICLE.k1,
-        "Suspension stiffness",
-        "N/m",
-        low=0.0,
-        high=1e8,
-        low_exclusive=True,
-    ),
-    ParamSpec(
-        "k2", DEFAULT_VEHICLE.k2, "Tyre stiffness", "N/m", low=0.0, high=1e9, low_exclusive=True
-    ),
+    # The vehicle: the car node's declarations (c1 on top: the design damping, which the
+    # controller's regenerative laws are bounded around).
+    *VEHICLE_PARAMS,
     ParamSpec("c1", DEFAULT_VEHICLE.c1, "Design suspension damping", "N·s/m", low=0.0, high=1e6),
-    ParamSpec("c2", DEFAULT_VEHICLE.c2, "Tyre damping", "N·s/m", low=0.0, high=1e6),
-    ParamSpec(
-        "mechanical_damping",
-        DEFAULT_VEHICLE.c1,
-        "Mechanical damper in parallel with the machine (must match the car's)",
-        "N·s/m",
-        low=0.0,
-        high=1e6,
-    ),
     # The power chain the laws respect (force limit, the damping it can emulate, the
     # battery's current limit): the converter's own parameters under the same names, so
     # one params-file entry in the /** section sets both nodes.

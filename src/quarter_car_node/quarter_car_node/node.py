@@ -26,7 +26,7 @@ from road_profile_node.node_support import Health, ParamSpec, declare_parameters
 
 NODE_NAME = "quarter_car_node"
 
-PARAMS: tuple[ParamSpec, ...] = (
+VEHICLE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "m1", DEFAULT_VEHICLE.m1, "Sprung mass (body)", "kg", low=0.0, high=1e5, low_exclusive=True
     ),
@@ -60,6 +60,12 @@ PARAMS: tuple[ParamSpec, ...] = (
         low=0.0,
         high=1e6,
     ),
+)
+"""The vehicle as node parameters: the one declaration every node that models the car uses
+(the controller declares the same names, so a params file's ``/**`` section sets both)."""
+
+PARAMS: tuple[ParamSpec, ...] = (
+    *VEHICLE_PARAMS,
     ParamSpec(
         "state_decimation",
         1,

@@ -14,8 +14,6 @@ import sys
 import time
 from typing import Any
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
@@ -33,7 +31,7 @@ from road_profile_node.node_support import (
     ParamSpec,
     StartupParameterError,
     declare_parameters,
-    make_executor,
+    run_node,
 )
 from road_profile_node.road import RoadSpec
 
@@ -346,32 +344,9 @@ class RoadProfileNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the road node; with ``shutdown_when_done`` it exits once the run is complete."""
-    rclpy.init(args=args if args is not None else sys.argv)
-    node: RoadProfileNode | None = None
-    code = 0
-    try:
-        node = RoadProfileNode()
-        executor = make_executor()
-        executor.add_node(node)
-        if node.p["shutdown_when_done"]:
-            executor.spin_until_future_complete(node.done)
-        else:
-            executor.spin()
-    except StartupParameterError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        # SIGINT shuts the context down; a take already under way then fails inside
-        # rclpy. That is the clean end of the run, anything else is not.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(
+        RoadProfileNode, args, until=lambda n: n.done if n.p["shutdown_when_done"] else None
+    )
 
 
 if __name__ == "__main__":

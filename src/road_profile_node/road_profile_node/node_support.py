@@ -277,8 +277,18 @@ def make_executor(kind: str | None = None) -> rclpy.executors.Executor:
     raise ValueError(f"unknown executor {kind!r}: allowed are 'events', 'single'")
 
 
-def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+def run_node(
+    factory: Callable[[], Node],
+    args: Sequence[str] | None = None,
+    until: Callable[[Any], Any] | None = None,
+) -> int:
     """The Jazzy ``main()`` of one node: returns the process exit code.
+
+    Args:
+        factory: Builds the node (after ``rclpy.init``).
+        args: Command line (default ``sys.argv``).
+        until: Given the node, a future to spin until (the node then exits by itself when
+            it completes), or None to spin until SIGINT.
 
     A :class:`StartupParameterError` ends the node with the reason on stderr and exit
     code 2; SIGINT ends it cleanly with 0.
@@ -290,7 +300,11 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         node = factory()
         executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        future = until(node) if until is not None else None
+        if future is not None:
+            executor.spin_until_future_complete(future)
+        else:
+            executor.spin()
     except StartupParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
         code = 2
