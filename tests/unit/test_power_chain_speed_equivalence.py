@@ -255,6 +255,33 @@ def test_power_chain_reproduces_the_golden_numbers() -> None:
         )
 
 
+def test_block_step_leaves_its_inputs_and_earlier_results_alone() -> None:
+    # The kernels reuse work arrays from block to block: nothing they hand out may alias them.
+    chain = PowerChain()
+    chain.law_for(Command(Mode.REGENERATIVE, 988.0, force_limit_n=2000.0))
+    rng = np.random.default_rng(3)
+    v = rng.normal(0.0, 0.3, 20)
+    f = 988.0 * np.sign(v) * np.maximum(np.abs(v) - 0.035, 0.0)
+    v0, f0 = v.copy(), f.copy()
+    first = chain.sample_flows(v, f)
+    kept = {name: np.array(getattr(first, name)) for name in first.__dataclass_fields__}
+    block = chain.process_block(v, f, 1e-3)
+    chain.process_block(-2.0 * v, 3.0 * f, 1e-3)
+    chain.sample_flows(3.0 * v, -f)
+    assert np.array_equal(v, v0) and np.array_equal(f, f0)
+    for name, values in kept.items():
+        assert np.array_equal(getattr(first, name), values), name
+    # What the block step builds without the dataclasses' __init__ is a regular instance.
+    assert BlockEnergy(**{k.name: getattr(block, k.name) for k in fields(block)}) == block
+    assert block.energy == EnergyTotals(*(getattr(block.energy, n) for n in _TOTAL_FIELDS))
+
+
+def test_energy_totals_plus_adds_every_field() -> None:
+    a = EnergyTotals(*(float(k + 1) for k in range(len(_TOTAL_FIELDS))))
+    b = EnergyTotals(*(0.5 * (k + 3) for k in range(len(_TOTAL_FIELDS))))
+    assert a.plus(b) == EnergyTotals(*(getattr(a, n) + getattr(b, n) for n in _TOTAL_FIELDS))
+
+
 def test_long_runs_reproduce_the_battery_state_and_totals() -> None:
     with np.load(DATA) as data:
         digests = [str(d) for d in data["long_digest"]]

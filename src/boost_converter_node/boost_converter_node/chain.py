@@ -21,34 +21,42 @@ Laws by mode:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
 
+from boost_converter_node.averaged import _copyto
+from boost_converter_node.averaged import _count as _count_nonzero
 from boost_converter_node.components import Battery, check_frequency_for_step
 from boost_converter_node.emulation import (
+    EmulationRange,
     direct_damping_ns_per_m,
     direct_dead_band_mps,
     emulation_range,
 )
 from boost_converter_node.errors import PowerChainError
 from boost_converter_node.flows import (
+    BATTERY_CURRENT,
+    ROWS,
+    ChainConstants,
     SampleFlows,
-    boost_flows,
-    direct_flows,
-    select,
-    synchronous_flows,
-    zero_flows,
+    Workspace,
+    boost_rows,
+    direct_rows,
+    flows_from_rows,
+    idle_column,
+    synchronous_rows,
 )
 from boost_converter_node.params import PowerChainParams
 from quarter_car_node.actuator import ActuatorLaw
 from road_profile_node.graph import COMMAND_CHANNELS, CONVERTER_CHANNELS, Mode
 
 Array = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
 
 
 def mode_from_code(code: float) -> Mode:
@@ -172,8 +180,17 @@ class EnergyTotals:
 
     def plus(self, other: EnergyTotals) -> EnergyTotals:
         """Field-wise sum."""
-        return EnergyTotals(
-            **{f.name: getattr(self, f.name) + getattr(other, f.name) for f in fields(self)}
+        return _frozen(
+            EnergyTotals,
+            duration_s=self.duration_s + other.duration_s,
+            mechanical_j=self.mechanical_j + other.mechanical_j,
+            coil_j=self.coil_j + other.coil_j,
+            rectifier_j=self.rectifier_j + other.rectifier_j,
+            switch_j=self.switch_j + other.switch_j,
+            converter_j=self.converter_j + other.converter_j,
+            battery_internal_j=self.battery_internal_j + other.battery_internal_j,
+            stored_j=self.stored_j + other.stored_j,
+            unmet_j=self.unmet_j + other.unmet_j,
         )
 
 
@@ -251,6 +268,11 @@ class PowerChain:
         self._idle_duty = 0.0
         self._velocity_rms = 0.0
         self._totals = EnergyTotals()
+        # Derived from self.params (rebuilt whenever it is another object): the flow
+        # kernels' constants, emulation ranges by target damping, the last dt checked.
+        self._constants = ChainConstants(self.params)
+        self._ranges: dict[float, EmulationRange] = {}
+        self._dt_checked: float | None = None
 
     # ------------------------------------------------------------------ state
 
@@ -369,7 +391,7 @@ class PowerChain:
             self._emulated = 0.0
         elif command.mode == Mode.REGENERATIVE:
             if p.converter_enabled:
-                rng = emulation_range(p, command.target_damping_ns_per_m)
+                rng = self._emulation_range(command.target_damping_ns_per_m)
                 self._emulated = rng.damping_ns_per_m
                 self._idle_duty = rng.low_velocity_duty
                 if self._emulated <= 0.0:
@@ -397,6 +419,26 @@ class PowerChain:
         self._law = law
         return law
 
+    def _chain_constants(self) -> ChainConstants:
+        """The kernels' constants of ``self.params`` (and the caches that go with them)."""
+        c = self._constants
+        if c.params is not self.params:
+            c = self._constants = ChainConstants(self.params)
+            self._ranges = {}
+            self._dt_checked = None
+        return c
+
+    def _emulation_range(self, target_damping_ns_per_m: float) -> EmulationRange:
+        """:func:`emulation_range` of ``self.params``, kept by target damping."""
+        self._chain_constants()
+        rng = self._ranges.get(target_damping_ns_per_m)
+        if rng is None:
+            if len(self._ranges) >= 1024:
+                self._ranges.clear()
+            rng = emulation_range(self.params, target_damping_ns_per_m)
+            self._ranges[target_damping_ns_per_m] = rng
+        return rng
+
     # ------------------------------------------------------------------ block
 
     def sample_flows(self, velocity_mps: Array, force_n: Array) -> SampleFlows:
@@ -409,35 +451,69 @@ class PowerChain:
         Returns:
             The flows.
         """
-        p = self.params
-        k = p.machine.machine_constant_n_per_a
-        moving = force_n != 0.0
-        if not bool(moving.any()):
-            return self._idle(velocity_mps)
-        if self._mode == Mode.ACTIVE:
-            sync = synchronous_flows(p, velocity_mps, force_n)
-            return sync if bool(moving.all()) else select(moving, sync, self._idle(velocity_mps))
-        speed = np.abs(velocity_mps)
-        current = np.abs(force_n) * (1.0 / k)
-        if p.converter_enabled:
-            passive = boost_flows(p, speed, current)
-        else:
-            passive = direct_flows(p, speed, current)
-        use_passive = moving & (force_n * velocity_mps > 0.0) & passive.feasible
-        if bool(use_passive.all()):
-            return passive
-        if not bool((moving & ~use_passive).any()):
-            # Only passive and idle samples: the idle ones keep the converter's idle duty.
-            return dataclasses.replace(
-                passive, duty=np.where(use_passive, passive.duty, self._idle_duty)
-            )
-        sync = synchronous_flows(p, velocity_mps, force_n)
-        return select(use_passive, passive, select(moving, sync, self._idle(velocity_mps)))
+        v, f = np.broadcast_arrays(
+            np.asarray(velocity_mps, dtype=np.float64), np.asarray(force_n, dtype=np.float64)
+        )
+        rows, synchronous, feasible = self._rows(
+            self._chain_constants(), v.reshape(-1), f.reshape(-1), None
+        )
+        return flows_from_rows(rows, synchronous, feasible, v.shape)
 
-    def _idle(self, velocity_mps: Array) -> SampleFlows:
-        p = self.params
-        v_rect = 0.0 if p.converter_enabled else p.battery.open_circuit_voltage_v
-        return zero_flows(velocity_mps.shape, self._idle_duty, v_rect)
+    def _idle_column(self, c: ChainConstants) -> Array:
+        return idle_column(
+            self._idle_duty, 0.0 if c.converter else c.params.battery.open_circuit_voltage_v
+        )
+
+    def _rows(
+        self, c: ChainConstants, v: Array, f: Array, ws: Workspace | None
+    ) -> tuple[Array, BoolArray | bool, BoolArray | bool]:
+        """The flows as rows (``flows.ROWS``) of 1-D samples, and (synchronous, feasible).
+
+        The masks are bools where uniform. Each sample takes the path the mode and the
+        hardware allow: idle where no force, in active mode synchronous, else passive where
+        the force brakes the motion and the passive hardware realises it, synchronous for
+        the rest. With a workspace, the results may live in it (until its next use).
+        """
+        n = v.size
+        zero = c.zero
+        moving = np.not_equal(f, zero)
+        n_moving = _count_nonzero(moving)
+        if not n_moving:
+            rows = np.empty((len(ROWS), n)) if ws is None else ws.passive.a
+            rows[...] = self._idle_column(c)
+            return rows, False, True
+        if self._mode == Mode.ACTIVE:
+            sync, feasible = synchronous_rows(c, v, f, None, ws)
+            if n_moving == n:
+                return sync.a, True, feasible
+            np.logical_or(feasible, np.logical_not(moving), feasible)
+            return np.where(moving, sync.a, self._idle_column(c)), moving, feasible
+        speed = np.absolute(v)
+        current = np.absolute(f)
+        np.multiply(current, c.inv_k, current)
+        if c.converter:
+            passive, feasible_p = boost_rows(c, speed, current, 2, ws, nonnegative_current=True)
+        else:
+            passive, feasible_p = direct_rows(c, speed, current, ws)
+        power = np.multiply(f, v)
+        use_passive = np.greater(power, zero)  # (F·v > 0: moving)
+        np.logical_and(use_passive, feasible_p, use_passive)
+        n_passive = _count_nonzero(use_passive)
+        if n_passive == n:
+            return passive.a, False, feasible_p
+        if n_passive == n_moving:
+            # Only passive and idle samples: the idle ones keep the converter's idle duty.
+            np.logical_not(use_passive, use_passive)
+            _copyto(passive.duty, self._idle_duty, where=use_passive)
+            return passive.a, False, feasible_p
+        sync, feasible_s = synchronous_rows(c, v, f, power, ws)
+        idle = np.logical_not(moving)
+        np.logical_or(feasible_s, idle, feasible_s)
+        rows = np.where(use_passive, passive.a, np.where(moving, sync.a, self._idle_column(c)))
+        feasible = np.where(use_passive, feasible_p, feasible_s)
+        np.logical_not(use_passive, idle)
+        np.logical_and(moving, idle, moving)
+        return rows, moving, feasible
 
     def process_block(
         self, damper_velocity_mps: npt.ArrayLike, actuator_force_n: npt.ArrayLike, dt_s: float
@@ -463,72 +539,102 @@ class PowerChain:
                 f"damper_velocity_mps and actuator_force_n must have the same length, "
                 f"got {v.size} and {f.size}"
             )
-        if v.size == 0:
+        n = v.size
+        if n == 0:
             raise PowerChainError("a block needs at least one sample")
-        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(f))):
+        if _count_nonzero(np.isfinite(v)) != n or _count_nonzero(np.isfinite(f)) != n:
             raise PowerChainError("damper velocity and actuator force samples must be finite")
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise PowerChainError(f"dt_s must be a finite number > 0, got {dt_s!r}")
+        c = self._chain_constants()
         p = self.params
-        if p.converter_enabled:
+        if p.converter_enabled and dt_s != self._dt_checked:
             check_frequency_for_step(
                 p.switching_frequency_hz, dt_s, p.min_periods_per_sample, "the averaged model"
             )
-        flows = self.sample_flows(v, f)
-        n = v.size
+            self._dt_checked = dt_s
+        rows, synchronous, feasible = self._rows(c, v, f, c.workspace(n))
         duration = n * dt_s
-        stacked = np.stack([getattr(flows, name) for name in _MEAN_FIELDS]).mean(axis=1)
-        means = dict(zip(_MEAN_FIELDS, stacked.tolist(), strict=True))
-        energy = EnergyTotals(
+        # One reduction for all the means (np.mean is the sum over n, as here).
+        sums = np.add.reduce(rows, axis=1)
+        (
+            duty,
+            machine_current,
+            rectified_voltage,
+            mechanical,
+            coil,
+            rectifier,
+            switch,
+            converter,
+            battery_internal,
+            harvested,
+            battery_current,
+            unmet,
+        ) = (sums / n).tolist()
+        energy = _frozen(
+            EnergyTotals,
             duration_s=duration,
-            mechanical_j=means["mechanical_power_w"] * duration,
-            coil_j=means["coil_loss_w"] * duration,
-            rectifier_j=means["rectifier_loss_w"] * duration,
-            switch_j=means["switch_loss_w"] * duration,
-            converter_j=means["converter_loss_w"] * duration,
-            battery_internal_j=means["battery_internal_loss_w"] * duration,
-            stored_j=means["harvested_power_w"] * duration,
-            unmet_j=means["unmet_power_w"] * duration,
+            mechanical_j=mechanical * duration,
+            coil_j=coil * duration,
+            rectifier_j=rectifier * duration,
+            switch_j=switch * duration,
+            converter_j=converter * duration,
+            battery_internal_j=battery_internal * duration,
+            stored_j=harvested * duration,
+            unmet_j=unmet * duration,
         )
-        self.battery.update(flows.battery_current_a, dt_s)
-        self._totals = self._totals.plus(energy)
-        self._velocity_rms = float(np.sqrt(np.mean(v * v)))
-        limit = p.battery.current_limit_a
-        return BlockEnergy(
+        i_b = rows[BATTERY_CURRENT]
+        total_current = float(sums[BATTERY_CURRENT])
+        if math.isfinite(total_current):
+            self.battery.count_total(total_current, n, dt_s)
+        else:
+            self.battery.update(i_b, dt_s)  # raises on non-finite samples
+        self._totals = totals = self._totals.plus(energy)
+        self._velocity_rms = math.sqrt(float(np.add.reduce(np.multiply(v, v))) / n)
+        n_limit = int(_count_nonzero(np.greater(np.absolute(i_b), p.battery.current_limit_a)))
+        return _frozen(
+            BlockEnergy,
             mode=self._mode,
-            duty_cycle=means["duty"],
+            duty_cycle=duty,
             emulated_damping_ns_per_m=self._emulated,
-            machine_current_a=means["machine_current_a"],
-            rectified_voltage_v=means["rectified_voltage_v"],
-            mechanical_power_w=means["mechanical_power_w"],
-            coil_loss_w=means["coil_loss_w"],
-            rectifier_loss_w=means["rectifier_loss_w"],
-            switch_loss_w=means["switch_loss_w"],
-            converter_loss_w=means["converter_loss_w"],
-            battery_internal_loss_w=means["battery_internal_loss_w"],
-            harvested_power_w=means["harvested_power_w"],
-            battery_current_a=means["battery_current_a"],
+            machine_current_a=machine_current,
+            rectified_voltage_v=rectified_voltage,
+            mechanical_power_w=mechanical,
+            coil_loss_w=coil,
+            rectifier_loss_w=rectifier,
+            switch_loss_w=switch,
+            converter_loss_w=converter,
+            battery_internal_loss_w=battery_internal,
+            harvested_power_w=harvested,
+            battery_current_a=battery_current,
             samples=n,
             dt_s=dt_s,
             energy=energy,
-            totals=self._totals,
-            synchronous_samples=int(np.count_nonzero(flows.synchronous)),
-            infeasible_samples=int(np.count_nonzero(~flows.feasible)),
-            battery_limit_samples=int(np.count_nonzero(np.abs(flows.battery_current_a) > limit)),
+            totals=totals,
+            synchronous_samples=_count(synchronous, n),
+            infeasible_samples=n - _count(feasible, n),
+            battery_limit_samples=n_limit,
         )
 
 
-_MEAN_FIELDS = (
-    "duty",
-    "machine_current_a",
-    "rectified_voltage_v",
-    "mechanical_power_w",
-    "coil_loss_w",
-    "rectifier_loss_w",
-    "switch_loss_w",
-    "converter_loss_w",
-    "battery_internal_loss_w",
-    "harvested_power_w",
-    "battery_current_a",
-    "unmet_power_w",
-)
+_T = TypeVar("_T")
+
+
+def _frozen(cls: type[_T], **values: Any) -> _T:
+    """An instance of a frozen dataclass from all its field values, without its __init__.
+
+    The generated __init__ of a frozen dataclass sets each field through
+    object.__setattr__, which made the BlockEnergy and EnergyTotals of a block a
+    noticeable part of its cost. Only for those two: their __init__ does nothing else
+    (no __post_init__, no defaults to fill in here).
+    """
+    obj = object.__new__(cls)
+    obj.__dict__.update(values)
+    return obj
+
+
+def _count(mask: BoolArray | bool, n: int) -> int:
+    """True samples of a mask (a bool: uniform over n samples)."""
+    if isinstance(mask, bool):
+        return n if mask else 0
+    return int(_count_nonzero(mask))

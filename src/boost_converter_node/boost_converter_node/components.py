@@ -341,8 +341,34 @@ class Battery:
             return 0.0
         if not np.all(np.isfinite(i)):
             raise PowerChainError("battery current samples must be finite")
-        self._current_a = float(np.mean(i))
-        delta_ah = float(np.sum(i)) * dt / 3600.0
+        return self._count(float(np.sum(i)), i.size, dt)
+
+    def update_total(self, total_current_a: float, samples: int, dt_s: float) -> float:
+        """:meth:`update` from the sum of the current samples instead of the samples.
+
+        Args:
+            total_current_a: Sum of the battery current samples (A, finite).
+            samples: How many there were (> 0).
+            dt_s: Duration of each sample (s).
+
+        Returns:
+            Charge clipped at the limits (A·h, signed).
+        """
+        dt = require_positive("dt_s", dt_s)
+        if samples <= 0:
+            return 0.0
+        if not math.isfinite(total_current_a):
+            raise PowerChainError("battery current samples must be finite")
+        return self._count(float(total_current_a), samples, dt)
+
+    def count_total(self, total_a: float, samples: int, dt: float) -> float:
+        """:meth:`update_total` for a caller that has checked its arguments."""
+        return self._count(total_a, samples, dt)
+
+    def _count(self, total_a: float, samples: int, dt: float) -> float:
+        # The mean as np.mean takes it: the sum over the count.
+        self._current_a = total_a / samples
+        delta_ah = total_a * dt / 3600.0
         new = self._charge_ah + delta_ah
         clipped = new - min(max(new, 0.0), self.params.capacity_ah)
         counted = delta_ah - clipped

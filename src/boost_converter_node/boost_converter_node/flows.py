@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from boost_converter_node.averaged import boost_at_input_current
+from boost_converter_node.averaged import DutySolver, DutySolverConstants, _copyto, _count
 from boost_converter_node.components import BatteryParams
 from boost_converter_node.params import PowerChainParams
 
@@ -88,22 +88,512 @@ class SampleFlows:
         )
 
 
-def _battery_side(
-    power_w: Array, battery: BatteryParams, extra_resistance_ohm: float = 0.0
-) -> tuple[Array, Array, Array]:
-    """Battery current, extra-resistance loss and unmet power for power P towards the OCV.
+ROWS = (
+    "duty",
+    "machine_current_a",
+    "rectified_voltage_v",
+    "mechanical_power_w",
+    "coil_loss_w",
+    "rectifier_loss_w",
+    "switch_loss_w",
+    "converter_loss_w",
+    "battery_internal_loss_w",
+    "harvested_power_w",
+    "battery_current_a",
+    "unmet_power_w",
+)
+"""The per-sample arrays of :class:`SampleFlows`, in order: the rows of the kernels below."""
+(
+    DUTY,
+    MACHINE_CURRENT,
+    RECTIFIED_VOLTAGE,
+    MECHANICAL,
+    COIL,
+    RECTIFIER,
+    SWITCH,
+    CONVERTER,
+    BATTERY_INTERNAL,
+    HARVESTED,
+    BATTERY_CURRENT,
+    UNMET,
+) = range(len(ROWS))
 
-    Solves (OCV + (R_b + R_x)·I)·I = P; beyond the battery's power limit the current is
-    its max-power current and the shortfall is returned as unmet power (<= 0).
+# The node runs these once per exchange block on ~20-50 samples, where numpy's cost is per
+# call (~0.3 µs), not per element. The kernels (``*_rows``) therefore write the flows
+# straight into the rows of one (12, n) array and evaluate exactly the operations of the
+# physics above (same operands in the same order: the same floating-point results) in
+# cheap calls: constants are 0-d arrays precomputed per chain (:class:`ChainConstants`),
+# every ufunc writes into a preallocated row (a positional ``out``: an augmented
+# assignment ``a *= b`` costs twice as much), and np.where is skipped where its mask is
+# uniform (see the duty solve in :mod:`boost_converter_node.averaged`).
+
+_mul = np.multiply
+_add = np.add
+_sub = np.subtract
+_div = np.divide
+_max = np.maximum  # out= by keyword: numpy deprecates a positional one for these two
+_min = np.minimum
+_gt = np.greater
+_and = np.logical_and
+_not = np.logical_not
+
+
+def _c(x: float) -> Array:
+    return np.array(x, dtype=np.float64)
+
+
+class _BatterySide:
+    """The battery seen through an extra series resistance: its current for a power."""
+
+    def __init__(self, battery: BatteryParams, extra_resistance_ohm: float = 0.0) -> None:
+        v = battery.open_circuit_voltage_v
+        r = battery.internal_resistance_ohm + extra_resistance_ohm
+        self.v = _c(v)
+        self.v_sq = _c(v * v)
+        self.four_r = _c(4.0 * r)
+        self.two = _c(2.0)
+        self.zero = _c(0.0)
+        self.limited_current = _c(-v / (2.0 * r))
+        self.max_power = _c(v * v / (4.0 * r))
+
+    def current_for_power(
+        self, power_w: Array, out: Array, tmp: Array, p_in_nonnegative: bool = False
+    ) -> None:
+        """:meth:`BatteryParams.current_for_terminal_power` (with this extra resistance)."""
+        _mul(power_w, self.four_r, tmp)
+        _add(tmp, self.v_sq, tmp)
+        if not p_in_nonnegative:
+            _max(tmp, self.zero, out=tmp)
+        np.sqrt(tmp, tmp)
+        _add(tmp, self.v, tmp)
+        _mul(power_w, self.two, out)
+        _div(out, tmp, out)
+
+    def solve_into(
+        self, power_w: Array, current_out: Array, unmet_out: Array, ws: Workspace
+    ) -> None:
+        """Battery current and unmet power (<= 0) for power P towards the OCV.
+
+        Solves (OCV + R·I)·I = P; beyond the battery's power limit the current is its
+        max-power current and the shortfall is the unmet power.
+        """
+        disc, limited = ws.disc, ws.limited
+        _mul(power_w, self.four_r, disc)
+        _add(disc, self.v_sq, disc)
+        np.less(disc, self.zero, limited)
+        if not _count(limited):
+            # sqrt(max(disc, 0)) may differ from sqrt(disc) only in the sign of a zero,
+            # which adding the OCV (> 0) removes.
+            np.sqrt(disc, disc)
+            _add(disc, self.v, disc)
+            _mul(power_w, self.two, current_out)
+            _div(current_out, disc, current_out)
+            unmet_out.fill(0.0)
+            return
+        # Beyond the power limit (no real root) the battery gives its most, V²/(4·R), at V/(2·R).
+        _max(disc, self.zero, out=disc)
+        np.sqrt(disc, disc)
+        _add(disc, self.v, disc)
+        _mul(power_w, self.two, current_out)
+        _div(current_out, disc, current_out)
+        _copyto(current_out, self.limited_current, where=limited)
+        unmet_out.fill(0.0)
+        _copyto(unmet_out, power_w + self.max_power, where=limited)
+
+
+class Rows:
+    """The (12, n) array of a kernel's flows and views of its rows (``ROWS``), made once.
+
+    Args:
+        n: Samples.
     """
-    v = battery.open_circuit_voltage_v
-    r = battery.internal_resistance_ohm + extra_resistance_ohm
-    disc = v * v + 4.0 * r * power_w
-    limited = disc < 0.0
-    # Beyond the power limit (no real root) the battery gives its most, V²/(4·R), at V/(2·R).
-    i_b = np.where(limited, -v / (2.0 * r), 2.0 * power_w / (v + np.sqrt(np.maximum(disc, 0.0))))
-    unmet = np.where(limited, power_w + v * v / (4.0 * r), 0.0)
-    return i_b, extra_resistance_ohm * i_b * i_b, unmet
+
+    __slots__ = (
+        "a",
+        "battery_current",
+        "battery_internal",
+        "coil",
+        "converter",
+        "current_voltage",
+        "duty",
+        "harvested",
+        "machine_current",
+        "mechanical",
+        "rectified_voltage",
+        "rectifier",
+        "switch",
+        "switch_converter",
+        "unmet",
+    )
+
+    def __init__(self, n: int) -> None:
+        self.a = np.empty((len(ROWS), n))
+        (
+            self.duty,
+            self.machine_current,
+            self.rectified_voltage,
+            self.mechanical,
+            self.coil,
+            self.rectifier,
+            self.switch,
+            self.converter,
+            self.battery_internal,
+            self.harvested,
+            self.battery_current,
+            self.unmet,
+        ) = self.a
+        self.switch_converter = self.a[SWITCH : CONVERTER + 1]
+        self.current_voltage = self.a[MACHINE_CURRENT : RECTIFIED_VOLTAGE + 1]
+
+
+class Workspace:
+    """Work arrays of the kernels for blocks of n samples (reused from call to call).
+
+    Args:
+        c: The chain's constants.
+        n: Samples per block.
+    """
+
+    def __init__(self, c: ChainConstants, n: int) -> None:
+        self.n = n
+        f = np.empty((13, n))
+        (
+            self.ks,
+            self.v_in,
+            self.p_in,
+            self.v_o,
+            self.i_t,
+            self.loss,
+            self.drawn,
+            self.scale,
+            self.p_out,
+            self.disc,
+            self.tmp,
+            self.tmp2,
+            self.tmp3,
+        ) = f
+        b = np.empty((5, n), dtype=bool)
+        self.limited, self.feasible, self.feasible_sync, self.bt, self.bt2 = b
+        # for a caller that consumes them at once
+        self.passive = Rows(n)
+        self.sync = Rows(n)
+        self.duty = DutySolver(c.duty, n)
+
+
+class ChainConstants:
+    """What the flow kernels need of a chain, computed once per PowerChainParams.
+
+    Args:
+        params: The chain.
+    """
+
+    def __init__(self, params: PowerChainParams) -> None:
+        m, rect, boost, bat = params.machine, params.rectifier, params.boost, params.battery
+        k = m.machine_constant_n_per_a
+        r_c = m.coil_resistance_ohm
+        r_on = rect.diode.on_resistance_ohm
+        v_oc, r_b = bat.open_circuit_voltage_v, bat.internal_resistance_ohm
+        self.params = params
+        self.converter = params.converter_enabled
+        self.zero = _c(0.0)
+        self.one = _c(1.0)
+        self.k = _c(k)
+        self.inv_k = _c(1.0 / k)
+        self.r_c = _c(r_c)
+        self.r_front = _c(r_c + 2.0 * r_on)
+        self.drop = _c(rect.drop_v)
+        self.two_r_sw = _c(2.0 * rect.switch_resistance_ohm)
+        self.v_oc = _c(v_oc)
+        self.r_b = _c(r_b)
+        self.direct_resistance = _c(params.loop_resistance_ohm + r_b)
+        self.direct_tolerance = _c(1e-6)
+        self.max_duty = _c(boost.max_duty)
+        self.inv_t = _c(1.0 / boost.period_s)
+        self.r_rect = _c(rect.resistance_ohm)
+        self.r_sw_boost = _c(boost.switch_resistance_ohm)
+        self.r_l_boost = _c(boost.inductor_resistance_ohm)
+        self.battery = _BatterySide(bat)
+        r_x = boost.inductor_resistance_ohm + boost.switch_resistance_ohm
+        self.battery_through_converter = _BatterySide(bat, r_x)
+        self.duty = DutySolverConstants(boost)
+        self._workspaces: dict[int, Workspace] = {}
+
+    def workspace(self, n: int) -> Workspace:
+        """Work arrays for n samples, kept for reuse: for one caller at a time."""
+        ws = self._workspaces.get(n)
+        if ws is None:
+            if len(self._workspaces) >= 8:
+                self._workspaces.clear()
+            ws = self._workspaces[n] = Workspace(self, n)
+        return ws
+
+
+def _battery_rows(
+    c: ChainConstants, rows: Rows, power_w: Array, side: _BatterySide, ws: Workspace
+) -> None:
+    """Battery current, unmet power, internal loss and power into the OCV, into ``rows``."""
+    i_b = rows.battery_current
+    side.solve_into(power_w, i_b, rows.unmet, ws)
+    loss = rows.battery_internal
+    _mul(c.r_b, i_b, loss)
+    _mul(loss, i_b, loss)
+    _mul(c.v_oc, i_b, rows.harvested)
+
+
+def _coil_rectifier_rows(c: ChainConstants, rows: Rows, current_a: Array, tmp: Array) -> None:
+    """R_coil·i² and the bridge's 2·V_f·i + 2·R_on·i², into ``rows``."""
+    coil, rect = rows.coil, rows.rectifier
+    _mul(c.r_c, current_a, coil)
+    _mul(coil, current_a, coil)
+    _mul(c.r_rect, current_a, rect)
+    _mul(rect, current_a, rect)
+    _mul(c.drop, current_a, tmp)
+    _add(rect, tmp, rect)
+
+
+def boost_rows(
+    c: ChainConstants,
+    speed_mps: Array,
+    current_a: Array,
+    iterations: int = 2,
+    ws: Workspace | None = None,
+    nonnegative_current: bool = False,
+) -> tuple[Rows, BoolArray]:
+    """:func:`boost_flows` as rows (``ROWS``) of 1-D samples, and ``feasible``.
+
+    With ``ws`` given, the results live in it (``ws.passive``, ``ws.feasible``) until its
+    next use; else they are new arrays. ``nonnegative_current`` tells that the currents
+    are known >= 0 (as |F|/K), which the inversion would otherwise clip to.
+    """
+    n = speed_mps.size
+    fresh = ws is None
+    if ws is None:
+        ws = Workspace(c, n)
+    rows = Rows(n) if fresh else ws.passive
+    ks, v_in, p_in, v_o, tmp = ws.ks, ws.v_in, ws.p_in, ws.v_o, ws.tmp
+    zero = c.zero
+    _mul(c.k, speed_mps, ks)
+    _mul(c.r_front, current_a, v_in)
+    _sub(ks, v_in, v_in)
+    _sub(v_in, c.drop, v_in)
+    v_in_pos = rows.rectified_voltage
+    _max(v_in, zero, out=v_in_pos)
+    rows.machine_current[...] = current_a
+    _mul(v_in_pos, current_a, p_in)
+    # The output voltage depends on what reaches the battery, which depends on the duty's
+    # losses: solve at the lossless output voltage, then again (warm) at the corrected one.
+    bat = c.battery
+    # (OCV² + 4·R·P with P >= 0 needs no floor at 0 before its square root)
+    bat.current_for_power(p_in, v_o, tmp, p_in_nonnegative=True)
+    _mul(v_o, c.r_b, v_o)
+    _add(v_o, c.v_oc, v_o)
+    solver = ws.duty
+    if nonnegative_current:
+        i_t = current_a  # max(i, 0) is i, bit for bit
+    else:
+        i_t = ws.i_t
+        _max(current_a, zero, out=i_t)
+    # (i_t > 0 is current > 0, also where it was clipped)
+    solver.set_points(v_in_pos, i_t, rows.current_voltage)
+    loss = ws.loss
+    with np.errstate(divide="ignore", invalid="ignore"):
+        solver.solve(0, v_o, iterations)
+        inductor, switch, diode = solver.losses(0)
+        _add(inductor, switch, loss)
+        _add(loss, diode, loss)
+        _sub(p_in, loss, loss)
+        bat.current_for_power(loss, v_o, tmp)
+        _mul(v_o, c.r_b, v_o)
+        _add(v_o, c.v_oc, v_o)
+        solver.solve(1, v_o, 2, start=solver.d[0], start_slot=0)
+        # Scale the converter's losses to the asked current (the inversion leaves ~1e-7);
+        # 0 where nothing is drawn.
+        drawn, scale, bt = ws.drawn, ws.scale, ws.bt
+        _add(solver.q1[1], solver.q2[1], drawn)
+        _mul(drawn, c.inv_t, drawn)
+        _div(current_a, drawn, scale)
+        _gt(drawn, zero, bt)
+        if _count(bt) != n:
+            _not(bt, bt)
+            _copyto(scale, zero, where=bt)
+    duty = rows.duty
+    duty[...] = solver.d[1]
+    inductor, switch, diode = solver.losses(1)
+    sw, conv, p_out = rows.switch, rows.converter, ws.p_out
+    _mul(switch, scale, sw)
+    _add(inductor, diode, inductor)
+    _mul(inductor, scale, conv)
+    _sub(p_in, sw, p_out)
+    _sub(p_out, conv, p_out)
+    _battery_rows(c, rows, p_out, bat, ws)
+    _coil_rectifier_rows(c, rows, current_a, tmp)
+    _mul(ks, current_a, rows.mechanical)
+    feasible = ws.feasible
+    _gt(v_in, zero, feasible)
+    _gt(feasible, solver.needs_negative[1], feasible)  # and not needs_negative
+    np.less_equal(duty, c.max_duty, bt)
+    _and(feasible, bt, feasible)
+    return rows, (feasible.copy() if fresh else feasible)
+
+
+def direct_rows(
+    c: ChainConstants, speed_mps: Array, current_a: Array, ws: Workspace | None = None
+) -> tuple[Rows, BoolArray]:
+    """:func:`direct_flows` as rows (``ROWS``) of 1-D samples, and ``feasible``.
+
+    With ``ws`` given, the results live in it (``ws.passive``, ``ws.feasible``).
+    """
+    n = speed_mps.size
+    fresh = ws is None
+    if ws is None:
+        ws = Workspace(c, n)
+    rows = Rows(n) if fresh else ws.passive
+    ks, i_own, p, tmp = ws.ks, ws.v_in, ws.p_in, ws.tmp
+    _mul(c.k, speed_mps, ks)
+    _sub(ks, c.drop, i_own)
+    _sub(i_own, c.v_oc, i_own)
+    _max(i_own, c.zero, out=i_own)
+    _div(i_own, c.direct_resistance, i_own)
+    _coil_rectifier_rows(c, rows, current_a, tmp)
+    mech = rows.mechanical
+    _mul(ks, current_a, mech)
+    _sub(mech, rows.coil, p)
+    _sub(p, rows.rectifier, p)
+    _battery_rows(c, rows, p, c.battery, ws)
+    v_rect = rows.rectified_voltage
+    _mul(rows.battery_current, c.r_b, v_rect)
+    _add(v_rect, c.v_oc, v_rect)
+    rows.duty.fill(0.0)
+    rows.switch_converter.fill(0.0)
+    rows.machine_current[...] = current_a
+    err = tmp
+    _sub(current_a, i_own, err)
+    np.absolute(err, err)
+    _add(i_own, c.one, i_own)
+    _mul(i_own, c.direct_tolerance, i_own)
+    feasible = np.empty(n, dtype=bool) if fresh else ws.feasible
+    np.less_equal(err, i_own, feasible)
+    return rows, feasible
+
+
+def synchronous_rows(
+    c: ChainConstants,
+    velocity_mps: Array,
+    force_n: Array,
+    power_w: Array | None = None,
+    ws: Workspace | None = None,
+) -> tuple[Rows, BoolArray]:
+    """:func:`synchronous_flows` as rows (``ROWS``) of 1-D samples, and ``feasible``.
+
+    ``power_w``, if given, is F·v (as the caller has it already). With ``ws`` given, the
+    results live in it (``ws.sync``, ``ws.feasible_sync``).
+    """
+    n = velocity_mps.size
+    fresh = ws is None
+    if ws is None:
+        ws = Workspace(c, n)
+    rows = Rows(n) if fresh else ws.sync
+    i, r_i, v_t, p_link = ws.tmp2, ws.tmp3, ws.disc, ws.p_out
+    _div(force_n, c.k, i)
+    _mul(c.r_c, i, r_i)
+    coil = rows.coil
+    _mul(r_i, i, coil)
+    _mul(c.k, velocity_mps, v_t)
+    _sub(v_t, r_i, v_t)
+    abs_i = rows.machine_current
+    np.absolute(i, abs_i)
+    bridge = rows.rectifier
+    _mul(c.two_r_sw, i, bridge)
+    _mul(bridge, i, bridge)
+    mech = rows.mechanical
+    if power_w is None:
+        _mul(force_n, velocity_mps, mech)
+    else:
+        mech[...] = power_w
+    _sub(mech, coil, p_link)
+    _sub(p_link, bridge, p_link)
+    need_v = ws.tmp  # |v_t| + 2·R_sw·|i|
+    np.absolute(v_t, need_v)
+    _mul(c.two_r_sw, abs_i, r_i)
+    _add(need_v, r_i, need_v)
+    i_b = rows.battery_current
+    v_link = rows.rectified_voltage
+    feasible = np.empty(n, dtype=bool) if fresh else ws.feasible_sync
+    if c.converter:
+        c.battery_through_converter.solve_into(p_link, i_b, rows.unmet, ws)
+        v_bt = v_t
+        _mul(i_b, c.r_b, v_bt)
+        _add(v_bt, c.v_oc, v_bt)
+        _max(v_bt, need_v, out=v_link)
+        duty = rows.duty
+        _div(v_bt, v_link, duty)
+        _sub(c.one, duty, duty)
+        sw, conv = rows.switch, rows.converter
+        _mul(c.r_sw_boost, i_b, sw)
+        _mul(sw, i_b, sw)
+        _mul(c.r_l_boost, i_b, conv)
+        _mul(conv, i_b, conv)
+        np.less_equal(duty, c.max_duty, feasible)
+    else:
+        c.battery.solve_into(p_link, i_b, rows.unmet, ws)
+        _mul(i_b, c.r_b, v_link)
+        _add(v_link, c.v_oc, v_link)
+        rows.duty.fill(0.0)
+        rows.switch_converter.fill(0.0)
+        np.less_equal(need_v, v_link, feasible)
+    loss = rows.battery_internal
+    _mul(c.r_b, i_b, loss)
+    _mul(loss, i_b, loss)
+    _mul(c.v_oc, i_b, rows.harvested)
+    np.equal(rows.unmet, c.zero, ws.bt)
+    _and(feasible, ws.bt, feasible)
+    return rows, feasible
+
+
+def idle_column(duty: float, rectified_voltage_v: float) -> Array:
+    """The rows of :func:`zero_flows` as a (12, 1) column."""
+    col = np.zeros((len(ROWS), 1))
+    col[DUTY] = duty
+    col[RECTIFIED_VOLTAGE] = rectified_voltage_v
+    return col
+
+
+_CONSTANTS: dict[int, ChainConstants] = {}
+
+
+def chain_constants(params: PowerChainParams) -> ChainConstants:
+    """The constants of a chain (kept for the last few parameter objects)."""
+    c = _CONSTANTS.get(id(params))
+    if c is None or c.params is not params:
+        if len(_CONSTANTS) >= 16:
+            _CONSTANTS.clear()
+        c = _CONSTANTS[id(params)] = ChainConstants(params)
+    return c
+
+
+def _flat(*arrays: npt.ArrayLike) -> tuple[tuple[int, ...], list[Array]]:
+    b = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in arrays))
+    return b[0].shape, [a.reshape(-1) for a in b]
+
+
+def flows_from_rows(
+    rows: Array,
+    synchronous: BoolArray | bool,
+    feasible: BoolArray | bool,
+    shape: tuple[int, ...] | None = None,
+) -> SampleFlows:
+    """SampleFlows from kernel rows and masks (a bool for a uniform mask)."""
+    shape = rows.shape[1:] if shape is None else shape
+    arrays = {name: row.reshape(shape) for name, row in zip(ROWS, rows, strict=True)}
+    return SampleFlows(
+        **arrays,
+        synchronous=np.full(shape, synchronous, dtype=bool)
+        if isinstance(synchronous, bool)
+        else synchronous.reshape(shape),
+        feasible=np.full(shape, feasible, dtype=bool)
+        if isinstance(feasible, bool)
+        else feasible.reshape(shape),
+    )
 
 
 def boost_flows(
@@ -120,51 +610,9 @@ def boost_flows(
     Returns:
         The flows; ``feasible`` marks samples with V_in > 0, 0 <= D <= D_max.
     """
-    m, rect, boost, bat = params.machine, params.rectifier, params.boost, params.battery
-    k = m.machine_constant_n_per_a
-    r_c = m.coil_resistance_ohm
-    r_on = rect.diode.on_resistance_ohm
-    v_in = k * speed_mps - (r_c + 2.0 * r_on) * current_a - rect.drop_v
-    v_in_pos = np.maximum(v_in, 0.0)
-    p_in = v_in_pos * current_a
-    # The output voltage depends on what reaches the battery, which depends on the duty's
-    # losses: solve at the lossless output voltage, then again (warm) at the corrected one.
-    v_oc, r_b = bat.open_circuit_voltage_v, bat.internal_resistance_ohm
-    v_o = v_oc + r_b * bat.current_for_terminal_power(p_in)
-    avg, needs_negative = boost_at_input_current(
-        current_a, v_in_pos, v_o, boost, iterations=iterations
-    )
-    v_o = v_oc + r_b * bat.current_for_terminal_power(p_in - avg.loss_w)
-    avg, needs_negative = boost_at_input_current(
-        current_a, v_in_pos, v_o, boost, iterations=2, start=avg.duty
-    )
-    duty = avg.duty
-    # Scale the converter's losses to the asked current (the inversion leaves ~1e-7).
-    drawn = avg.input_current_a
-    scale = np.where(drawn > 0.0, current_a / np.where(drawn > 0.0, drawn, 1.0), 0.0)
-    sw = avg.switch_loss_w * scale
-    conv = (avg.inductor_loss_w + avg.diode_loss_w) * scale
-    p_out = p_in - sw - conv
-    i_b, _, unmet = _battery_side(p_out, bat)
-    coil = r_c * current_a * current_a
-    rect_loss = rect.drop_v * current_a + 2.0 * r_on * current_a * current_a
-    feasible = (v_in > 0.0) & ~needs_negative & (duty <= boost.max_duty)
-    return SampleFlows(
-        duty=duty,
-        machine_current_a=current_a,
-        rectified_voltage_v=v_in_pos,
-        mechanical_power_w=k * speed_mps * current_a,
-        coil_loss_w=coil,
-        rectifier_loss_w=rect_loss,
-        switch_loss_w=sw,
-        converter_loss_w=conv,
-        battery_internal_loss_w=bat.internal_resistance_ohm * i_b * i_b,
-        harvested_power_w=bat.open_circuit_voltage_v * i_b,
-        battery_current_a=i_b,
-        unmet_power_w=unmet,
-        synchronous=np.zeros(current_a.shape, dtype=bool),
-        feasible=feasible,
-    )
+    shape, (speed, current) = _flat(speed_mps, current_a)
+    rows, feasible = boost_rows(chain_constants(params), speed, current, iterations)
+    return flows_from_rows(rows.a, False, feasible, shape)
 
 
 def direct_current_a(params: PowerChainParams, speed_mps: Array) -> Array:
@@ -187,31 +635,9 @@ def direct_flows(params: PowerChainParams, speed_mps: Array, current_a: Array) -
     Returns:
         The flows; ``feasible`` marks samples whose current is the circuit's own.
     """
-    m, rect, bat = params.machine, params.rectifier, params.battery
-    k = m.machine_constant_n_per_a
-    r_c = m.coil_resistance_ohm
-    i_own = direct_current_a(params, speed_mps)
-    coil = r_c * current_a * current_a
-    rect_loss = rect.drop_v * current_a + rect.resistance_ohm * current_a * current_a
-    mech = k * speed_mps * current_a
-    i_b, _, unmet = _battery_side(mech - coil - rect_loss, bat)
-    feasible = np.abs(current_a - i_own) <= 1e-6 * (1.0 + i_own)
-    return SampleFlows(
-        duty=np.zeros_like(current_a),
-        machine_current_a=current_a,
-        rectified_voltage_v=bat.open_circuit_voltage_v + bat.internal_resistance_ohm * i_b,
-        mechanical_power_w=mech,
-        coil_loss_w=coil,
-        rectifier_loss_w=rect_loss,
-        switch_loss_w=np.zeros_like(current_a),
-        converter_loss_w=np.zeros_like(current_a),
-        battery_internal_loss_w=bat.internal_resistance_ohm * i_b * i_b,
-        harvested_power_w=bat.open_circuit_voltage_v * i_b,
-        battery_current_a=i_b,
-        unmet_power_w=unmet,
-        synchronous=np.zeros(current_a.shape, dtype=bool),
-        feasible=feasible,
-    )
+    shape, (speed, current) = _flat(speed_mps, current_a)
+    rows, feasible = direct_rows(chain_constants(params), speed, current)
+    return flows_from_rows(rows.a, False, feasible, shape)
 
 
 def synchronous_flows(
@@ -232,45 +658,9 @@ def synchronous_flows(
     Returns:
         The flows.
     """
-    m, rect, boost, bat = params.machine, params.rectifier, params.boost, params.battery
-    k = m.machine_constant_n_per_a
-    i = force_n / k
-    coil = m.coil_resistance_ohm * i * i
-    v_t = k * velocity_mps - m.coil_resistance_ohm * i
-    bridge = 2.0 * rect.switch_resistance_ohm * i * i
-    p_link = force_n * velocity_mps - coil - bridge
-    need_v = np.abs(v_t) + 2.0 * rect.switch_resistance_ohm * np.abs(i)
-    if params.converter_enabled:
-        r_x = boost.inductor_resistance_ohm + boost.switch_resistance_ohm
-        i_b, _, unmet = _battery_side(p_link, bat, r_x)
-        v_bt = bat.open_circuit_voltage_v + bat.internal_resistance_ohm * i_b
-        v_link = np.maximum(v_bt, need_v)
-        duty = 1.0 - v_bt / v_link
-        sw = boost.switch_resistance_ohm * i_b * i_b
-        conv = boost.inductor_resistance_ohm * i_b * i_b
-        feasible = duty <= boost.max_duty
-    else:
-        i_b, _, unmet = _battery_side(p_link, bat)
-        v_link = bat.open_circuit_voltage_v + bat.internal_resistance_ohm * i_b
-        duty = np.zeros_like(i)
-        sw = conv = np.zeros_like(i)
-        feasible = need_v <= v_link
-    return SampleFlows(
-        duty=duty,
-        machine_current_a=np.abs(i),
-        rectified_voltage_v=v_link,
-        mechanical_power_w=force_n * velocity_mps,
-        coil_loss_w=coil,
-        rectifier_loss_w=bridge,
-        switch_loss_w=sw,
-        converter_loss_w=conv,
-        battery_internal_loss_w=bat.internal_resistance_ohm * i_b * i_b,
-        harvested_power_w=bat.open_circuit_voltage_v * i_b,
-        battery_current_a=i_b,
-        unmet_power_w=unmet,
-        synchronous=np.ones(i.shape, dtype=bool),
-        feasible=feasible & (unmet == 0.0),
-    )
+    shape, (v, f) = _flat(velocity_mps, force_n)
+    rows, feasible = synchronous_rows(chain_constants(params), v, f)
+    return flows_from_rows(rows.a, True, feasible, shape)
 
 
 def select(mask: BoolArray, a: SampleFlows, b: SampleFlows) -> SampleFlows:
