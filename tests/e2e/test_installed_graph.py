@@ -23,6 +23,15 @@ def _type_name(msg_type: type) -> str:
 
 
 def test_installed_nodes_as_processes(install_dir: Path, tmp_path: Path) -> None:
+    from regen_suspension.params import effective_params
+
+    road = effective_params(
+        [install_dir / "regen_suspension/share/regen_suspension/config/scenario_default.yaml"],
+        "road_profile_node",
+    )
+    rate = float(road["exchange_rate_hz"])
+    block_ns = round(1e9 / rate)
+    want = int(5 * rate)  # five simulated seconds of blocks
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -55,7 +64,7 @@ def test_installed_nodes_as_processes(install_dir: Path, tmp_path: Path) -> None
     executor.add_node(node)
     try:
         deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and counts.get(graph.SUSPENSION_STATE.name, 0) < 250:
+        while time.monotonic() < deadline and counts.get(graph.SUSPENSION_STATE.name, 0) < want:
             executor.spin_once(timeout_sec=0.1)
         assert all(p.poll() is None for p in procs), [p.communicate()[1] for p in procs]
         # Topics and types as the contract says.
@@ -63,13 +72,13 @@ def test_installed_nodes_as_processes(install_dir: Path, tmp_path: Path) -> None
         for t in graph.ALL_TOPICS:
             assert t.name in found, t.name
             assert _type_name(t.msg_type) in found[t.name], (t.name, found[t.name])
-        # Rates, in sim time: 50 state blocks of 20 samples per simulated second.
+        # Rates, in sim time: one state block per exchange period, evenly stamped.
         state = stamps[graph.SUSPENSION_STATE.name]
-        assert len(state) >= 250
+        assert len(state) >= want
         steps = {b - a for a, b in itertools.pairwise(state)}
-        assert steps == {20_000_000}
-        assert stamps[graph.CLOCK.name][-1] >= state[200]
-        assert counts[graph.BATTERY_STATE.name] >= 250
+        assert steps == {block_ns}
+        assert stamps[graph.CLOCK.name][-1] >= state[want - 10]
+        assert counts[graph.BATTERY_STATE.name] >= want
     finally:
         for p in procs:
             p.send_signal(signal.SIGINT)

@@ -19,6 +19,18 @@ from road_profile_node import graph
 
 pytestmark = pytest.mark.ros
 
+
+def _default_rates() -> tuple[float, int]:
+    """(blocks per simulated second, samples per block) of the default scenario."""
+    from regen_suspension.params import effective_params, installed_config
+
+    road = effective_params([installed_config("scenario_default.yaml")], "road_profile_node")
+    rate = float(road["exchange_rate_hz"])
+    return rate, round(float(road["physics_rate_hz"]) / rate)
+
+
+BLOCKS_PER_S, SAMPLES_PER_BLOCK = _default_rates()
+
 LOOP_TOPICS = (
     graph.ROAD_PROFILE,
     graph.SUSPENSION_STATE,
@@ -98,17 +110,17 @@ def test_ideal_emulation_matches_the_pure_core_and_the_oracle(tmp_path: Path) ->
 
     summary, tap = run(tmp_path, "--duration", "120", *IDEAL)
     assert summary["messages_dropped"] == 0
-    assert summary["blocks"] == 6000
+    assert summary["blocks"] == 120 * BLOCKS_PER_S
     power = state_column(tap, "damper_power_w")
     assert len(power) == 120_000
 
     # The pure core on the same road: the passive car with its mechanical c1.
     speed = SpeedProfile.constant(60 / 3.6)
-    source = RoadBlockSource(RoadSpec.from_class("C"), 1, 1e-3, 20, speed)
+    source = RoadBlockSource(RoadSpec.from_class("C"), 1, 1e-3, SAMPLES_PER_BLOCK, speed)
     car = QuarterCar(DEFAULT_VEHICLE, 1e-3)
     core = np.concatenate(
         [car.step_block(source.block(k)[:, 0], ActuatorLaw.open_circuit()).damper_power_w
-         for k in range(6000)]
+         for k in range(round(120 * BLOCKS_PER_S))]
     )
     assert np.mean(power) == pytest.approx(np.mean(core), rel=1e-9)
     np.testing.assert_allclose(power, core, rtol=1e-6, atol=1e-9 * np.max(core))
@@ -126,7 +138,7 @@ def test_two_runs_with_the_same_seed_give_identical_streams(tmp_path: Path) -> N
     _, b = run(tmp_path / "b", "--duration", "6")
     for t in LOOP_TOPICS:
         assert a.raw[t.name] == b.raw[t.name], t.name
-    assert len(a.raw[graph.SUSPENSION_STATE.name]) == 300
+    assert len(a.raw[graph.SUSPENSION_STATE.name]) == 6 * BLOCKS_PER_S
 
 
 def test_composed_and_multiprocess_give_identical_streams(tmp_path: Path) -> None:
@@ -227,7 +239,7 @@ def test_what_if_replays_the_recorded_road_into_the_live_graph(tmp_path: Path) -
     other, _ = simulate(["--quiet", "--replay-road", str(bag), "--out", str(tmp_path / "c"),
                          "--preference", "comfort"])
     assert (bag / "metadata.yaml").is_file()
-    assert same.blocks == rec.blocks == 400
+    assert same.blocks == rec.blocks == 8 * BLOCKS_PER_S
     # The same road and the same graph give the same run; another preference another one.
     assert same.battery_energy_j == rec.battery_energy_j
     assert same.mean_damper_power_w == rec.mean_damper_power_w
