@@ -454,47 +454,6 @@ class DutySolver:
         self._start_den.r0[...] = v_in
         self._ccm_pre_done = False
 
-    def _compute_terms(self, dd: Array, t: _Terms) -> None:
-        """The duty terms at the duty d, given as [d, d]."""
-        _toff_max, _em1, em2, ne3, c1, lead0, _vt1, x2_toff, x2 = t.all
-        x1_t1 = t.x1_t1
-        _mul(dd, self._k_k1_t, x1_t1)  # x1 = d·k1, t1 = d·T
-        _mul(x1_t1, self._k_k21_one, x2_toff)
-        _sub(self._k_k2_t, x2_toff, x2_toff)  # x2 = k2 − x1·(k2/k1), T − t1
-        t.x2[...] = x2
-        _add(t.x1, t.x2, t.x3)
-        expm1_in = t.expm1_in
-        _expm1(expm1_in, expm1_in)
-        _neg(ne3, ne3)
-        _mul(self._cv.a, x1_t1, t.c1_vt1)  # c1 = c1_per·(e^x1 − 1), V_in·t1
-        _mul(c1, em2, lead0)
-        _add(lead0, c1, lead0)
-
-    def _conduct(self, v2: Array, t: _Terms, vp: _Pair, q: Array) -> None:
-        """[i0, i1, di] into vp, [q1, q2] into q, at the duty of ``t``."""
-        c = self.c
-        lead, toff_ldi, num = self._lead, self._toff_ldi, self._num
-        toff_max, em1, em2, ne3, c1, lead0, vt1, _, _ = t.all
-        i0, i1, di = vp.r0, vp.r1, vp.r2
-        _mul(self._c2_per, em2, lead)
-        _add(lead, lead0, lead)
-        _div(lead, ne3, i0)
-        _max(i0, c.zero, out=i0)
-        _mul(i0, em1, i1)
-        _add(i1, i0, i1)
-        _add(i1, c1, i1)
-        _sub(i1, i0, di)
-        _mul(vp.r12, self._y_l, toff_ldi.a)  # i1·y, L·(i1 − i0)
-        t_off, l_di = toff_ldi.r0, toff_ldi.r1
-        _log1p(t_off, t_off)
-        _mul(t_off, c.l_over_r2, t_off)
-        _min(t_off, toff_max, out=t_off)
-        n2 = num.r1
-        _sub(vt1, l_di, num.r0)
-        _mul(v2, t_off, n2)
-        _add(n2, l_di, n2)
-        _div(num.a, self._r12, q)
-
     def _start(self, v2: Array, start: Array | None, out: Array) -> None:
         """Closed-form starts: lossless DCM, and CCM with the resistances (σ = 1 − D)."""
         c = self.c
@@ -565,8 +524,8 @@ class DutySolver:
         _gt(v2, self._i_r2, needs_negative)
         _gt(self.active, needs_negative, keep)  # active and not needs_negative
         n_keep = _count(keep)
-        it = self._iters[0]
-        d, d2 = it[0], it[1]
+        cur, prev = self._iters
+        d, d2 = cur[0], cur[1]
         terms: _Terms | None = None
         reuse = False
         if start is not None and start_slot is not None:
@@ -582,47 +541,90 @@ class DutySolver:
         else:
             self._start(v2, start, d)
         d2[...] = d
-        out = self._dd[slot]
-        if iterations:
-            self._iterate(v2, terms, iterations, out.r0)
-        else:
-            out.r0[...] = d
-        if n_keep != n:
-            _not(keep, bt)
-            _copyto(out.r0, zero, where=bt)
-        out.r1[...] = out.r0
         _and(needs_negative, self.active, needs_negative)
-        terms = self.terms[slot]
-        self._compute_terms(out.a, terms)
-        self._conduct(v2, terms, self._vp[slot], self.q[slot])
-
-    def _iterate(self, v2: Array, terms: _Terms | None, iterations: int, out: Array) -> None:
-        """The fixed-point steps from the first iterate's duty, the last one into out."""
-        c = self.c
-        n = self.n
-        zero = c.zero
-        d_hi = c.d_hi
-        cur, prev = self._iters
-        vp = self._it_vp
-        i0 = vp.r0
-        q, q1, q2, q2_tq = self._it_q
+        # The steps, then the period at the solution. One loop body for both, with all its
+        # arrays bound here once: the step's arithmetic is cheap, its bookkeeping is not.
+        d_hi, l_over_r2 = c.d_hi, c.l_over_r2
+        k_k1_t, k_k21_one, k_k2_t, cv, r12 = (
+            self._k_k1_t,
+            self._k_k21_one,
+            self._k_k2_t,
+            self._cv.a,
+            self._r12,
+        )
+        c2_per, y_l, lead = self._c2_per, self._y_l, self._lead
+        toff_ldi = self._toff_ldi
+        toff_ldi_a, t_off, l_di = toff_ldi.a, toff_ldi.r0, toff_ldi.r1
+        num = self._num
+        num_a, num1, num2 = num.a, num.r0, num.r1
         ratios = self._ratios
-        sigma, ratio = ratios.r0, ratios.r1
+        ratios_a, sigma, ratio = ratios.a, ratios.r0, ratios.r1
         d_new, d_ccm, in_ccm = self._d_new, self._d_ccm_it, self._in_ccm
         ccm0, ccm1 = self._ccm0, self._ccm1
+        it_q, it_q1, it_q2, q2_tq = self._it_q
         ccm_done = False
         p_inv: Array | None = None  # 0.5 until estimated (p = 2 without losses)
-        last = iterations - 1
-        for k in range(iterations):
-            d, _, q_sum, q_sum2, dd, d_q, q_q = cur
-            if terms is None:
-                terms = self._it_terms
-                self._compute_terms(dd, terms)
-            self._conduct(v2, terms, vp, q)
+        out = self._dd[slot]
+        for k in range(iterations + 1):
+            final = k == iterations
+            if final:
+                # The solution: the last step's duty (or the start), 0 where it does not count.
+                if not iterations:
+                    out.r0[...] = d
+                if n_keep != n:
+                    _not(keep, bt)
+                    _copyto(out.r0, zero, where=bt)
+                out.r1[...] = out.r0
+                dd = out.a
+                terms = self.terms[slot]
+                vp, q = self._vp[slot], self.q[slot]
+                q1, q2 = self.q1[slot], self.q2[slot]
+            else:
+                d, _, q_sum, q_sum2, dd, d_q, q_q = cur
+                vp, q, q1, q2 = self._it_vp, it_q, it_q1, it_q2
+            if terms is None or final:
+                if terms is None:
+                    terms = self._it_terms
+                # The duty terms: x1 = D·k1, x2 = k2 − x1·(k2/k1), the three e^x − 1 (one
+                # call), c1 = c1_per·(e^x1 − 1), lead0 = c1 + c1·(e^x2 − 1), V_in·t1, T − t1.
+                toff_max, em1, em2, ne3, c1, lead0, _, x2_toff, x2 = terms.all
+                x1_t1 = terms.x1_t1
+                _mul(dd, k_k1_t, x1_t1)  # x1 = d·k1, t1 = d·T
+                _mul(x1_t1, k_k21_one, x2_toff)
+                _sub(k_k2_t, x2_toff, x2_toff)  # x2 = k2 − x1·(k2/k1), T − t1
+                terms.x2[...] = x2
+                _add(terms.x1, terms.x2, terms.x3)
+                _expm1(terms.expm1_in, terms.expm1_in)
+                _neg(ne3, ne3)
+                _mul(cv, x1_t1, terms.c1_vt1)  # c1 = c1_per·(e^x1 − 1), V_in·t1
+                _mul(c1, em2, lead0)
+                _add(lead0, c1, lead0)
+            # The period (:meth:`_Stage.conduction`): valley i0, peak i1, off time, ∫i dt.
+            toff_max, em1, em2, ne3, c1, lead0, vt1, _, _ = terms.all
+            i0, i1, di = vp.r0, vp.r1, vp.r2
+            _mul(c2_per, em2, lead)
+            _add(lead, lead0, lead)
+            _div(lead, ne3, i0)
+            _max(i0, zero, out=i0)
+            _mul(i0, em1, i1)
+            _add(i1, i0, i1)
+            _add(i1, c1, i1)
+            _sub(i1, i0, di)
+            _mul(vp.r12, y_l, toff_ldi_a)  # i1·y, L·(i1 − i0)
+            _log1p(t_off, t_off)
+            _mul(t_off, l_over_r2, t_off)
+            _min(t_off, toff_max, out=t_off)
+            _sub(vt1, l_di, num1)
+            _mul(v2, t_off, num2)
+            _add(num2, l_di, num2)
+            _div(num_a, r12, q)
+            if final:
+                break
             terms = None
+            # the step
             _add(q1, q2, q_sum)
             q_sum2[...] = q_sum
-            _div(q2_tq, q_q, ratios.a)  # [σ = q2/q, target q/q]
+            _div(q2_tq, q_q, ratios_a)  # [σ = q2/q, target q/q]
             if k:
                 # DCM: I ∝ D^p; p from the last two iterates (both logs in one call).
                 logs = self._logs
@@ -642,7 +644,7 @@ class DutySolver:
                     p_inv = self._p_inv
                     p_inv.fill(c.half)
                 _copyto(p_inv, slope, where=good)
-            _gt(i0, zero, in_ccm)
+            _gt(vp.r0, zero, in_ccm)
             n_ccm = _count(in_ccm)
             new = d_new
             if n_ccm < n:
@@ -666,8 +668,8 @@ class DutySolver:
             # (elsewhere the iterates are discarded): keeping D there, as the model does,
             # is what fmax(NaN, 0) = 0 gives.
             _fmax(new, zero, out=new)
-            if k == last:
-                _min(new, d_hi, out=out)
+            if k + 1 == iterations:
+                _min(new, d_hi, out=out.r0)
             else:
                 cur, prev = prev, cur
                 d_next = cur[0]
@@ -884,7 +886,11 @@ def low_current_input_resistance_ohm(duty: float, boost: BoostParams) -> float:
         raise PowerChainError(f"duty must be > 0 for a finite input resistance, got {duty!r}")
     t1 = d * boost.period_s
     x = boost.on_path_resistance_ohm * t1 / boost.inductance_h
-    g2 = float(_g2(np.asarray(x)))
+    if x < _SERIES_X:
+        return boost.inductance_h / (d * d * boost.period_s * float(_g2(np.asarray(x))))
+    # _g2's direct branch on a scalar (law_for computes this per new target damping): the
+    # same operations, numpy's expm1 included, without the array round trip.
+    g2 = (x + float(np.expm1(-x))) / (x * x)
     return boost.inductance_h / (d * d * boost.period_s * g2)
 
 

@@ -586,7 +586,7 @@ class PowerChain:
         i_b = rows[BATTERY_CURRENT]
         total_current = float(sums[BATTERY_CURRENT])
         if math.isfinite(total_current):
-            self.battery.count_total(total_current, n, dt_s)
+            self.battery.update_from_sum(total_current, n, dt_s)
         else:
             self.battery.update(i_b, dt_s)  # raises on non-finite samples
         self._totals = totals = self._totals.plus(energy)

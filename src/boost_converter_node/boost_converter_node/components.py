@@ -343,27 +343,12 @@ class Battery:
             raise PowerChainError("battery current samples must be finite")
         return self._count(float(np.sum(i)), i.size, dt)
 
-    def update_total(self, total_current_a: float, samples: int, dt_s: float) -> float:
-        """:meth:`update` from the sum of the current samples instead of the samples.
+    def update_from_sum(self, total_current_a: float, samples: int, dt_s: float) -> float:
+        """:meth:`update` from the sum of ``samples`` current samples (the same arithmetic).
 
-        Args:
-            total_current_a: Sum of the battery current samples (A, finite).
-            samples: How many there were (> 0).
-            dt_s: Duration of each sample (s).
-
-        Returns:
-            Charge clipped at the limits (A·h, signed).
+        For a caller that has checked its arguments: a finite sum, samples > 0, dt_s > 0.
         """
-        dt = require_positive("dt_s", dt_s)
-        if samples <= 0:
-            return 0.0
-        if not math.isfinite(total_current_a):
-            raise PowerChainError("battery current samples must be finite")
-        return self._count(float(total_current_a), samples, dt)
-
-    def count_total(self, total_a: float, samples: int, dt: float) -> float:
-        """:meth:`update_total` for a caller that has checked its arguments."""
-        return self._count(total_a, samples, dt)
+        return self._count(total_current_a, samples, dt_s)
 
     def _count(self, total_a: float, samples: int, dt: float) -> float:
         # The mean as np.mean takes it: the sum over the count.
