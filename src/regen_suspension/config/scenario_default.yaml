@@ -1,5 +1,5 @@
 # The default scenario: ISO 8608 class C at 60 km/h for 120 s, physics at 1 kHz,
-# 25 blocks of 40 samples per simulated second, lockstep, the adaptive controller.
+# 20 blocks of 50 samples per simulated second, lockstep, the adaptive controller.
 # Use with any node, the launch file or simulate: --params-file config/scenario_default.yaml
 road_profile_node:
   ros__parameters:
@@ -9,9 +9,9 @@ road_profile_node:
     speed_kmh: 60.0
     duration: 120.0           # s
     physics_rate_hz: 1000.0
-    exchange_rate_hz: 25.0    # blocks per simulated second (40 samples each)
+    exchange_rate_hz: 20.0    # blocks per simulated second (50 samples each)
     lookahead_blocks: 2
-    clock_rate_hz: 25.0
+    clock_rate_hz: 20.0
     time_mode: lockstep       # or paced
     rate_factor: 1.0
 quarter_car_node:

@@ -154,7 +154,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec(
         "exchange_rate_hz",
-        25.0,
+        20.0,
         "Blocks per simulated second exchanged in the loop",
         "Hz",
         low=0.1,
@@ -172,7 +172,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec(
         "clock_rate_hz",
-        25.0,
+        20.0,
         "Rate of /clock in sim time",
         "Hz",
         low=0.1,
