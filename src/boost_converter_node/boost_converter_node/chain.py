@@ -53,7 +53,7 @@ from boost_converter_node.flows import (
 )
 from boost_converter_node.params import PowerChainParams
 from quarter_car_node.actuator import ActuatorLaw
-from road_profile_node.graph import COMMAND_CHANNELS, CONVERTER_CHANNELS, Mode
+from road_profile_node.contract import COMMAND_CHANNELS, CONVERTER_CHANNELS, Mode
 
 Array = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

@@ -19,7 +19,7 @@ from boost_converter_node.chain import Command, EnergyTotals, PowerChain
 from boost_converter_node.errors import PowerChainError, require_positive
 from boost_converter_node.params import PowerChainParams
 from quarter_car_node.actuator import ActuatorLaw
-from road_profile_node.graph import Mode
+from road_profile_node.contract import Mode
 
 Array = npt.NDArray[np.float64]
 

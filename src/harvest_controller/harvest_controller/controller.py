@@ -48,7 +48,7 @@ from harvest_controller.laws import (
 from harvest_controller.plant import LinearLaw, PlantError
 from harvest_controller.roughness import RoughnessEstimate, RoughnessEstimator, RoughnessParams
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
-from road_profile_node.graph import Mode
+from road_profile_node.contract import Mode
 
 FloatArray = npt.NDArray[np.float64]
 Gains = tuple[float, float, float, float]

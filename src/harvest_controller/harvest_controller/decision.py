@@ -43,7 +43,7 @@ import enum
 import math
 from dataclasses import dataclass
 
-from road_profile_node.graph import Mode
+from road_profile_node.contract import Mode
 
 
 class DecisionError(ValueError):
