@@ -21,7 +21,14 @@ from boost_converter_node.chain import Command, PowerChain
 from boost_converter_node.errors import PowerChainError
 from boost_converter_node.params import FLAT_PARAMETERS, PowerChainParams
 from road_profile_node import graph
-from road_profile_node.node_support import Health, ParamSpec, declare_parameters, run_node
+from road_profile_node.node_support import (
+    Health,
+    ParamSpec,
+    declare_parameters,
+    publisher,
+    run_node,
+    subscription,
+)
 
 NODE_NAME = "boost_converter_node"
 
@@ -73,21 +80,11 @@ class BoostConverterNode(Node):
         self._commands: dict[int, Command] = {}
         self._next_ns = 0  # start of the next state block to process
         self._law_sent = False
-        self._law_pub = self.create_publisher(
-            JointState, graph.ACTUATOR_LAW.name, graph.ACTUATOR_LAW.qos
-        )
-        self._conv_pub = self.create_publisher(
-            JointState, graph.CONVERTER_STATE.name, graph.CONVERTER_STATE.qos
-        )
-        self._bat_pub = self.create_publisher(
-            BatteryState, graph.BATTERY_STATE.name, graph.BATTERY_STATE.qos
-        )
-        self.create_subscription(
-            PointCloud2, graph.SUSPENSION_STATE.name, self._on_state, graph.SUSPENSION_STATE.qos
-        )
-        self.create_subscription(
-            JointState, graph.HARVEST_COMMAND.name, self._on_command, graph.HARVEST_COMMAND.qos
-        )
+        self._law_pub = publisher(self, graph.ACTUATOR_LAW)
+        self._conv_pub = publisher(self, graph.CONVERTER_STATE)
+        self._bat_pub = publisher(self, graph.BATTERY_STATE)
+        subscription(self, graph.SUSPENSION_STATE, self._on_state)
+        subscription(self, graph.HARVEST_COMMAND, self._on_command)
         self.create_timer(1.0, self.health.publish)
         self._publish_battery(0)
 

@@ -14,7 +14,7 @@ import sys
 from typing import Any
 
 from rclpy.node import Node
-from sensor_msgs.msg import BatteryState, JointState, PointCloud2
+from sensor_msgs.msg import BatteryState, PointCloud2
 from std_msgs.msg import String
 
 from boost_converter_node.node import PARAMS as CHAIN_PARAMS
@@ -31,7 +31,14 @@ from quarter_car_node.node import VEHICLE_PARAMS
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
 from road_profile_node import graph
 from road_profile_node.graph import Mode
-from road_profile_node.node_support import Health, ParamSpec, declare_parameters, run_node
+from road_profile_node.node_support import (
+    Health,
+    ParamSpec,
+    declare_parameters,
+    publisher,
+    run_node,
+    subscription,
+)
 
 NODE_NAME = "harvest_controller"
 
@@ -189,21 +196,11 @@ class HarvestControllerNode(Node):
         self._socs: dict[int, float] = {}
         self._next_ns = 0
         self._mode: Mode | None = None
-        self._cmd_pub = self.create_publisher(
-            JointState, graph.HARVEST_COMMAND.name, graph.HARVEST_COMMAND.qos
-        )
-        self._mode_pub = self.create_publisher(
-            String, graph.HARVEST_MODE.name, graph.HARVEST_MODE.qos
-        )
-        self._rough_pub = self.create_publisher(
-            JointState, graph.ROUGHNESS.name, graph.ROUGHNESS.qos
-        )
-        self.create_subscription(
-            PointCloud2, graph.SUSPENSION_STATE.name, self._on_state, graph.SUSPENSION_STATE.qos
-        )
-        self.create_subscription(
-            BatteryState, graph.BATTERY_STATE.name, self._on_battery, graph.BATTERY_STATE.qos
-        )
+        self._cmd_pub = publisher(self, graph.HARVEST_COMMAND)
+        self._mode_pub = publisher(self, graph.HARVEST_MODE)
+        self._rough_pub = publisher(self, graph.ROUGHNESS)
+        subscription(self, graph.SUSPENSION_STATE, self._on_state)
+        subscription(self, graph.BATTERY_STATE, self._on_battery)
         self.create_timer(1.0, self.health.publish)
         self._publish_command(0, self.controller.initial_command())
 

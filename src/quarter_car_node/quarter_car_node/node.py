@@ -22,7 +22,14 @@ from quarter_car_node.actuator import ActuatorLaw, ActuatorLawError
 from quarter_car_node.integrator import QuarterCar
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, GRAVITY_MPS2, VehicleParams
 from road_profile_node import graph
-from road_profile_node.node_support import Health, ParamSpec, declare_parameters, run_node
+from road_profile_node.node_support import (
+    Health,
+    ParamSpec,
+    declare_parameters,
+    publisher,
+    run_node,
+    subscription,
+)
 
 NODE_NAME = "quarter_car_node"
 
@@ -106,19 +113,13 @@ class QuarterCarNode(Node):
         self._laws: dict[int, ActuatorLaw] = {}
         self._next_ns = 0  # start of the next block to compute
         self._pending_vehicle: VehicleParams | None = None
-        self._state_pub = self.create_publisher(
-            PointCloud2, graph.SUSPENSION_STATE.name, graph.SUSPENSION_STATE.qos
-        )
+        self._state_pub = publisher(self, graph.SUSPENSION_STATE)
         self._imu_pubs = {
-            "body": self.create_publisher(Imu, graph.BODY_IMU.name, graph.BODY_IMU.qos),
-            "wheel": self.create_publisher(Imu, graph.WHEEL_IMU.name, graph.WHEEL_IMU.qos),
+            "body": publisher(self, graph.BODY_IMU),
+            "wheel": publisher(self, graph.WHEEL_IMU),
         }
-        self.create_subscription(
-            PointCloud2, graph.ROAD_PROFILE.name, self._on_road, graph.ROAD_PROFILE.qos
-        )
-        self.create_subscription(
-            JointState, graph.ACTUATOR_LAW.name, self._on_law, graph.ACTUATOR_LAW.qos
-        )
+        subscription(self, graph.ROAD_PROFILE, self._on_road)
+        subscription(self, graph.ACTUATOR_LAW, self._on_law)
         self.create_timer(1.0, self.health.publish)
 
     def _on_params(self, p: dict[str, Any]) -> None:

@@ -31,7 +31,9 @@ from road_profile_node.node_support import (
     ParamSpec,
     StartupParameterError,
     declare_parameters,
+    publisher,
     run_node,
+    subscription,
 )
 from road_profile_node.road import RoadSpec
 
@@ -245,16 +247,9 @@ class RoadProfileNode(Node):
         # The road owns sim time: its diagnostics carry the time the car has reached.
         self.health = Health(self, stamp_ns=lambda: (self._acked + 1) * self.block_ns)
         self.done: Future = Future()
-        self._road_pub = self.create_publisher(
-            PointCloud2, graph.ROAD_PROFILE.name, graph.ROAD_PROFILE.qos
-        )
-        self._clock_pub = self.create_publisher(Clock, graph.CLOCK.name, graph.CLOCK.qos)
-        self.create_subscription(
-            PointCloud2,
-            graph.SUSPENSION_STATE.name,
-            self._on_state,
-            graph.SUSPENSION_STATE.qos,
-        )
+        self._road_pub = publisher(self, graph.ROAD_PROFILE)
+        self._clock_pub = publisher(self, graph.CLOCK)
+        subscription(self, graph.SUSPENSION_STATE, self._on_state)
         self._next = 0  # next block to publish
         self._acked = -1  # last block the car has computed
         self._wall0: float | None = None

@@ -216,9 +216,7 @@ class Health:
     stamp_ns: Callable[[], int] | None = None  # the sim time to stamp with; node clock if None
 
     def __post_init__(self) -> None:
-        self._pub = self.node.create_publisher(
-            DiagnosticArray, graph.DIAGNOSTICS.name, graph.DIAGNOSTICS.qos
-        )
+        self._pub = publisher(self.node, graph.DIAGNOSTICS)
 
     def count(self, name: str, n: int = 1) -> None:
         """Add ``n`` to a counter."""
@@ -260,6 +258,16 @@ class Health:
             msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.status = [self.status()]
         self._pub.publish(msg)
+
+
+def publisher(node: Node, topic: graph.Topic) -> Any:
+    """A publisher on one of the contract's topics, with its type and QoS."""
+    return node.create_publisher(topic.msg_type, topic.name, topic.qos)
+
+
+def subscription(node: Node, topic: graph.Topic, callback: Callable[[Any], None]) -> Any:
+    """A subscription to one of the contract's topics, with its type and QoS."""
+    return node.create_subscription(topic.msg_type, topic.name, callback, topic.qos)
 
 
 def make_executor(kind: str | None = None) -> rclpy.executors.Executor:
