@@ -21,6 +21,7 @@ from sensor_msgs.msg import BatteryState, JointState, PointCloud2
 from std_msgs.msg import String
 
 from road_profile_node import graph
+from road_profile_node.node_support import subscription
 
 
 @dataclass
@@ -93,12 +94,11 @@ class SummaryCollector(Node):
         self._wall0: float | None = None  # set by the first state block: start-up excluded
         self._wall_end: float | None = None
         self._first_k = 0
-        q = graph.LOOP_QOS
-        self.create_subscription(PointCloud2, graph.SUSPENSION_STATE.name, self._on_state, q)
-        self.create_subscription(JointState, graph.CONVERTER_STATE.name, self._on_conv, q)
-        self.create_subscription(BatteryState, graph.BATTERY_STATE.name, self._on_battery, q)
-        self.create_subscription(DiagnosticArray, graph.DIAGNOSTICS.name, self._on_diag, q)
-        self.create_subscription(String, graph.HARVEST_MODE.name, self._on_mode, q)
+        subscription(self, graph.SUSPENSION_STATE, self._on_state)
+        subscription(self, graph.CONVERTER_STATE, self._on_conv)
+        subscription(self, graph.BATTERY_STATE, self._on_battery)
+        subscription(self, graph.DIAGNOSTICS, self._on_diag)
+        subscription(self, graph.HARVEST_MODE, self._on_mode)
 
     def start_clock(self) -> None:
         """Forget any earlier start: the wall time counts from the next first state block."""
