@@ -59,20 +59,13 @@ def _chain_params(p: dict[str, Any]) -> PowerChainParams:
     return PowerChainParams.from_flat({s.name: p[s.name] for s in FLAT_PARAMETERS})
 
 
-def _check(p: dict[str, Any]) -> str | None:
-    try:
-        _chain_params(p)
-    except (PowerChainError, ValueError) as exc:
-        return str(exc)
-    return None
-
 
 class BoostConverterNode(Node):
     """Thin node over :class:`boost_converter_node.chain.PowerChain`."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self.p = declare_parameters(self, PARAMS, _check, self._on_params)
+        self.p = declare_parameters(self, PARAMS, _chain_params, self._on_params)
         self.health = Health(self)
         self.chain = PowerChain(_chain_params(self.p))
         self._pending_params: PowerChainParams | None = None

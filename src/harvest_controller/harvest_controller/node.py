@@ -25,7 +25,7 @@ from harvest_controller.controller import (
     HarvestController,
     Strategy,
 )
-from harvest_controller.decision import DecisionError, DecisionParams, Preference
+from harvest_controller.decision import DecisionParams, Preference
 from harvest_controller.roughness import RoughnessParams
 from quarter_car_node.node import VEHICLE_PARAMS
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
@@ -174,12 +174,8 @@ def _controller_params(p: dict[str, Any], dt_s: float, speed_mps: float) -> Cont
     )
 
 
-def _check(p: dict[str, Any]) -> str | None:
-    try:
-        _controller_params(p, 1e-3, 10.0)
-    except (ControllerError, DecisionError, ValueError) as exc:
-        return str(exc)
-    return None
+def _check(p: dict[str, Any]) -> ControllerParams:
+    return _controller_params(p, _C.dt_s, _C.speed_mps)
 
 
 class HarvestControllerNode(Node):
@@ -189,8 +185,8 @@ class HarvestControllerNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.p = declare_parameters(self, PARAMS, _check, self._on_params)
         self.health = Health(self)
-        self._dt_s = 1e-3  # replaced by the state blocks' time step when it differs
-        self.controller = HarvestController(_controller_params(self.p, self._dt_s, 10.0))
+        self._dt_s = _C.dt_s  # replaced by the state blocks' time step when it differs
+        self.controller = HarvestController(_controller_params(self.p, self._dt_s, _C.speed_mps))
         self._pending: dict[str, Any] | None = None
         self._states: dict[int, graph.Block] = {}
         self._socs: dict[int, float] = {}
@@ -209,8 +205,8 @@ class HarvestControllerNode(Node):
         if only_preference:
             self.controller.set_preference(p["preference"])
         else:
-            # Rebuilt between blocks (the estimator restarts its window).
-            _controller_params(p, self._dt_s, 10.0)
+            # Rebuilt between blocks (the estimator restarts its window); the set was
+            # already checked by building it (declare_parameters' cross-check).
             self._pending = dict(p)
 
     def _on_battery(self, msg: BatteryState) -> None:

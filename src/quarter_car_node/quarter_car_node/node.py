@@ -91,20 +91,13 @@ def _vehicle(p: dict[str, Any]) -> VehicleParams:
     )
 
 
-def _check(p: dict[str, Any]) -> str | None:
-    try:
-        _vehicle(p)
-    except ValueError as exc:
-        return str(exc)
-    return None
-
 
 class QuarterCarNode(Node):
     """Thin node over :class:`quarter_car_node.integrator.QuarterCar`."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self.p = declare_parameters(self, PARAMS, _check, self._on_params)
+        self.p = declare_parameters(self, PARAMS, _vehicle, self._on_params)
         self.health = Health(self)
         self._vehicle = _vehicle(self.p)
         self._car: QuarterCar | None = None  # built when the first road block gives dt

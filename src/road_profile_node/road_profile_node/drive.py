@@ -20,7 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from road_profile_node.road import RoadRealisation, RoadSpec, RoadTrack
+from road_profile_node.road import (
+    RoadParameterError,
+    RoadRealisation,
+    RoadSpec,
+    RoadTrack,
+    check_sampling,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -158,6 +164,18 @@ class RoadBlockSource:
         self.n = int(samples_per_block)
         self.speed = speed
         self.schedule = schedule or RoughnessSchedule.uniform(spec.phi0)
+        # Sampled in time at dt while moving at up to v_max, the road is sampled in space
+        # every v_max·dt: that must resolve the band, or the wheel sees an aliased road.
+        v_max = max(speed.speeds_mps)
+        try:
+            check_sampling(spec, 1.0 / (v_max * self.dt_s))
+        except RoadParameterError as exc:
+            raise DriveError(
+                f"at {3.6 * v_max:g} km/h and a {self.dt_s * 1e3:g} ms physics step the road "
+                f"is sampled every {v_max * self.dt_s * 1e3:.3g} mm and aliases: raise the "
+                f"physics rate above {v_max * spec.omega_max / math.pi:.0f} Hz or lower "
+                f"omega_max ({exc})"
+            ) from exc
         self.track = RoadTrack(RoadRealisation(spec, seed))
         # Blocks are computed a chunk (about one simulated second) at a time: one chirp-z
         # transform per chunk instead of one per block.

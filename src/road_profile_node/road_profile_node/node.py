@@ -9,7 +9,6 @@ car has computed.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from typing import Any
@@ -29,7 +28,6 @@ from road_profile_node.iso8608 import CLASS_LETTERS, phi0_for_class
 from road_profile_node.node_support import (
     Health,
     ParamSpec,
-    StartupParameterError,
     declare_parameters,
     publisher,
     run_node,
@@ -194,38 +192,41 @@ PARAMS: tuple[ParamSpec, ...] = (
 )
 
 
-def _cross_check(p: dict[str, Any]) -> str | None:
+def _road_source(p: dict[str, Any]) -> RoadBlockSource:
+    """The road core for a parameter set; raises ValueError naming what is wrong.
+
+    The node checks only the graph's timing (whole nanoseconds per step, whole samples
+    per block); the road spec, the speed profile, the schedule and aliasing are the
+    core's to check.
+    """
     n = p["physics_rate_hz"] / p["exchange_rate_hz"]
     if abs(n - round(n)) > 1e-9 or round(n) < 1:
-        return (
+        raise ValueError(
             f"physics_rate_hz / exchange_rate_hz = {p['physics_rate_hz']:g} / "
             f"{p['exchange_rate_hz']:g} must be a whole number of samples per block"
         )
     dt_ns = 1e9 / p["physics_rate_hz"]
     if abs(dt_ns - round(dt_ns)) > 1e-6:
-        return f"physics_rate_hz = {p['physics_rate_hz']:g} must give a whole number of ns"
-    if p["omega_min"] >= p["omega_max"]:
-        return f"omega_min = {p['omega_min']:g} must be below omega_max = {p['omega_max']:g}"
-    if len(p["speed_profile_times"]) != len(p["speed_profile_kmh"]):
-        return "speed_profile_times and speed_profile_kmh must have the same length"
-    if len(p["segment_starts"]) != len(p["segment_classes"]):
-        return "segment_starts and segment_classes must have the same length"
-    speeds = p["speed_profile_kmh"] or [p["speed_kmh"]]
-    v_max = max(speeds) / 3.6
-    nyquist = math.pi * p["physics_rate_hz"]
-    if v_max * p["omega_max"] >= nyquist:
-        return (
-            f"the road aliases in time: at {max(speeds):g} km/h the band up to omega_max = "
-            f"{p['omega_max']:g} rad/m reaches {v_max * p['omega_max']:.0f} rad/s, above the "
-            f"Nyquist frequency π·physics_rate_hz = {nyquist:.0f} rad/s; raise physics_rate_hz "
-            f"above {v_max * p['omega_max'] / math.pi:.0f} Hz or lower omega_max"
+        raise ValueError(
+            f"physics_rate_hz = {p['physics_rate_hz']:g} must give a whole number of ns"
         )
-    bad = [c for c in p["segment_classes"] if c not in CLASS_LETTERS]
-    if bad:
-        return (
-            f"segment_classes {bad} are not ISO 8608 classes: allowed {', '.join(CLASS_LETTERS)}"
-        )
-    return None
+    phi0 = p["phi0"] if p["phi0"] > 0.0 else phi0_for_class(p["road_class"])
+    schedule = None
+    if p["segment_starts"] or p["segment_classes"]:
+        phis = tuple(phi0_for_class(c) for c in p["segment_classes"])
+        schedule = RoughnessSchedule(tuple(p["segment_starts"]), phis)
+        phi0 = phis[0] if phis else phi0
+    spec = RoadSpec(
+        phi0=phi0,
+        waviness=p["waviness"],
+        omega_min=p["omega_min"],
+        omega_max=p["omega_max"],
+        d_omega=p["d_omega"],
+    )
+    speed = speed_profile_from_lists(
+        p["speed_profile_times"], p["speed_profile_kmh"], p["speed_kmh"]
+    )
+    return RoadBlockSource(spec, p["seed"], round(dt_ns) * 1e-9, round(n), speed, schedule)
 
 
 class RoadProfileNode(Node):
@@ -233,11 +234,9 @@ class RoadProfileNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self.p = declare_parameters(self, PARAMS, _cross_check)
-        try:
-            self.source = self._make_source()
-        except ValueError as exc:
-            raise StartupParameterError(f"{NODE_NAME}: {exc}") from exc
+        # All road parameters are read-only: the source is built once, from checked values.
+        self.p = declare_parameters(self, PARAMS, _road_source)
+        self.source = _road_source(self.p)
         self.dt_ns = round(1e9 / self.p["physics_rate_hz"])
         self.n = round(self.p["physics_rate_hz"] / self.p["exchange_rate_hz"])
         self.block_ns = self.n * self.dt_ns
@@ -262,28 +261,6 @@ class RoadProfileNode(Node):
             f"{self.p['physics_rate_hz']:g} Hz, {self.p['time_mode']}, "
             f"{'endless' if self.n_blocks is None else f'{self.n_blocks} blocks'}"
         )
-
-    def _make_source(self) -> RoadBlockSource:
-        p = self.p
-        phi0 = p["phi0"] if p["phi0"] > 0.0 else phi0_for_class(p["road_class"])
-        schedule = None
-        if p["segment_starts"]:
-            phis = tuple(phi0_for_class(c) for c in p["segment_classes"])
-            schedule = RoughnessSchedule(tuple(p["segment_starts"]), phis)
-            phi0 = phis[0]
-        spec = RoadSpec(
-            phi0=phi0,
-            waviness=p["waviness"],
-            omega_min=p["omega_min"],
-            omega_max=p["omega_max"],
-            d_omega=p["d_omega"],
-        )
-        speed = speed_profile_from_lists(
-            p["speed_profile_times"], p["speed_profile_kmh"], p["speed_kmh"]
-        )
-        dt_s = round(1e9 / p["physics_rate_hz"]) * 1e-9
-        n = round(p["physics_rate_hz"] / p["exchange_rate_hz"])
-        return RoadBlockSource(spec, p["seed"], dt_s, n, speed, schedule)
 
     # ------------------------------------------------------------------ lockstep
 

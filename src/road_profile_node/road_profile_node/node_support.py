@@ -121,7 +121,9 @@ class ParamSpec:
         return d
 
 
-CrossCheck = Callable[[dict[str, Any]], str | None]
+CrossCheck = Callable[[dict[str, Any]], object]
+"""Checks a whole parameter set, typically by building the core's configuration from it;
+raises ValueError (every core's own errors are ValueErrors) with the reason."""
 
 
 def declare_parameters(
@@ -135,7 +137,8 @@ def declare_parameters(
     Args:
         node: The node.
         specs: The parameters.
-        cross_check: Checks the whole set (after a change); returns a reason or None.
+        cross_check: Checks the whole set (at start and before a change is taken) and
+            raises ValueError with the reason; its return value is ignored.
         on_change: Called with the whole new set after an accepted run-time change.
 
     Raises:
@@ -168,9 +171,10 @@ def declare_parameters(
             raise StartupParameterError(f"{node.get_name()}: {reason}")
         values[spec.name] = value
     if cross_check is not None:
-        reason = cross_check(values)
-        if reason is not None:
-            raise StartupParameterError(f"{node.get_name()}: {reason}")
+        try:
+            cross_check(values)
+        except ValueError as exc:
+            raise StartupParameterError(f"{node.get_name()}: {exc}") from exc
 
     def callback(params: list[Parameter]) -> SetParametersResult:
         new = dict(values)
@@ -189,15 +193,13 @@ def declare_parameters(
             if reason is not None:
                 return SetParametersResult(successful=False, reason=reason)
             new[p.name] = value
-        if cross_check is not None:
-            reason = cross_check(new)
-            if reason is not None:
-                return SetParametersResult(successful=False, reason=reason)
-        if on_change is not None:
-            try:
+        try:
+            if cross_check is not None:
+                cross_check(new)
+            if on_change is not None:
                 on_change(new)
-            except ValueError as exc:  # the core refused the set: keep the last good one
-                return SetParametersResult(successful=False, reason=str(exc))
+        except ValueError as exc:  # the core refused the set: keep the last good one
+            return SetParametersResult(successful=False, reason=str(exc))
         values.update(new)
         return SetParametersResult(successful=True)
 
