@@ -47,9 +47,21 @@ def _simulate(extra: list[str], duration_s: float) -> dict[str, Any]:
 def _closed_loop(duration_s: float) -> float:
     """Real-time factor of the reference closed loop (the same cores, no ROS)."""
     from regen_suspension.closed_loop import ClosedLoopScenario, run_closed_loop
+    from regen_suspension.params import effective_params, installed_config
+    from regen_suspension.simulate import DEFAULT_PARAMS_FILES
 
+    # The same scenario as the graph runs: the installed defaults' block size and damper.
+    files = [installed_config(n) for n in DEFAULT_PARAMS_FILES]
+    road = effective_params(files, "road_profile_node")
+    car = effective_params(files, "quarter_car_node")
+    scenario = ClosedLoopScenario(
+        duration_s=duration_s,
+        dt_s=1.0 / float(road["physics_rate_hz"]),
+        samples_per_block=round(float(road["physics_rate_hz"]) / float(road["exchange_rate_hz"])),
+        mechanical_damping_ns_per_m=float(car["mechanical_damping"]),
+    )
     t0 = time.perf_counter()
-    run_closed_loop(ClosedLoopScenario(duration_s=duration_s, mechanical_damping_ns_per_m=400.0))
+    run_closed_loop(scenario)
     return duration_s / (time.perf_counter() - t0)
 
 

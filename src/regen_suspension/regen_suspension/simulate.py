@@ -173,17 +173,10 @@ def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
 
 
 def _node_specs(node: str) -> dict[str, Any]:
-    """The declared parameters of one of the graph's nodes, by name."""
+    """The declared parameters of one of the graph's nodes (graph.NODE_NAMES), by name."""
     import importlib
 
-    module = importlib.import_module(
-        {
-            "road_profile_node": "road_profile_node.node",
-            "quarter_car_node": "quarter_car_node.node",
-            "harvest_controller": "harvest_controller.node",
-            "boost_converter_node": "boost_converter_node.node",
-        }[node]
-    )
+    module = importlib.import_module(f"{node}.node")  # each node package's node module
     return {s.name: s for s in module.PARAMS}
 
 
