@@ -65,11 +65,17 @@ def test_installed_nodes_as_processes(install_dir: Path, tmp_path: Path) -> None
     try:
         deadline = time.monotonic() + 60.0
         # State blocks also arrive from the transient-local history at once; /clock is
-        # volatile, so wait for live ones too.
-        while time.monotonic() < deadline and (
-            counts.get(graph.SUSPENSION_STATE.name, 0) < want
-            or counts.get(graph.CLOCK.name, 0) < 5
-        ):
+        # volatile, so wait for live ones too. The battery state of block N is published
+        # only after the converter has taken state block N, so it lags: wait for every
+        # stream asserted on below, not just the first.
+        def enough() -> bool:
+            return (
+                counts.get(graph.SUSPENSION_STATE.name, 0) >= want
+                and counts.get(graph.BATTERY_STATE.name, 0) >= want
+                and counts.get(graph.CLOCK.name, 0) >= 5
+            )
+
+        while time.monotonic() < deadline and not enough():
             executor.spin_once(timeout_sec=0.1)
         assert all(p.poll() is None for p in procs), [p.communicate()[1] for p in procs]
         # Topics and types as the contract says.

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -104,7 +104,14 @@ def test_late_start_gets_transient_local_history_and_filters(tmp_path: Path, ros
     for n in (everything, only_road):
         executor.add_node(n)
     deadline = time.monotonic() + 10.0
-    while time.monotonic() < deadline and "/extra/notes" not in everything.message_counts:
+    def heard_all() -> bool:  # every message asserted on below, not just the first
+        return (
+            everything.message_counts.get("/extra/notes", 0) >= 1
+            and everything.message_counts.get(graph.ROAD_PROFILE.name, 0) >= 30
+            and only_road.message_counts.get(graph.ROAD_PROFILE.name, 0) >= 30
+        )
+
+    while time.monotonic() < deadline and not heard_all():
         spin_for(executor, 0.1)
     spin_for(executor, 0.3)
     executor.shutdown()
@@ -139,17 +146,29 @@ def test_recorder_hot_path_cost(tmp_path: Path, ros: None) -> None:
     ]
     callback = rec._callback(rec._topics[graph.SUSPENSION_STATE.name])
     callback(datas[0])  # registers the channel
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for d in datas[1:]:
-            callback(d)
-        best = min(best, (time.perf_counter() - t0) / (len(datas) - 1))
+
+    def per_message(work: Callable[[bytes], object]) -> float:
+        best = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for d in datas[1:]:
+                work(d)
+            best = min(best, (time.perf_counter() - t0) / (len(datas) - 1))
+        return best
+
+    cost = per_message(callback)
+    # The baseline, in the same process: what any rclpy subscriber pays to take the same
+    # message (deserialising it). The recorder keeps raw bytes, so it must cost far less.
+    baseline = per_message(lambda d: deserialize_message(d, PointCloud2))
     rec.close()
     with BagReader(tmp_path / "bag") as r:
         assert r.topics[graph.SUSPENSION_STATE.name].message_count == 1 + 3 * 2999
-    print(f"recorder hot path: {best * 1e6:.2f} us per {len(datas[0])} B message")
-    assert best < 20e-6, f"{best * 1e6:.1f} us per message"
+    ratio = cost / baseline
+    print(
+        f"recorder hot path: {cost * 1e6:.2f} us per {len(datas[0])} B message, "
+        f"{ratio:.3f} of deserialising it ({baseline * 1e6:.1f} us)"
+    )
+    assert ratio < 0.5, f"{cost * 1e6:.1f} us per message, {ratio:.2f} x deserialising it"
     rec.destroy_node()
 
 

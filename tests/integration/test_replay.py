@@ -88,8 +88,9 @@ def test_whole_bag_replay_is_byte_identical(recorded_run: Path, tmp_path: Path) 
     assert set(a) == set(b) and len(a) == len(graph.ALL_TOPICS)
     for topic in a:
         assert a[topic] == b[topic], topic
-    # recorded timing at 15x: 3 s of sim in about 0.2 s of wall
-    assert 3.0 / 15.0 * 0.9 < res.wall_s < 3.0 / 15.0 + 1.0
+    # recorded timing at 15x: 3 s of sim in no less than 0.2 s of wall (paced, not dumped);
+    # the upper bound only catches a replay that ignores the rate, not a loaded machine
+    assert 3.0 / 15.0 * 0.9 < res.wall_s < 3.0
     assert wall >= res.wall_s
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import timeit
 
@@ -207,7 +208,9 @@ def test_reconfigure_keeps_the_state_of_charge() -> None:
     assert law.dead_band_mps == pytest.approx((12.0 + 1.4) / K)
 
 
-def test_a_block_of_20_samples_costs_well_under_a_millisecond() -> None:
+def test_a_block_costs_a_fraction_of_stepping_its_samples_one_by_one() -> None:
+    """The node steps the chain a block at a time; the baseline (same process) is the naive
+    loop over the block's samples. Both give the same energies; the block must be far cheaper."""
     rng = np.random.default_rng(0)
     worst = 0.0
     for cmd in (Command(Mode.REGENERATIVE, 1388.0), Command(Mode.ACTIVE, 0, 0, 0, -1500.0, 0)):
@@ -215,10 +218,25 @@ def test_a_block_of_20_samples_costs_well_under_a_millisecond() -> None:
         law = chain.law_for(cmd)
         v = rng.normal(0.0, 0.3, 20)
         f = forces(law, v, rng.normal(0.0, 0.1, 20))
+        whole, by_sample = PowerChain(P), PowerChain(P)
+        whole.law_for(cmd)
+        by_sample.law_for(cmd)
+        whole.process_block(v, f, 1e-3)
+        for i in range(v.size):
+            by_sample.process_block(v[i : i + 1], f[i : i + 1], 1e-3)
+        for name, a in dataclasses.asdict(whole.totals).items():
+            assert a == pytest.approx(getattr(by_sample.totals, name), rel=1e-12, abs=1e-15), name
 
-        def run(chain: PowerChain = chain, v: np.ndarray = v, f: np.ndarray = f) -> None:
+        def block(chain: PowerChain = chain, v: np.ndarray = v, f: np.ndarray = f) -> None:
             chain.process_block(v, f, 1e-3)
 
-        t = min(timeit.repeat(run, number=50, repeat=5)) / 50
-        worst = max(worst, t)
-    assert worst < 1e-3, f"{worst * 1e3:.2f} ms per block"
+        def samples(chain: PowerChain = chain, v: np.ndarray = v, f: np.ndarray = f) -> None:
+            for i in range(v.size):
+                chain.process_block(v[i : i + 1], f[i : i + 1], 1e-3)
+
+        ratio = min(timeit.repeat(block, number=50, repeat=5)) / min(
+            timeit.repeat(samples, number=50, repeat=5)
+        )
+        print(f"{cmd.mode.name}: one 20-sample block costs {ratio:.3f} of 20 one-sample steps")
+        worst = max(worst, ratio)
+    assert worst < 0.25, f"a block costs {worst:.2f} of stepping its samples one by one"

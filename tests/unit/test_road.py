@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -365,18 +366,33 @@ def test_track_advance_follows_the_vehicle_block_by_block() -> None:
     assert track.advance([], dt).distance_m.shape == (0,)
 
 
-def test_track_call_of_1000_uniform_samples_costs_a_few_ms() -> None:
+def test_track_call_of_1000_uniform_samples_costs_a_fraction_of_the_direct_sum() -> None:
+    """At constant speed a block is a uniform grid and goes the chirp-z way; the baseline
+    (same process) is the direct sum at the same distances, which gives the same road."""
     road = RoadRealisation(RoadSpec.from_class("C"), 1)  # 10⁴ components
     track = RoadTrack(road)
     speed = np.full(1000, 60 / 3.6)
     track.advance(speed, 1e-3)  # builds and caches the chirp-z plan
-    times = []
-    for _ in range(7):
-        t0 = time.perf_counter()
-        track.advance(speed, 1e-3)
-        times.append(time.perf_counter() - t0)
-    # ~1 ms on 2 cores; the direct sum takes ~150 ms. Generous for a loaded machine.
-    assert float(np.median(times)) < 0.03
+
+    def best_of(n: int, work: Callable[[], object]) -> float:
+        times = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            work()
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    samples = track.advance(speed, 1e-3)
+    z, slope = road.elevation_and_slope(samples.distance_m)
+    assert np.max(np.abs(samples.elevation_m - z)) <= 1e-9 * rms(road)[0]
+    assert np.max(np.abs(samples.slope - slope)) <= 1e-9 * rms(road)[1]
+    fast = best_of(7, lambda: track.advance(speed, 1e-3))
+    direct = best_of(3, lambda: road.elevation_and_slope(samples.distance_m))
+    print(f"track block: {fast / direct:.4f} of the direct sum ({direct * 1e3:.0f} ms)")
+    # Measured on 2 cores: ~1.1 ms against ~6 ms (0.18). At 10⁴ samples it is 0.02; below
+    # ~100 samples the direct sum is cheaper, which is why the road node asks for a chunk of
+    # about one simulated second (1000 samples) at a time, not for each 50-sample block.
+    assert fast < 0.5 * direct
     assert len(road._plans) == 1
 
 
