@@ -151,6 +151,20 @@ def test_composed_and_multiprocess_give_identical_streams(tmp_path: Path) -> Non
     assert sa["mean_damper_power_w"] == sb["mean_damper_power_w"]
 
 
+def test_the_multiprocess_start_waits_for_each_topics_publishers() -> None:
+    # What run_multiprocess waits for before it starts the road (which starts the loop):
+    # every subscription in its own process matched to the nodes already started.
+    from regen_suspension.simulate import expected_publishers
+
+    first = ["boost_converter_node", "harvest_controller", "quarter_car_node"]
+    assert expected_publishers(graph.BODY_IMU.name, first) == 1
+    assert expected_publishers(graph.BODY_IMU.name, first[:2]) == 0
+    assert expected_publishers(graph.ROAD_PROFILE.name, first) == 0
+    assert expected_publishers(graph.CLOCK.name, [*first, "road_profile_node"]) == 1
+    assert expected_publishers(graph.DIAGNOSTICS.name, first) == 3
+    assert expected_publishers("/not/in/the/graph", first) == 0
+
+
 def test_summary_keys_and_energy_flow(tmp_path: Path) -> None:
     summary, _ = run(tmp_path, "--duration", "10")
     for key in ("mean_damper_power_w", "rms_damper_power_w", "mean_harvested_power_w",

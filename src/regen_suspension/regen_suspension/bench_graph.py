@@ -5,12 +5,17 @@ from a clean middleware) composed and multi-process in lockstep, and paced with 
 Rerun bridge attached, and in this process the reference closed loop without ROS: the
 ratio graph / closed loop is the cost of the middleware. Prints the real-time factor,
 the messages published per simulated second and the messages dropped.
+
+The recorder's cost: composed runs with and without ``--record`` alternate, a few pairs,
+so that both see the same machine; the ratio of their median real-time factors is what
+recording costs the lockstep graph (goal: at least 0.8).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -65,7 +70,20 @@ def _closed_loop(duration_s: float) -> float:
     return duration_s / (time.perf_counter() - t0)
 
 
-def run(duration_s: float = 60.0) -> dict[str, float]:
+def _recording_cost(duration_s: float, tmp: Path, pairs: int) -> tuple[list[float], list[float]]:
+    """Real-time factors of alternating composed runs without and with ``--record``."""
+    plain: list[float] = []
+    recorded: list[float] = []
+    for i in range(pairs):
+        plain.append(float(_simulate(["--processes", "composed"], duration_s)["real_time_factor"]))
+        row = _simulate(["--processes", "composed", "--record", str(tmp / f"bag_{i}")], duration_s)
+        if row["messages_dropped"]:
+            raise RuntimeError(f"the recorded run dropped {row['messages_dropped']} messages")
+        recorded.append(float(row["real_time_factor"]))
+    return plain, recorded
+
+
+def run(duration_s: float = 60.0, pairs: int = 3) -> dict[str, float]:
     """Measure and print; returns the numbers."""
     rows: dict[str, dict[str, Any]] = {}
     with tempfile.TemporaryDirectory(prefix="regen_bench_rrd_") as tmp:
@@ -90,6 +108,7 @@ def run(duration_s: float = 60.0) -> dict[str, float]:
         for name, extra in configs.items():
             dur = duration_s if "paced" not in name else min(duration_s, 20.0)
             rows[name] = _simulate(extra, dur)
+        recording = _recording_cost(duration_s, Path(tmp), pairs)
     core_rtf = _closed_loop(duration_s)
     print(f"graph benchmark: {duration_s:g} s simulated, 1 kHz physics, default exchange rates")
     print(f"{'configuration':46s} {'RTF':>8s} {'msgs/sim-s':>11s} {'dropped':>8s} {'vs core':>8s}")
@@ -107,5 +126,21 @@ def run(duration_s: float = 60.0) -> dict[str, float]:
         out[f"{key}{'_' + suffix if suffix else ''}_dropped"] = float(d["messages_dropped"])
         out["messages_per_sim_s"] = mps
     print(f"{'reference closed loop (no ROS)':46s} {core_rtf:8.1f}")
-    print("goals: composed ≥ 20×, multi-process ≥ 5×, paced ≈ 1.0× with the bridge, 0 dropped")
+    plain, recorded = recording
+    ratio = statistics.median(recorded) / statistics.median(plain)
+    print(
+        f"recording (--record), {pairs} alternating pairs of composed runs: without "
+        f"{', '.join(f'{r:.1f}' for r in plain)}; with {', '.join(f'{r:.1f}' for r in recorded)}"
+    )
+    print(
+        f"{'composed, lockstep, recording every topic':46s} {statistics.median(recorded):8.1f}"
+        f"   median ratio with/without recording {ratio:.3f}"
+    )
+    out["composed_record_rtf"] = statistics.median(recorded)
+    out["composed_unrecorded_rtf"] = statistics.median(plain)
+    out["record_ratio"] = ratio
+    print(
+        "goals: composed ≥ 20×, multi-process ≥ 5×, paced ≈ 1.0× with the bridge, 0 dropped; "
+        "recording ≥ 0.8 of the composed speed"
+    )
     return out

@@ -27,6 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, help="write the measured numbers as JSON")
     p.add_argument("--duration", type=float, default=60.0,
                    help="graph benchmark: simulated seconds per run")
+    p.add_argument("--pairs", type=int, default=3,
+                   help="graph benchmark: alternating runs without and with recording")
     return p
 
 
@@ -45,7 +47,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.which in ("graph", "all"):
         from regen_suspension import bench_graph
 
-        results["graph"] = bench_graph.run(duration_s=args.duration)
+        results["graph"] = bench_graph.run(duration_s=args.duration, pairs=args.pairs)
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2, default=float) + "\n")
     return 0

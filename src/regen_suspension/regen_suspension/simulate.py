@@ -310,6 +310,49 @@ def executable(package: str, name: str) -> Path:
     return path
 
 
+def expected_publishers(topic: str, started: Sequence[str]) -> int:
+    """How many of the ``started`` graph nodes publish ``topic`` (0 for other topics)."""
+    t = graph.TOPICS_BY_NAME.get(topic)
+    if t is None:
+        return 0
+    if t.publisher == "every node":
+        return len(started)
+    return int(t.publisher in started)
+
+
+def _wait_until_matched(
+    executor: rclpy.executors.Executor,
+    nodes: Sequence[Node],
+    started: Sequence[str],
+    children: Sequence[subprocess.Popen[bytes]],
+    timeout_s: float = 60.0,
+) -> None:
+    """Spin until each subscription of ``nodes`` has matched every started publisher."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        missing = sorted(
+            {
+                s.topic_name
+                for n in nodes
+                for s in n.subscriptions
+                if s.get_publisher_count() < expected_publishers(s.topic_name, started)
+            }
+        )
+        if not missing:
+            return
+        for child in children:
+            if child.poll() is not None:
+                raise SimulationError(
+                    f"node process {child.args!r} ended early with exit code {child.returncode}"
+                )
+        if time.monotonic() > deadline:
+            raise SimulationError(
+                f"the nodes {', '.join(started)} were not discovered within {timeout_s:.0f} s: "
+                f"no publisher matched for {', '.join(missing)}"
+            )
+        executor.spin_once(timeout_sec=0.05)
+
+
 def run_multiprocess(
     files: Sequence[Path],
     n_blocks: int,
@@ -335,13 +378,22 @@ def run_multiprocess(
         executor = make_executor(args.executor)
         for n in nodes:
             executor.add_node(n)
+        # The road starts the loop, so it starts last: every subscription in this process
+        # (the summary, a recorder, a bridge) is matched to the other nodes first. Their
+        # history is transient-local, but only while the publisher lives, and discovery
+        # across processes can lag by seconds on a loaded machine.
+        started: list[str] = []
         for pkg in (
             "boost_converter_node",
             "harvest_controller",
             "quarter_car_node",
             "road_profile_node",
         ):
+            if pkg == "road_profile_node":
+                _wait_until_matched(executor, nodes, started, children)
             children.append(subprocess.Popen([str(executable(pkg, pkg)), *ros_args], env=env))
+            started.append(pkg)
+        _wait_until_matched(executor, nodes, started, children)
         collector.start_clock()
         timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
         _spin_until_done(executor, collector, timeout, args.quiet, children)
