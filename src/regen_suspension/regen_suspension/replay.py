@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -315,13 +316,33 @@ class Replayer(Node):
         end = time.monotonic() + self.wait_for_subscribers_s
         missing = list(self.topics)
         while missing and time.monotonic() < end and not self._stop.is_set():
-            missing = [t for t in self.topics if self.count_subscribers(t) == 0]
+            # matched in DDS, not only announced in the ROS graph: a subscriber the graph
+            # already lists may not receive yet
+            missing = [t for t in self.topics if self._pubs[t].get_subscription_count() == 0]
             time.sleep(0.02)
         if missing and self.wait_for_subscribers_s > 0:
             self.get_logger().info(f"nobody subscribes to {', '.join(missing)} yet; starting")
         if self.own_clock and self.count_publishers(CLOCK) > 1:
             self.get_logger().warning(
                 f"another node publishes {CLOCK} (the road node?): two clocks will fight"
+            )
+
+    def _wait_for_acks(self, timeout_s: float = 5.0) -> None:
+        """Let every reliable subscriber acknowledge what was published before we end.
+
+        A process that exits right after its last publish can take messages still in
+        flight (or history still owed to a late-matched reader) with it.
+        """
+        pubs = [*self._pubs.values(), *([self._clock_pub] if self._clock_pub else [])]
+        end = time.monotonic() + timeout_s
+        late = [
+            p.topic_name
+            for p in pubs
+            if not p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
+        ]
+        if late:
+            self.get_logger().warning(
+                f"not every subscriber acknowledged {', '.join(late)} within {timeout_s:g} s"
             )
 
     def _run(self) -> None:
@@ -373,6 +394,7 @@ class Replayer(Node):
                 if self._acked < n_road - 1 and res.error is None:
                     res.error = "stopped before the car computed the last road block"
             res.wall_s = 0.0 if wall0 is None else time.monotonic() - wall0
+            self._wait_for_acks()
         except Exception as exc:  # the thread must always complete `done`
             res.error = f"{type(exc).__name__}: {exc}"
         res.lost = list(self.reader.problems)
