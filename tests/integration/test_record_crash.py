@@ -65,11 +65,11 @@ def test_sigkill_then_recover_keeps_all_but_the_last_second(tmp_path: Path, ros:
     executor.add_node(node)
     try:
         deadline = time.monotonic() + 30.0
-        while any(node.count_subscribers(t.name) < 2 for t in TOPICS):
+        # Matched in DDS: the tap here and the recorder there.
+        while any(pubs[t.name].get_subscription_count() < 2 for t in TOPICS):
             assert proc.poll() is None, proc.communicate()[1].decode()
             assert time.monotonic() < deadline, "the recorder never subscribed"
             executor.spin_once(timeout_sec=0.05)
-        time.sleep(0.5)  # let the recorder's readers finish matching
         # 10x real time: one 20 ms block every 2 ms, so a second of sim time is 0.1 s wall
         # (the recorder's wall-clock flush, every 1 s, cannot be what saves the data)
         n_blocks = 300

@@ -184,7 +184,10 @@ def test_stamps_from_another_clock_are_filed_at_sim_time(tmp_path: Path, ros: No
     for n in (rec, pub_node):
         executor.add_node(n)
     deadline = time.monotonic() + 10.0
-    while pub_node.count_subscribers(graph.CLOCK.name) < 1 and time.monotonic() < deadline:
+    while (
+        min(clock.get_subscription_count(), diag.get_subscription_count()) < 1
+        and time.monotonic() < deadline
+    ):
         spin_for(executor, 0.05)
     clock.publish(Clock(clock=graph.to_time_msg(5 * 10**9)))
     spin_for(executor, 0.3)

@@ -332,8 +332,15 @@ def run(
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         deadline = time.monotonic() + 30.0
-        for topic in wait_for_subscribers:
-            while road.count_subscribers(topic) < 2 and time.monotonic() < deadline:
+        # Matched in DDS (the publishers' own counts), not only listed in the ROS graph.
+        pubs = [
+            pub
+            for n in [*extra, *nodes, road]
+            for pub in n.publishers
+            if pub.topic_name in set(wait_for_subscribers)
+        ]
+        for pub in pubs:
+            while pub.get_subscription_count() < 2 and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.05)
         t0 = time.monotonic()
         c0 = time.process_time()
