@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import rclpy
+from rclpy.duration import Duration
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -65,7 +66,7 @@ def test_sigkill_then_recover_keeps_all_but_the_last_second(tmp_path: Path, ros:
     executor.add_node(node)
     try:
         deadline = time.monotonic() + 30.0
-        # Matched in DDS: the tap here and the recorder there.
+        # Matched in DDS on our side: the tap here and the recorder there.
         while any(pubs[t.name].get_subscription_count() < 2 for t in TOPICS):
             assert proc.poll() is None, proc.communicate()[1].decode()
             assert time.monotonic() < deadline, "the recorder never subscribed"
@@ -88,6 +89,12 @@ def test_sigkill_then_recover_keeps_all_but_the_last_second(tmp_path: Path, ros:
             pubs[graph.CLOCK.name].publish(Clock(clock=graph.to_time_msg(stamp + sg.BLOCK_NS)))
             for _ in range(3):
                 executor.spin_once(timeout_sec=0)
+            if k == 0:
+                # ... and on the recorder's: its readers acknowledge only once they have
+                # matched our writers, which can come later than our side's match.
+                for t in TOPICS:
+                    assert pubs[t.name].wait_for_all_acked(Duration(seconds=30)), t.name
+                t0 = time.monotonic() - 0.002
             if k == killed_after:
                 proc.send_signal(signal.SIGKILL)
                 kill_sim_ns = stamp
