@@ -208,6 +208,15 @@ def _extra_nodes(args: argparse.Namespace) -> list[Node]:
     return nodes
 
 
+def _check_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
+    """Raise if a node process has ended (they run until we stop them)."""
+    for child in children:
+        if child.poll() is not None:
+            raise SimulationError(
+                f"node process {child.args!r} ended early with exit code {child.returncode}"
+            )
+
+
 def _spin_until_done(
     executor: rclpy.executors.Executor,
     collector: SummaryCollector,
@@ -225,11 +234,7 @@ def _spin_until_done(
         if not quiet and now - last_print > 2.0:
             print(f"\r[simulate] {100 * collector.progress:5.1f} %", end="", file=sys.stderr)
             last_print = now
-        for child in children:
-            if child.poll() is not None:
-                raise SimulationError(
-                    f"node process {child.args!r} ended early with exit code {child.returncode}"
-                )
+        _check_children(children)
         if now - t0 > timeout_s:
             raise SimulationError(
                 f"the run did not complete within {timeout_s:.0f} s wall time "
@@ -315,7 +320,7 @@ def expected_publishers(topic: str, started: Sequence[str]) -> int:
     t = graph.TOPICS_BY_NAME.get(topic)
     if t is None:
         return 0
-    if t.publisher == "every node":
+    if t.publisher == graph.EVERY_NODE:
         return len(started)
     return int(t.publisher in started)
 
@@ -340,11 +345,7 @@ def _wait_until_matched(
         )
         if not missing:
             return
-        for child in children:
-            if child.poll() is not None:
-                raise SimulationError(
-                    f"node process {child.args!r} ended early with exit code {child.returncode}"
-                )
+        _check_children(children)
         if time.monotonic() > deadline:
             raise SimulationError(
                 f"the nodes {', '.join(started)} were not discovered within {timeout_s:.0f} s: "
@@ -383,17 +384,13 @@ def run_multiprocess(
         # history is transient-local, but only while the publisher lives, and discovery
         # across processes can lag by seconds on a loaded machine.
         started: list[str] = []
-        for pkg in (
-            "boost_converter_node",
-            "harvest_controller",
-            "quarter_car_node",
-            "road_profile_node",
-        ):
-            if pkg == "road_profile_node":
-                _wait_until_matched(executor, nodes, started, children)
-            children.append(subprocess.Popen([str(executable(pkg, pkg)), *ros_args], env=env))
-            started.append(pkg)
-        _wait_until_matched(executor, nodes, started, children)
+        for group in (("boost_converter_node", "harvest_controller", "quarter_car_node"),
+                      ("road_profile_node",)):
+            for pkg in group:
+                cmd = [str(executable(pkg, pkg)), *ros_args]
+                children.append(subprocess.Popen(cmd, env=env))
+                started.append(pkg)
+            _wait_until_matched(executor, nodes, started, children)
         collector.start_clock()
         timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
         _spin_until_done(executor, collector, timeout, args.quiet, children)

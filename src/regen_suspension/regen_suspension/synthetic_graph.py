@@ -333,11 +333,9 @@ def run(
             executor.spin_once(timeout_sec=0.05)
         deadline = time.monotonic() + 30.0
         # Matched in DDS (the publishers' own counts), not only listed in the ROS graph.
+        waited = set(wait_for_subscribers)
         pubs = [
-            pub
-            for n in [*extra, *nodes, road]
-            for pub in n.publishers
-            if pub.topic_name in set(wait_for_subscribers)
+            pub for n in [*extra, *nodes, road] for pub in n.publishers if pub.topic_name in waited
         ]
         for pub in pubs:
             while pub.get_subscription_count() < 2 and time.monotonic() < deadline:

@@ -84,6 +84,10 @@ VIEW_QOS = qos_profile_sensor_data
 # --------------------------------------------------------------------------- topics
 
 
+EVERY_NODE = "every node"
+"""``Topic.publisher`` of a topic that each graph node publishes (``/diagnostics``)."""
+
+
 @dataclass(frozen=True)
 class Topic:
     """One topic of the graph: name, message type, QoS and who publishes it."""
@@ -171,7 +175,7 @@ ROUGHNESS = Topic(
     ROUGHNESS_CHANNELS,
 )
 DIAGNOSTICS = Topic(
-    "/diagnostics", DiagnosticArray, LOOP_QOS, "every node", "Health and counters."
+    "/diagnostics", DiagnosticArray, LOOP_QOS, EVERY_NODE, "Health and counters."
 )
 
 ALL_TOPICS: tuple[Topic, ...] = (
