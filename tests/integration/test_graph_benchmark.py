@@ -27,9 +27,9 @@ def test_graph_benchmark_reports_every_configuration_and_the_recording_ratio(
                 "composed_record_rtf", "closed_loop_rtf"):
         assert g[key] > 0, key
     for key in ("composed_dropped", "composed_single_dropped", "multi_process_dropped",
-                "composed_paced_dropped"):
+                "composed_paced_dropped", "composed_record_dropped"):
         assert g[key] == 0, key
-    ratio = g["composed_record_rtf"] / g["composed_unrecorded_rtf"]
+    ratio = g["composed_record_rtf"] / g["composed_rtf"]
     assert g["record_ratio"] == pytest.approx(ratio)
     assert abs(g["composed_paced_rtf"] - 1.0) < 0.2
     assert "median ratio with/without recording" in res.stdout

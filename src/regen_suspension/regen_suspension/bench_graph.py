@@ -8,14 +8,14 @@ the messages published per simulated second and the messages dropped.
 
 The recorder's cost: composed runs with and without ``--record`` alternate, a few pairs,
 so that both see the same machine; the ratio of their median real-time factors is what
-recording costs the lockstep graph (goal: at least 0.8).
+recording costs the lockstep graph (goal: at least 0.8). The composed row is the median
+of the runs without recording.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -70,75 +70,69 @@ def _closed_loop(duration_s: float) -> float:
     return duration_s / (time.perf_counter() - t0)
 
 
-def _recording_cost(duration_s: float, tmp: Path, pairs: int) -> tuple[list[float], list[float]]:
-    """Real-time factors of alternating composed runs without and with ``--record``."""
-    plain: list[float] = []
-    recorded: list[float] = []
-    for i in range(pairs):
-        plain.append(float(_simulate(["--processes", "composed"], duration_s)["real_time_factor"]))
-        row = _simulate(["--processes", "composed", "--record", str(tmp / f"bag_{i}")], duration_s)
-        if row["messages_dropped"]:
-            raise RuntimeError(f"the recorded run dropped {row['messages_dropped']} messages")
-        recorded.append(float(row["real_time_factor"]))
-    return plain, recorded
+def _median_run(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run with the median real-time factor (the lower one of an even count)."""
+    return sorted(runs, key=lambda r: float(r["real_time_factor"]))[(len(runs) - 1) // 2]
 
 
 def run(duration_s: float = 60.0, pairs: int = 3) -> dict[str, float]:
-    """Measure and print; returns the numbers."""
-    rows: dict[str, dict[str, Any]] = {}
+    """Measure and print; returns the numbers.
+
+    Composed runs without and with ``--record`` alternate ``pairs`` times, so that both see
+    the same machine; each of the two rows is its median run, and their ratio is what
+    recording costs the lockstep graph.
+    """
+    rows: dict[str, tuple[str, dict[str, Any]]] = {}
     with tempfile.TemporaryDirectory(prefix="regen_bench_rrd_") as tmp:
-        configs = {
-            "composed, lockstep (EventsExecutor)": ["--processes", "composed"],
-            "composed, lockstep (SingleThreadedExecutor)": [
-                "--processes",
-                "composed",
-                "--executor",
-                "single",
-            ],
-            "multi-process, lockstep": ["--processes", "multi"],
-            "composed, paced 1×, Rerun bridge saving": [
-                "--processes",
-                "composed",
-                "--time-mode",
-                "paced",
-                "--rerun",
-                f"save:{tmp}/bench.rrd",
-            ],
-        }
-        for name, extra in configs.items():
-            dur = duration_s if "paced" not in name else min(duration_s, 20.0)
-            rows[name] = _simulate(extra, dur)
-        recording = _recording_cost(duration_s, Path(tmp), pairs)
+        plain: list[dict[str, Any]] = []
+        recorded: list[dict[str, Any]] = []
+        for i in range(pairs):
+            plain.append(_simulate(["--processes", "composed"], duration_s))
+            recorded.append(
+                _simulate(["--processes", "composed", "--record", f"{tmp}/bag_{i}"], duration_s)
+            )
+        rows["composed"] = (f"composed, lockstep (EventsExecutor), median of {pairs}",
+                            _median_run(plain))
+        rows["composed_single"] = (
+            "composed, lockstep (SingleThreadedExecutor)",
+            _simulate(["--processes", "composed", "--executor", "single"], duration_s),
+        )
+        rows["multi_process"] = (
+            "multi-process, lockstep",
+            _simulate(["--processes", "multi"], duration_s),
+        )
+        rows["composed_paced"] = (
+            "composed, paced 1×, Rerun bridge saving",
+            _simulate(
+                ["--processes", "composed", "--time-mode", "paced", "--rerun",
+                 f"save:{tmp}/bench.rrd"],
+                min(duration_s, 20.0),
+            ),
+        )
+        rows["composed_record"] = (f"composed, lockstep, recording, median of {pairs}",
+                                   _median_run(recorded))
     core_rtf = _closed_loop(duration_s)
     print(f"graph benchmark: {duration_s:g} s simulated, 1 kHz physics, default exchange rates")
     print(f"{'configuration':46s} {'RTF':>8s} {'msgs/sim-s':>11s} {'dropped':>8s} {'vs core':>8s}")
     out: dict[str, float] = {"closed_loop_rtf": core_rtf}
-    for name, row in rows.items():
-        d: dict[str, Any] = row
+    for key, (name, d) in rows.items():
         rtf = float(d["real_time_factor"])
         mps = float(d.get("messages_published", 0)) / float(d["sim_time_s"])
         print(
             f"{name:46s} {rtf:8.1f} {mps:11.0f} {d['messages_dropped']:8d} {rtf / core_rtf:8.3f}"
         )
-        key = name.split(",")[0].replace(" ", "_").replace("-", "_")
-        suffix = "paced" if "paced" in name else ("single" if "Single" in name else "")
-        out[f"{key}{'_' + suffix if suffix else ''}_rtf"] = rtf
-        out[f"{key}{'_' + suffix if suffix else ''}_dropped"] = float(d["messages_dropped"])
+        out[f"{key}_rtf"] = rtf
+        out[f"{key}_dropped"] = float(d["messages_dropped"])
         out["messages_per_sim_s"] = mps
     print(f"{'reference closed loop (no ROS)':46s} {core_rtf:8.1f}")
-    plain, recorded = recording
-    ratio = statistics.median(recorded) / statistics.median(plain)
+    out["record_ratio"] = out["composed_record_rtf"] / out["composed_rtf"]
     print(
-        f"recording (--record), {pairs} alternating pairs of composed runs: without "
-        f"{', '.join(f'{r:.1f}' for r in plain)}; with {', '.join(f'{r:.1f}' for r in recorded)}"
+        f"recording, {pairs} alternating pairs of composed runs: without "
+        + ", ".join(f"{float(r['real_time_factor']):.1f}" for r in plain)
+        + "; with "
+        + ", ".join(f"{float(r['real_time_factor']):.1f}" for r in recorded)
+        + f"; median ratio with/without recording {out['record_ratio']:.3f}"
     )
-    print(
-        f"{'composed, lockstep, recording every topic':46s} {statistics.median(recorded):8.1f}"
-        f"   median ratio with/without recording {ratio:.3f}"
-    )
-    out["composed_record_rtf"] = statistics.median(recorded)
-    out["composed_unrecorded_rtf"] = statistics.median(plain)
-    out["record_ratio"] = ratio
     print(
         "goals: composed ≥ 20×, multi-process ≥ 5×, paced ≈ 1.0× with the bridge, 0 dropped; "
         "recording ≥ 0.8 of the composed speed"
