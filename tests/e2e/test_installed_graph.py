@@ -131,3 +131,60 @@ def test_simulate_rejects_a_bad_parameter_with_its_name(install_dir: Path, tmp_p
     )
     assert res.returncode != 0
     assert "battery_capacity_ah" in res.stderr and "-3" in res.stderr
+
+
+@pytest.mark.parametrize("processes", ["composed", "multi"])
+def test_ctrl_c_ends_simulate_with_the_summary_so_far_and_a_whole_bag(
+    install_dir: Path, tmp_path: Path, processes: str
+) -> None:
+    """Ctrl-C in the middle of a long run: exit 130, no traceback in any process, the
+    summary of what was simulated, and a bag that holds every state block of it."""
+    import os
+    import re
+    import threading
+
+    from regen_suspension.bag import BagReader
+
+    exe = install_dir / "regen_suspension" / "lib" / "regen_suspension" / "simulate"
+    bag = tmp_path / "bag"
+    proc = subprocess.Popen(
+        [str(exe), "--processes", processes, "--duration", "600", "--record", str(bag)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,  # a process group of its own, as a terminal gives it
+    )
+    err: list[str] = []
+    running = threading.Event()
+
+    def read_stderr() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            err.append(line)
+            if "[simulate]" in line:  # progress: the loop runs
+                running.set()
+
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
+    try:
+        assert running.wait(120), "".join(err)[-3000:]
+        os.killpg(proc.pid, signal.SIGINT)  # the terminal signals the whole group
+        proc.wait(timeout=60)
+        assert proc.stdout is not None
+        out = proc.stdout.read()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    reader.join(timeout=10)
+    stderr = "".join(err)
+    assert proc.returncode == 130, stderr[-3000:]
+    assert "Traceback" not in stderr, stderr[-3000:]
+    assert "interrupted after" in stderr
+    sim_s = float(re.search(r"sim time\s+([0-9.]+) s", out).group(1))
+    assert 0.0 < sim_s < 600.0
+    with BagReader(bag) as r:
+        r.verify()
+        assert r.problems == []
+        n_state = r.topics[graph.SUSPENSION_STATE.name].message_count
+    # The recorder lives in the simulate process beside the summary: it kept every block
+    # the summary counted (it may have taken one more or one fewer at the stop).
+    assert abs(n_state - round(sim_s * 20.0)) <= 2, (n_state, sim_s)

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
@@ -42,7 +41,6 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
-from rclpy.task import Future
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rclpy.utilities import remove_ros_args
 
@@ -59,7 +57,7 @@ from regen_suspension.bag import (
     qos_profile_dict,
     recover_bag,
 )
-from road_profile_node import graph
+from road_profile_node import graph, stop
 
 NODE_NAME = "recorder"
 IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events"})
@@ -378,21 +376,19 @@ class Recorder(Node):
 
 
 def spin_until_shutdown(node: Node, executor: Executor | None = None) -> None:
-    """Spin ``node`` until Ctrl-C / SIGTERM or ``rclpy.shutdown``.
+    """Spin ``node`` until SIGINT / SIGTERM (see :mod:`road_profile_node.stop`).
 
-    rclpy's EventsExecutor (the fastest here) never returns from a blocking ``spin()`` on
-    SIGINT, so this spins in steps of 0.2 s that let the signal through (and, unlike
-    ``spin_once``, do not return to Python after every message).
+    On the EventsExecutor by default (the fastest here), in steps of 0.2 s: a blocking
+    ``spin()`` would not return on a signal, and ``spin_once`` returns to Python after
+    every message.
     """
     if executor is None:
         from rclpy.experimental import EventsExecutor
 
         executor = EventsExecutor(context=node.context)
     executor.add_node(node)
-    never: Future = Future()
     try:
-        while node.context.ok():
-            executor.spin_until_future_complete(never, timeout_sec=0.2)
+        stop.spin_until_stopped(executor, node)
     finally:
         executor.remove_node(node)
 
@@ -487,7 +483,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = args.out if args.out is not None else Path(default_bag_name())
-    rclpy.init(args=full)
+    stop.init(full)
     node: Recorder | None = None
     code = 0
     try:
@@ -514,7 +510,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"error: {exc}", file=sys.stderr)
                 code = 1
             node.destroy_node()
-        rclpy.try_shutdown()
+        stop.shutdown()
     return code
 
 

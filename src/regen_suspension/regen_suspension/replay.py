@@ -35,7 +35,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
@@ -53,7 +52,7 @@ from regen_suspension.bag import (
     parse_topic_list,
 )
 from regen_suspension.record import import_msg_type
-from road_profile_node import graph
+from road_profile_node import graph, stop
 
 NODE_NAME = "replayer"
 ROAD = graph.ROAD_PROFILE.name
@@ -652,7 +651,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     reader.verify()  # say what was lost before publishing anything
     for p in reader.problems:
         print(f"warning: {p}; replaying what is readable", file=sys.stderr)
-    rclpy.init(args=full)
+    stop.init(full)
     node: Replayer | None = None
     code = 0
     try:
@@ -671,15 +670,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         executor = EventsExecutor()
         executor.add_node(node)
-        while not node.done.done():
-            executor.spin_until_future_complete(node.done, timeout_sec=0.2)
-        end = time.monotonic() + max(args.linger, 0.0)
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        res = node.result
-        print(res.summary())
-        if res.error:
-            code = 3
+        if stop.spin_until_stopped(executor, node, node.done):
+            print(f"interrupted; {node.result.summary()}")
+        else:
+            end = time.monotonic() + max(args.linger, 0.0)
+            while time.monotonic() < end and not stop.requested():
+                executor.spin_once(timeout_sec=0.05)
+            res = node.result
+            print(res.summary())
+            if res.error:
+                code = 3
     except BagError as exc:
         print(f"error: {exc}", file=sys.stderr)
         code = 1
@@ -690,7 +690,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        stop.shutdown()
     return code
 
 

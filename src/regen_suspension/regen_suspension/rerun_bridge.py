@@ -32,13 +32,12 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
-from road_profile_node import graph
+from road_profile_node import graph, stop
 
 NODE_NAME = "rerun_bridge"
 TIMELINE = "sim_time"
@@ -541,7 +540,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (BagError, RerunBridgeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    rclpy.init(args=full)
+    stop.init(full)
     node: RerunBridge | None = None
     code = 0
     try:
@@ -560,7 +559,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             n = sum(node.sample_counts.values())
             print(f"logged {n} samples on {len(node.sample_counts)} entities")
             node.destroy_node()
-        rclpy.try_shutdown()
+        stop.shutdown()
     return code
 
 

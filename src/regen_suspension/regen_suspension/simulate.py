@@ -30,13 +30,21 @@ from regen_suspension.params import (
     write_params_file,
 )
 from regen_suspension.summary import Summary, SummaryCollector
-from road_profile_node import graph
+from road_profile_node import graph, stop
 
 DEFAULT_PARAMS_FILES = ("vehicle_default.yaml", "scenario_default.yaml")
 
 
 class SimulationError(RuntimeError):
     """The graph did not complete the run."""
+
+
+class SimulationInterrupted(Exception):  # noqa: N818 (a stop, like KeyboardInterrupt, not an error)
+    """SIGINT or SIGTERM stopped the run; ``summary`` covers what was simulated."""
+
+    def __init__(self, summary: Summary | None) -> None:
+        super().__init__("interrupted")
+        self.summary = summary
 
 
 def ensure_local_discovery(env: dict[str, str] | None = None) -> dict[str, str]:
@@ -226,20 +234,30 @@ def _spin_until_done(
 ) -> None:
     t0 = time.monotonic()
     last_print = t0
-    while not collector.done.done():
-        # Spinning in slices keeps the executor's own loop hot (spin_once per event costs
-        # more than the whole block) and still lets us print progress and watch children.
-        executor.spin_until_future_complete(collector.done, timeout_sec=1.0)
+
+    def step() -> BaseException | None:
+        # Once a second, from a timer inside the spin: a busy EventsExecutor does not
+        # return to this loop before the run completes.
+        nonlocal last_print
         now = time.monotonic()
         if not quiet and now - last_print > 2.0:
             print(f"\r[simulate] {100 * collector.progress:5.1f} %", end="", file=sys.stderr)
             last_print = now
-        _check_children(children)
+        try:
+            _check_children(children)
+        except SimulationError as exc:
+            return exc
         if now - t0 > timeout_s:
-            raise SimulationError(
+            return SimulationError(
                 f"the run did not complete within {timeout_s:.0f} s wall time "
                 f"({100 * collector.progress:.1f} % done)"
             )
+        return None
+
+    if stop.spin_until_stopped(executor, collector, collector.done, step_s=1.0, on_step=step):
+        if not quiet:
+            print(file=sys.stderr)
+        raise SimulationInterrupted(collector.summary())
     if not quiet:
         print("\r[simulate] 100.0 %", file=sys.stderr)
 
@@ -264,7 +282,7 @@ def run_composed(
     ros_args = ["simulate", "--ros-args"]
     for f in files:
         ros_args += ["--params-file", str(f)]
-    rclpy.init(args=ros_args)
+    stop.init(ros_args)
     nodes: list[Node] = []
     try:
         collector = SummaryCollector(n_blocks, block_ns)
@@ -302,7 +320,7 @@ def run_composed(
             if callable(close):
                 close()
             n.destroy_node()
-        rclpy.try_shutdown()
+        stop.shutdown()
 
 
 def executable(package: str, name: str) -> Path:
@@ -345,6 +363,8 @@ def _wait_until_matched(
         )
         if not missing:
             return
+        if stop.requested():
+            raise SimulationInterrupted(None)
         _check_children(children)
         if time.monotonic() > deadline:
             raise SimulationError(
@@ -366,7 +386,7 @@ def run_multiprocess(
     ros_args = ["--ros-args"]
     for f in files:
         ros_args += ["--params-file", str(f)]
-    rclpy.init(args=["simulate", *ros_args])
+    stop.init(["simulate", *ros_args])
     nodes: list[Node] = []
     children: list[subprocess.Popen[bytes]] = []
     try:
@@ -399,21 +419,34 @@ def run_multiprocess(
             executor.spin_once(timeout_sec=0.05)
         return collector.summary()
     finally:
-        for child in children:
-            if child.poll() is None:
-                child.send_signal(signal.SIGINT)
-        for child in children:
-            try:
-                child.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                child.kill()
-                child.wait()
+        _stop_children(children)
         for n in reversed(nodes):
             close = getattr(n, "close", None)
             if callable(close):
                 close()
             n.destroy_node()
-        rclpy.try_shutdown()
+        stop.shutdown()
+
+
+def _stop_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
+    """End the node processes: SIGINT, then SIGKILL after 10 s.
+
+    After a Ctrl-C in the terminal the children had the signal too (one process group):
+    they get 3 s to end on it, since a second SIGINT would force them out mid-shutdown.
+    """
+    if stop.requested():
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end and any(c.poll() is None for c in children):
+            time.sleep(0.05)
+    for child in children:
+        if child.poll() is None:
+            child.send_signal(signal.SIGINT)
+    for child in children:
+        try:
+            child.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
 
 
 def simulate(
@@ -459,6 +492,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ParamsFileError, SimulationError, StartupParameterError, BagError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except SimulationInterrupted as exc:
+        if exc.summary is None:
+            print("interrupted before the run started", file=sys.stderr)
+        else:
+            print(
+                f"interrupted after {exc.summary.sim_time_s:.2f} s of simulated time; "
+                "the summary of what was simulated:",
+                file=sys.stderr,
+            )
+            print(exc.summary.text())
+        return 130
     print(summary.text())
     data = summary.as_dict()
     data["processes"] = args.processes

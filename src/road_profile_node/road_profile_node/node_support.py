@@ -8,7 +8,7 @@ The physics stays in the pure cores; this module only wires ROS 2 to them:
   keeps its last good parameters.
 * :class:`Health` counts what a node received, rejected and found missing, and publishes
   it on ``/diagnostics``.
-* :func:`run_node` is the Jazzy ``main()``: init, spin, clean exit on SIGINT.
+* :func:`run_node` is the Jazzy ``main()``: init, spin, clean exit on SIGINT or SIGTERM.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from road_profile_node import graph
+from road_profile_node import graph, stop
 
 ParamValue = bool | int | float | str | list[float] | list[str] | list[int]
 
@@ -301,32 +301,23 @@ def run_node(
             it completes), or None to spin until SIGINT.
 
     A :class:`StartupParameterError` ends the node with the reason on stderr and exit
-    code 2; SIGINT ends it cleanly with 0.
+    code 2; SIGINT or SIGTERM ends it cleanly with 0 (see :mod:`road_profile_node.stop`).
     """
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+    stop.init(args if args is not None else sys.argv)
     node: Node | None = None
     code = 0
     try:
         node = factory()
         executor = make_executor()
         executor.add_node(node)
-        future = until(node) if until is not None else None
-        if future is not None:
-            executor.spin_until_future_complete(future)
-        else:
-            executor.spin()
+        stop.spin_until_stopped(executor, node, until(node) if until is not None else None)
     except StartupParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:
-        # SIGINT shuts the context down; a take already under way then fails inside
-        # rclpy. That is the clean end of the run, anything else is not.
-        if rclpy.ok():
-            raise
     finally:
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        stop.shutdown()
     return code

@@ -1,0 +1,144 @@
+"""SIGINT and SIGTERM as a stop request that the spin checks between callbacks.
+
+rclpy's own signal handlers shut the context down from a thread of their own, while the
+executor's thread may be in the middle of a take or a publish. Under load that race shows
+as ``RuntimeError: Unable to convert call argument '0' to Python object`` from
+``take_message`` (a node process ending with exit code 1 after Ctrl-C) or
+``RCLError: Failed to publish: publisher's context is invalid`` (``simulate`` ending with
+a traceback).
+
+Every executable of the project therefore starts rclpy through :func:`init` and spins
+through :func:`spin_until_stopped`. The first SIGINT or SIGTERM only sets a flag; a timer
+sees it within ``step_s`` and the spin returns, and the process ends in order: its nodes
+are destroyed and the context is shut down in the same thread (:func:`shutdown`). A
+second signal raises :class:`KeyboardInterrupt`, for a process that does not stop.
+
+Outside the main thread (where Python cannot install signal handlers) :func:`init` leaves
+rclpy's default handlers in place.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from collections.abc import Callable, Sequence
+from types import FrameType
+from typing import Any
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import Executor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+# A plain flag, not a threading.Event: the handler runs in the main thread between two
+# bytecodes, possibly while that thread holds the very lock an Event would take.
+_requested = False
+_previous: dict[int, Any] = {}
+
+
+def requested() -> bool:
+    """True once SIGINT or SIGTERM arrived since :func:`init`."""
+    return _requested
+
+
+def request() -> None:
+    """Ask the loop to stop, as a signal would (for tests and embedding code)."""
+    global _requested
+    _requested = True
+
+
+def _on_signal(signum: int, frame: FrameType | None) -> None:
+    del frame
+    if _requested:
+        raise KeyboardInterrupt(f"second {signal.Signals(signum).name}")
+    request()
+
+
+def init(args: Sequence[str] | None = None) -> None:
+    """``rclpy.init`` with SIGINT and SIGTERM turned into a stop request.
+
+    Args:
+        args: The command line, ROS arguments included (default ``sys.argv``).
+    """
+    global _requested
+    _requested = False
+    if threading.current_thread() is not threading.main_thread():
+        rclpy.init(args=list(args) if args is not None else None)
+        return
+    for sig in SIGNALS:
+        _previous.setdefault(sig, signal.getsignal(sig))
+        signal.signal(sig, _on_signal)
+    rclpy.init(
+        args=list(args) if args is not None else None,
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
+
+
+def shutdown() -> None:
+    """Shut the default context down (if still up) and give back the previous handlers."""
+    try:
+        rclpy.try_shutdown()
+    finally:
+        if threading.current_thread() is threading.main_thread():
+            while _previous:
+                sig, handler = _previous.popitem()
+                signal.signal(sig, handler)
+
+
+def spin_until_stopped(
+    executor: Executor,
+    node: Node,
+    future: Future | None = None,
+    step_s: float = 0.2,
+    on_step: Callable[[], BaseException | None] | None = None,
+) -> bool:
+    """Spin until ``future`` is done, a stop is requested or the context shuts down.
+
+    A steady-clock timer on ``node`` checks the stop request every ``step_s``: a busy
+    EventsExecutor does not return from ``spin_until_future_complete`` at its timeout, and
+    Python runs a signal handler only between bytecodes, so the loop itself would not see
+    the request until the run ends.
+
+    Args:
+        executor: The executor, with ``node`` added.
+        node: Carries the timer.
+        future: What to spin until (None: until stopped).
+        step_s: Period of the check (wall seconds).
+        on_step: Called at every check; an exception it returns ends the spin and is
+            raised here (raising it inside the callback would make the EventsExecutor log
+            it as fatal).
+
+    Returns:
+        True when it ended on a stop request.
+    """
+    if _requested:
+        return True
+    target: Future = Future()
+    failure: list[BaseException] = []
+
+    def finish(_: object = None) -> None:
+        if not target.done():
+            target.set_result(None)
+
+    def check() -> None:
+        if _requested:
+            finish()  # before on_step: a Ctrl-C may have ended the processes it watches
+        elif on_step is not None and (exc := on_step()) is not None:
+            failure.append(exc)
+            finish()
+
+    if future is not None:
+        future.add_done_callback(finish)
+    timer = node.create_timer(step_s, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    try:
+        while not target.done() and executor.context.ok():
+            executor.spin_until_future_complete(target, timeout_sec=step_s)
+    finally:
+        node.destroy_timer(timer)
+    if failure:
+        raise failure[0]
+    return _requested
