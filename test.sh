@@ -18,6 +18,7 @@ export MPLBACKEND=Agg
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 100) + 1 ))}"
 echo "[lint] ruff" >&2
 ruff check src tests
+ruff format --check src tests
 echo "[types] mypy" >&2
 mypy src/road_profile_node/road_profile_node src/quarter_car_node/quarter_car_node \
     src/harvest_controller/harvest_controller src/boost_converter_node/boost_converter_node \

@@ -5,32 +5,32 @@ from glob import glob
 
 from setuptools import find_packages, setup
 
-PACKAGE = 'regen_suspension'
+PACKAGE = "regen_suspension"
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
-        (os.path.join('share', PACKAGE), ['package.xml']),
-        (os.path.join('share', PACKAGE, 'launch'), glob('launch/*.launch.py')),
-        (os.path.join('share', PACKAGE, 'config'), glob('config/*.yaml')),
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        (os.path.join("share", PACKAGE), ["package.xml"]),
+        (os.path.join("share", PACKAGE, "launch"), glob("launch/*.launch.py")),
+        (os.path.join("share", PACKAGE, "config"), glob("config/*.yaml")),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=True,
-    maintainer='Regen suspension maintainers',
-    maintainer_email='maintainers@regen-suspension.invalid',
-    description='System package of the regenerative suspension simulator',
-    license='Apache-2.0',
+    maintainer="Regen suspension maintainers",
+    maintainer_email="maintainers@regen-suspension.invalid",
+    description="System package of the regenerative suspension simulator",
+    license="Apache-2.0",
     entry_points={
-        'console_scripts': [
-            'simulate = regen_suspension.simulate:main',
-            'study = regen_suspension.study.cli:main',
-            'record = regen_suspension.record:main',
-            'replay = regen_suspension.replay:main',
-            'rerun_bridge = regen_suspension.rerun_bridge:main',
-            'benchmark = regen_suspension.benchmark:main',
+        "console_scripts": [
+            "simulate = regen_suspension.simulate:main",
+            "study = regen_suspension.study.cli:main",
+            "record = regen_suspension.record:main",
+            "replay = regen_suspension.replay:main",
+            "rerun_bridge = regen_suspension.rerun_bridge:main",
+            "benchmark = regen_suspension.benchmark:main",
         ],
     },
 )

@@ -41,11 +41,19 @@ def test_installed_nodes_as_processes(install_dir: Path, tmp_path: Path) -> None
     params.write_text("road_profile_node:\n  ros__parameters:\n    duration: 0.0\n")
     procs = [
         subprocess.Popen(
-            [str(install_dir / n / "lib" / n / n), "--ros-args",
-             "--params-file", str(cfg / "vehicle_default.yaml"),
-             "--params-file", str(cfg / "scenario_default.yaml"),
-             "--params-file", str(params)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            [
+                str(install_dir / n / "lib" / n / n),
+                "--ros-args",
+                "--params-file",
+                str(cfg / "vehicle_default.yaml"),
+                "--params-file",
+                str(cfg / "scenario_default.yaml"),
+                "--params-file",
+                str(params),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
         for n in NODES
     ]
@@ -55,15 +63,18 @@ def test_installed_nodes_as_processes(install_dir: Path, tmp_path: Path) -> None
     counts: dict[str, int] = {}
     stamps: dict[str, list[int]] = {}
     for t in (graph.SUSPENSION_STATE, graph.ROAD_PROFILE, graph.BATTERY_STATE, graph.CLOCK):
+
         def cb(msg, name=t.name) -> None:
             counts[name] = counts.get(name, 0) + 1
             stamp = msg.clock if name == graph.CLOCK.name else msg.header.stamp
             stamps.setdefault(name, []).append(graph.from_time_msg(stamp))
+
         node.create_subscription(t.msg_type, t.name, cb, t.qos)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     try:
         deadline = time.monotonic() + 60.0
+
         # State blocks also arrive from the transient-local history at once; /clock is
         # volatile, so wait for live ones too. The battery state of block N is published
         # only after the converter has taken state block N, so it lags: wait for every
@@ -110,9 +121,22 @@ def test_simulate_multiprocess_summary_json(install_dir: Path, tmp_path: Path) -
     exe = install_dir / "regen_suspension" / "lib" / "regen_suspension" / "simulate"
     out = tmp_path / "summary.json"
     res = subprocess.run(
-        [str(exe), "--processes", "multi", "--duration", "5", "--quiet",
-         "--summary-json", str(out), "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=180, check=False,
+        [
+            str(exe),
+            "--processes",
+            "multi",
+            "--duration",
+            "5",
+            "--quiet",
+            "--summary-json",
+            str(out),
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        check=False,
     )
     assert res.returncode == 0, res.stderr[-3000:]
     data = json.loads(out.read_text())
@@ -125,9 +149,20 @@ def test_simulate_multiprocess_summary_json(install_dir: Path, tmp_path: Path) -
 def test_simulate_rejects_a_bad_parameter_with_its_name(install_dir: Path, tmp_path: Path) -> None:
     exe = install_dir / "regen_suspension" / "lib" / "regen_suspension" / "simulate"
     res = subprocess.run(
-        [str(exe), "--duration", "2", "--quiet", "--out", str(tmp_path),
-         "--set", "boost_converter_node.battery_capacity_ah=-3.0"],
-        capture_output=True, text=True, timeout=120, check=False,
+        [
+            str(exe),
+            "--duration",
+            "2",
+            "--quiet",
+            "--out",
+            str(tmp_path),
+            "--set",
+            "boost_converter_node.battery_capacity_ah=-3.0",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert res.returncode != 0
     assert "battery_capacity_ah" in res.stderr and "-3" in res.stderr
@@ -149,7 +184,9 @@ def test_ctrl_c_ends_simulate_with_the_summary_so_far_and_a_whole_bag(
     bag = tmp_path / "bag"
     proc = subprocess.Popen(
         [str(exe), "--processes", processes, "--duration", "600", "--record", str(bag)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
         start_new_session=True,  # a process group of its own, as a terminal gives it
     )
     err: list[str] = []

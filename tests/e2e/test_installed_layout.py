@@ -27,7 +27,10 @@ pytestmark = pytest.mark.e2e
 def test_colcon_lists_five_ament_python_packages(repo_root: Path) -> None:
     out = subprocess.run(
         [sys.executable, "-m", "colcon", "list", "--base-paths", "src"],
-        cwd=repo_root, capture_output=True, text=True, check=True,
+        cwd=repo_root,
+        capture_output=True,
+        text=True,
+        check=True,
     ).stdout
     found = {line.split()[0]: line.split()[-1] for line in out.splitlines() if line.strip()}
     assert found == {p: "(ros.ament_python)" for p in PACKAGES}
@@ -75,9 +78,17 @@ def test_nodes_start_and_end_cleanly_on_sigint(install_dir: Path, node: str) -> 
     path = install_dir / node / "lib" / node / node
     cfg = install_dir / "regen_suspension" / "share" / "regen_suspension" / "config"
     proc = subprocess.Popen(
-        [str(path), "--ros-args", "--params-file", str(cfg / "vehicle_default.yaml"),
-         "--params-file", str(cfg / "scenario_default.yaml")],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            str(path),
+            "--ros-args",
+            "--params-file",
+            str(cfg / "vehicle_default.yaml"),
+            "--params-file",
+            str(cfg / "scenario_default.yaml"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     time.sleep(3.0)
     assert proc.poll() is None, proc.communicate()[1]
@@ -100,7 +111,10 @@ def test_bad_start_parameter_ends_node_with_a_reason(
     path = install_dir / node / "lib" / node / node
     res = subprocess.run(
         [str(path), "--ros-args", "-p", f"{param}:={value}"],
-        capture_output=True, text=True, timeout=30, check=False,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
     )
     assert res.returncode != 0
     assert param in res.stderr and value.lstrip("-").rstrip("0").rstrip(".") in res.stderr

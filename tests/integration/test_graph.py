@@ -47,12 +47,18 @@ LOOP_TOPICS = (
 # The electric damper emulating the passive c1 ideally: no mechanical damper, no diode
 # drops, no force limit within reach, the regenerative damping fixed at c1.
 IDEAL = [
-    "--set", "quarter_car_node.mechanical_damping=0.0",
-    "--set", "harvest_controller.mechanical_damping=0.0",
-    "--set", "harvest_controller.strategy=regen",
-    "--set", "harvest_controller.regen_damping=1388.0",
-    "--set", "boost_converter_node.diode_forward_voltage_v=0.0",
-    "--set", "boost_converter_node.machine_current_limit_a=1000000.0",
+    "--set",
+    "quarter_car_node.mechanical_damping=0.0",
+    "--set",
+    "harvest_controller.mechanical_damping=0.0",
+    "--set",
+    "harvest_controller.strategy=regen",
+    "--set",
+    "harvest_controller.regen_damping=1388.0",
+    "--set",
+    "boost_converter_node.diode_forward_voltage_v=0.0",
+    "--set",
+    "boost_converter_node.machine_current_limit_a=1000000.0",
 ]
 
 
@@ -64,7 +70,10 @@ class Tap(Node):
         self.raw: dict[str, list[bytes]] = {t.name: [] for t in LOOP_TOPICS}
         for t in LOOP_TOPICS:
             self.create_subscription(
-                t.msg_type, t.name, lambda m, n=t.name: self.raw[n].append(bytes(m)), t.qos,
+                t.msg_type,
+                t.name,
+                lambda m, n=t.name: self.raw[n].append(bytes(m)),
+                t.qos,
                 raw=True,
             )
 
@@ -73,7 +82,7 @@ def same_payload(a: bytes, b: bytes) -> bool:
     """Equal CDR payloads: Fast DDS pads a payload to a multiple of 4 bytes when it
     crosses processes, so a trailing pad of up to 3 zero bytes is not a difference."""
     short, long_ = sorted((a, b), key=len)
-    pad = long_[len(short):]
+    pad = long_[len(short) :]
     return long_.startswith(short) and len(pad) < 4 and pad.strip(b"\x00") == b""
 
 
@@ -119,8 +128,10 @@ def test_ideal_emulation_matches_the_pure_core_and_the_oracle(tmp_path: Path) ->
     source = RoadBlockSource(RoadSpec.from_class("C"), 1, 1e-3, SAMPLES_PER_BLOCK, speed)
     car = QuarterCar(DEFAULT_VEHICLE, 1e-3)
     core = np.concatenate(
-        [car.step_block(source.block(k)[:, 0], ActuatorLaw.open_circuit()).damper_power_w
-         for k in range(round(120 * BLOCKS_PER_S))]
+        [
+            car.step_block(source.block(k)[:, 0], ActuatorLaw.open_circuit()).damper_power_w
+            for k in range(round(120 * BLOCKS_PER_S))
+        ]
     )
     assert np.mean(power) == pytest.approx(np.mean(core), rel=1e-9)
     np.testing.assert_allclose(power, core, rtol=1e-6, atol=1e-9 * np.max(core))
@@ -167,9 +178,17 @@ def test_the_multiprocess_start_waits_for_each_topics_publishers() -> None:
 
 def test_summary_keys_and_energy_flow(tmp_path: Path) -> None:
     summary, _ = run(tmp_path, "--duration", "10")
-    for key in ("mean_damper_power_w", "rms_damper_power_w", "mean_harvested_power_w",
-                "battery_energy_j", "final_soc", "sim_time_s", "wall_time_s",
-                "real_time_factor", "messages_dropped"):
+    for key in (
+        "mean_damper_power_w",
+        "rms_damper_power_w",
+        "mean_harvested_power_w",
+        "battery_energy_j",
+        "final_soc",
+        "sim_time_s",
+        "wall_time_s",
+        "real_time_factor",
+        "messages_dropped",
+    ):
         assert key in summary
     assert summary["sim_time_s"] == pytest.approx(10.0)
     assert summary["messages_dropped"] == 0
@@ -182,9 +201,15 @@ def test_road_changing_class_switches_mode_with_hysteresis(tmp_path: Path) -> No
     # B -> D -> B at 60 km/h (changes at 20 s and 45 s), comfort preference: row 4 (smooth:
     # regenerative) and row 5 (rough: active) of the decision table.
     summary, tap = run(
-        tmp_path, "--duration", "65", "--preference", "comfort",
-        "--set", "road_profile_node.segment_starts=[0.0, 333.333, 750.0]",
-        "--set", "road_profile_node.segment_classes=[B, D, B]",
+        tmp_path,
+        "--duration",
+        "65",
+        "--preference",
+        "comfort",
+        "--set",
+        "road_profile_node.segment_starts=[0.0, 333.333, 750.0]",
+        "--set",
+        "road_profile_node.segment_classes=[B, D, B]",
     )
     from std_msgs.msg import String
 
@@ -212,13 +237,18 @@ def test_non_finite_values_are_rejected_counted_and_not_propagated(tmp_path: Pat
 
         def __init__(self) -> None:
             super().__init__("poison")
-            pub = self.create_publisher(graph.ROAD_PROFILE.msg_type, graph.ROAD_PROFILE.name,
-                                        graph.ROAD_PROFILE.qos)
+            pub = self.create_publisher(
+                graph.ROAD_PROFILE.msg_type, graph.ROAD_PROFILE.name, graph.ROAD_PROFILE.qos
+            )
             bad = np.full((20, len(graph.ROAD_CHANNELS)), np.nan)
             pub.publish(graph.pack_block(3_000_000_000, 1_000_000, graph.ROAD_CHANNELS, bad))
             self.diag: list[dict[str, str]] = []
-            self.create_subscription(graph.DIAGNOSTICS.msg_type, graph.DIAGNOSTICS.name,
-                                     self._on_diag, graph.DIAGNOSTICS.qos)
+            self.create_subscription(
+                graph.DIAGNOSTICS.msg_type,
+                graph.DIAGNOSTICS.name,
+                self._on_diag,
+                graph.DIAGNOSTICS.qos,
+            )
 
         def _on_diag(self, msg) -> None:
             for s in msg.status:
@@ -233,8 +263,7 @@ def test_non_finite_values_are_rejected_counted_and_not_propagated(tmp_path: Pat
 
     from regen_suspension.simulate import simulate
 
-    summary, _ = simulate(["--quiet", "--duration", "6", "--out", str(tmp_path)],
-                          extra=[make])
+    summary, _ = simulate(["--quiet", "--duration", "6", "--out", str(tmp_path)], extra=[make])
     assert summary.messages_rejected >= 1
     assert any(int(d.get("messages_rejected", 0)) >= 1 for d in poisons[0].diag)
     assert summary.messages_dropped == 0
@@ -246,12 +275,39 @@ def test_what_if_replays_the_recorded_road_into_the_live_graph(tmp_path: Path) -
 
     bag = tmp_path / "bag"
     base = ["--quiet", "--duration", "8"]
-    rec, _ = simulate([*base, "--record", str(bag), "--out", str(tmp_path / "a"),
-                       "--preference", "battery_saving"])
-    same, _ = simulate(["--quiet", "--replay-road", str(bag), "--out", str(tmp_path / "b"),
-                        "--preference", "battery_saving"])
-    other, _ = simulate(["--quiet", "--replay-road", str(bag), "--out", str(tmp_path / "c"),
-                         "--preference", "comfort"])
+    rec, _ = simulate(
+        [
+            *base,
+            "--record",
+            str(bag),
+            "--out",
+            str(tmp_path / "a"),
+            "--preference",
+            "battery_saving",
+        ]
+    )
+    same, _ = simulate(
+        [
+            "--quiet",
+            "--replay-road",
+            str(bag),
+            "--out",
+            str(tmp_path / "b"),
+            "--preference",
+            "battery_saving",
+        ]
+    )
+    other, _ = simulate(
+        [
+            "--quiet",
+            "--replay-road",
+            str(bag),
+            "--out",
+            str(tmp_path / "c"),
+            "--preference",
+            "comfort",
+        ]
+    )
     assert (bag / "metadata.yaml").is_file()
     assert same.blocks == rec.blocks == 8 * BLOCKS_PER_S
     # The same road and the same graph give the same run; another preference another one.

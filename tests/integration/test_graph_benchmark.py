@@ -19,15 +19,30 @@ def test_graph_benchmark_reports_every_configuration_and_the_recording_ratio(
     out = tmp_path / "bench.json"
     res = subprocess.run(
         [str(exe), "graph", "--duration", "2", "--pairs", "1", "--json", str(out)],
-        capture_output=True, text=True, env=dict(os.environ), timeout=300, check=False,
+        capture_output=True,
+        text=True,
+        env=dict(os.environ),
+        timeout=300,
+        check=False,
     )
     assert res.returncode == 0, res.stderr[-3000:]
     g = json.loads(out.read_text())["graph"]
-    for key in ("composed_rtf", "composed_single_rtf", "multi_process_rtf", "composed_paced_rtf",
-                "composed_record_rtf", "closed_loop_rtf"):
+    for key in (
+        "composed_rtf",
+        "composed_single_rtf",
+        "multi_process_rtf",
+        "composed_paced_rtf",
+        "composed_record_rtf",
+        "closed_loop_rtf",
+    ):
         assert g[key] > 0, key
-    for key in ("composed_dropped", "composed_single_dropped", "multi_process_dropped",
-                "composed_paced_dropped", "composed_record_dropped"):
+    for key in (
+        "composed_dropped",
+        "composed_single_dropped",
+        "multi_process_dropped",
+        "composed_paced_dropped",
+        "composed_record_dropped",
+    ):
         assert g[key] == 0, key
     ratio = g["composed_record_rtf"] / g["composed_rtf"]
     assert g["record_ratio"] == pytest.approx(ratio)

@@ -104,6 +104,7 @@ def test_late_start_gets_transient_local_history_and_filters(tmp_path: Path, ros
     for n in (everything, only_road):
         executor.add_node(n)
     deadline = time.monotonic() + 10.0
+
     def heard_all() -> bool:  # every message asserted on below, not just the first
         return (
             everything.message_counts.get("/extra/notes", 0) >= 1

@@ -25,12 +25,22 @@ from road_profile_node.road import RoadSpec
 
 def test_the_documented_sequence_to_the_bit() -> None:
     """Re-implement the graph's order by hand and compare every sample and command."""
-    sc = ClosedLoopScenario(road_class="D", speed_kmh=50.0, duration_s=7.0, seed=4,
-                            decision=DecisionParams(min_dwell_s=0.5))
+    sc = ClosedLoopScenario(
+        road_class="D",
+        speed_kmh=50.0,
+        duration_s=7.0,
+        seed=4,
+        decision=DecisionParams(min_dwell_s=0.5),
+    )
     res = run_closed_loop(sc)
 
-    source = RoadBlockSource(RoadSpec(sc.phi0_m3_per_rad), sc.seed, sc.dt_s,
-                             sc.samples_per_block, SpeedProfile.constant(sc.speed_kmh / 3.6))
+    source = RoadBlockSource(
+        RoadSpec(sc.phi0_m3_per_rad),
+        sc.seed,
+        sc.dt_s,
+        sc.samples_per_block,
+        SpeedProfile.constant(sc.speed_kmh / 3.6),
+    )
     car = QuarterCar(sc.vehicle, sc.dt_s, sc.mechanical_damping_ns_per_m)
     controller = HarvestController(sc.controller_params())
     chain = PowerChain(sc.chain_params())
@@ -45,8 +55,13 @@ def test_the_documented_sequence_to_the_bit() -> None:
         body.append(state.body_acceleration_mps2)
         modes.append(int(cmd.mode))
         soc_seen.append(chain.battery_percentage)  # after block k − 1
-        cmd = controller.update(state.time_s, state.body_acceleration_mps2,
-                                state.wheel_acceleration_mps2, road[:, 4], soc_seen[-1])
+        cmd = controller.update(
+            state.time_s,
+            state.body_acceleration_mps2,
+            state.wheel_acceleration_mps2,
+            road[:, 4],
+            soc_seen[-1],
+        )
         chain.process_block(state.damper_velocity_mps, state.actuator_force_n, sc.dt_s)
         law = chain.law_for(cmd)
     assert np.array_equal(np.concatenate(body), res.body_acceleration_mps2)
@@ -56,8 +71,9 @@ def test_the_documented_sequence_to_the_bit() -> None:
 
 
 def test_deterministic_and_parallel_runs_agree() -> None:
-    scenarios = [ClosedLoopScenario(road_class="C", duration_s=3.0, strategy=s)
-                 for s in ("regen", "active")]
+    scenarios = [
+        ClosedLoopScenario(road_class="C", duration_s=3.0, strategy=s) for s in ("regen", "active")
+    ]
     serial = run_many(scenarios)
     parallel = run_many(scenarios, workers=2)
     for a, b in zip(serial, parallel, strict=True):
@@ -68,8 +84,9 @@ def test_deterministic_and_parallel_runs_agree() -> None:
 @pytest.mark.parametrize("strategy", ["passive", "regen", "active"])
 def test_energy_balance_and_the_oracle(strategy: str) -> None:
     """Damper power against (π/2)·k2·Φ0·v (SPEC 2) and the chain's balance."""
-    sc = ClosedLoopScenario(road_class="C", speed_kmh=60.0, duration_s=40.0, seed=7,
-                            strategy=strategy)
+    sc = ClosedLoopScenario(
+        road_class="C", speed_kmh=60.0, duration_s=40.0, seed=7, strategy=strategy
+    )
     res = run_closed_loop(sc)
     oracle = math.pi / 2 * sc.vehicle.k2 * sc.phi0_m3_per_rad * sc.speed_kmh / 3.6
     assert res.mean_damper_power_w == pytest.approx(oracle, rel=0.12)
@@ -92,8 +109,10 @@ def test_adaptive_switches_with_the_road_and_its_hysteresis() -> None:
     """B → D → B at 60 km/h: regenerative on B, active on D, once each way."""
     v = 60.0 / 3.6
     change = (20.0, 45.0)
-    schedule = RoughnessSchedule((0.0, change[0] * v, change[1] * v),
-                                 (phi0_for_class("B"), phi0_for_class("D"), phi0_for_class("B")))
+    schedule = RoughnessSchedule(
+        (0.0, change[0] * v, change[1] * v),
+        (phi0_for_class("B"), phi0_for_class("D"), phi0_for_class("B")),
+    )
     sc = ClosedLoopScenario(road_class="B", duration_s=70.0, schedule=schedule, seed=2)
     res = run_closed_loop(sc)
     history = res.mode_history()
@@ -117,31 +136,44 @@ def test_battery_limits_in_the_loop() -> None:
     low = run_closed_loop(ClosedLoopScenario(road_class="D", duration_s=12.0, initial_soc=0.15))
     assert set(low.mode.tolist()) == {int(Mode.REGENERATIVE)}
     assert low.final_soc > 0.15
-    full = run_closed_loop(ClosedLoopScenario(road_class="D", duration_s=3.0, initial_soc=0.97,
-                                              preference="battery_saving"))
+    full = run_closed_loop(
+        ClosedLoopScenario(
+            road_class="D", duration_s=3.0, initial_soc=0.97, preference="battery_saving"
+        )
+    )
     assert full.mode.tolist()[1:] == [int(Mode.PASSIVE)] * (full.mode.size - 1)
     assert full.final_soc == pytest.approx(0.97, abs=1e-6)
 
 
 def test_node_parameters_reach_the_loop() -> None:
     """The node's regen_damping and active_law parameters have their scenario twins."""
-    fixed = run_closed_loop(ClosedLoopScenario(duration_s=0.2, strategy="regen",
-                                               mechanical_damping_ns_per_m=0.0,
-                                               regen_damping_ns_per_m=1388.0))
+    fixed = run_closed_loop(
+        ClosedLoopScenario(
+            duration_s=0.2,
+            strategy="regen",
+            mechanical_damping_ns_per_m=0.0,
+            regen_damping_ns_per_m=1388.0,
+        )
+    )
     vd = fixed.damper_velocity_mps
     force = fixed.actuator_force_n
     moving = np.abs(vd) > 0.05  # beyond the diode dead band 2·V_f/K = 0.035 m/s
     dead_band = 2 * 0.7 / 40.0
-    np.testing.assert_allclose(force[moving], 1388.0 * (vd[moving] - np.sign(vd[moving])
-                                                         * dead_band), rtol=1e-9)
-    sky = run_closed_loop(ClosedLoopScenario(duration_s=0.2, strategy="active",
-                                             active_law="skyhook",
-                                             skyhook_damping_ns_per_m=1000.0))
+    np.testing.assert_allclose(
+        force[moving], 1388.0 * (vd[moving] - np.sign(vd[moving]) * dead_band), rtol=1e-9
+    )
+    sky = run_closed_loop(
+        ClosedLoopScenario(
+            duration_s=0.2,
+            strategy="active",
+            active_law="skyhook",
+            skyhook_damping_ns_per_m=1000.0,
+        )
+    )
     assert np.all(np.abs(sky.actuator_force_n) <= sky.force_limit_n.max() + 1e-9)
     unsaturated = np.abs(sky.actuator_force_n) < 0.99 * sky.force_limit_n.min()
     body_velocity = np.cumsum(sky.body_acceleration_mps2) * 1e-3  # rough, from rest
-    assert np.corrcoef(sky.actuator_force_n[unsaturated],
-                       -body_velocity[unsaturated])[0, 1] > 0.99
+    assert np.corrcoef(sky.actuator_force_n[unsaturated], -body_velocity[unsaturated])[0, 1] > 0.99
 
 
 def test_figures_of_merit() -> None:

@@ -15,8 +15,9 @@ from regen_suspension.study.control import CSV_COLUMNS, StudyArgumentError, _cas
 
 def test_short_study_writes_every_row(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    code = main(["control", "--out", str(out), "--duration", "3", "--settle", "1",
-                 "--workers", "2"])
+    code = main(
+        ["control", "--out", str(out), "--duration", "3", "--settle", "1", "--workers", "2"]
+    )
     assert code == 0
     with (out / "control.csv").open(encoding="utf-8") as fh:
         reader = csv.reader(fh)
@@ -25,8 +26,12 @@ def test_short_study_writes_every_row(tmp_path: Path) -> None:
     assert tuple(header) == CSV_COLUMNS
     assert len(rows) == 4 * 5 * 3
     keys = {(r["strategy"], r["class"], float(r["speed_kmh"])) for r in rows}
-    assert keys == {(s, c, v) for s in ("passive", "regen", "active", "adaptive")
-                    for c in "ABCDE" for v in (30.0, 60.0, 100.0)}
+    assert keys == {
+        (s, c, v)
+        for s in ("passive", "regen", "active", "adaptive")
+        for c in "ABCDE"
+        for v in (30.0, 60.0, 100.0)
+    }
     for r in rows:
         for col in CSV_COLUMNS[3:]:
             assert math.isfinite(float(r[col])), (r, col)
@@ -43,10 +48,13 @@ def test_short_study_writes_every_row(tmp_path: Path) -> None:
             assert r == {**by[("regen", c, v)], "strategy": "adaptive"}
     # Rougher and faster means more energy and less comfort for the regenerative car.
     regen = [by[("regen", c, "60")] for c in "ABCDE"]
-    assert all(float(a["aw_rms_mps2"]) < float(b["aw_rms_mps2"])
-               for a, b in itertools.pairwise(regen))
-    assert all(float(a["net_energy_j_per_km"]) < float(b["net_energy_j_per_km"])
-               for a, b in itertools.pairwise(regen))
+    assert all(
+        float(a["aw_rms_mps2"]) < float(b["aw_rms_mps2"]) for a, b in itertools.pairwise(regen)
+    )
+    assert all(
+        float(a["net_energy_j_per_km"]) < float(b["net_energy_j_per_km"])
+        for a, b in itertools.pairwise(regen)
+    )
     md = (out / "control.md").read_text(encoding="utf-8")
     assert "| strategy | class | speed (km/h) | net energy (J/km)" in md
     assert md.count("\n| adaptive |") == 15

@@ -56,8 +56,11 @@ def test_initial_command_by_strategy_and_preference() -> None:
     assert cmd.target_damping_ns_per_m == c.regen_damping_ns_per_m("comfort")
     assert cmd.gains == (0.0, 0.0, 0.0, 0.0)
     assert len(cmd.as_values()) == len(COMMAND_CHANNELS)
-    for strategy, mode in ((Strategy.PASSIVE, Mode.PASSIVE), (Strategy.ACTIVE, Mode.ACTIVE),
-                           (Strategy.REGEN, Mode.REGENERATIVE)):
+    for strategy, mode in (
+        (Strategy.PASSIVE, Mode.PASSIVE),
+        (Strategy.ACTIVE, Mode.ACTIVE),
+        (Strategy.REGEN, Mode.REGENERATIVE),
+    ):
         c = HarvestController(ControllerParams(strategy=strategy))
         assert c.initial_command().mode is mode
     passive = HarvestController(ControllerParams(strategy=Strategy.PASSIVE)).initial_command()
@@ -66,16 +69,20 @@ def test_initial_command_by_strategy_and_preference() -> None:
 
 def test_laws_by_preference() -> None:
     c = HarvestController()
-    comfort, handling, saving = (c.regen_damping_ns_per_m(p) for p in
-                                 ("comfort", "handling", "battery_saving"))
+    comfort, handling, saving = (
+        c.regen_damping_ns_per_m(p) for p in ("comfort", "handling", "battery_saving")
+    )
     assert comfort < saving and comfort < handling
     assert handling <= c.max_damping_ns_per_m
     assert c.active_gains("comfort") == design_lqr(DEFAULT_VEHICLE, 400.0, COMFORT_WEIGHTS).gains
     assert c.active_gains("handling") == design_lqr(DEFAULT_VEHICLE, 400.0, HANDLING_WEIGHTS).gains
     fixed = HarvestController(ControllerParams(regen_damping_ns_per_m=700.0))
     assert {fixed.regen_damping_ns_per_m(p) for p in Preference} == {700.0}
-    sky = HarvestController(ControllerParams(strategy=Strategy.ACTIVE, active_law="skyhook",
-                                             skyhook_damping_ns_per_m=2000.0))
+    sky = HarvestController(
+        ControllerParams(
+            strategy=Strategy.ACTIVE, active_law="skyhook", skyhook_damping_ns_per_m=2000.0
+        )
+    )
     assert sky.initial_command().gains == (0.0, 0.0, -2000.0, -0.0)
 
 

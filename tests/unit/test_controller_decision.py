@@ -26,17 +26,42 @@ P = DecisionParams()
 
 # (row, preferences, battery bands, road levels, mode): the table of the module docstring.
 ROWS = [
-    (1, [Preference.BATTERY_SAVING], [BatteryBand.LOW, BatteryBand.NORMAL], list(RoadLevel),
-     Mode.REGENERATIVE),
+    (
+        1,
+        [Preference.BATTERY_SAVING],
+        [BatteryBand.LOW, BatteryBand.NORMAL],
+        list(RoadLevel),
+        Mode.REGENERATIVE,
+    ),
     (2, [Preference.BATTERY_SAVING], [BatteryBand.FULL], list(RoadLevel), Mode.PASSIVE),
-    (3, [Preference.COMFORT, Preference.HANDLING], [BatteryBand.LOW], list(RoadLevel),
-     Mode.REGENERATIVE),
-    (4, [Preference.COMFORT, Preference.HANDLING], [BatteryBand.NORMAL],
-     [RoadLevel.UNKNOWN, RoadLevel.SMOOTH], Mode.REGENERATIVE),
-    (5, [Preference.COMFORT, Preference.HANDLING], [BatteryBand.NORMAL], [RoadLevel.ROUGH],
-     Mode.ACTIVE),
-    (6, [Preference.COMFORT, Preference.HANDLING], [BatteryBand.FULL], list(RoadLevel),
-     Mode.ACTIVE),
+    (
+        3,
+        [Preference.COMFORT, Preference.HANDLING],
+        [BatteryBand.LOW],
+        list(RoadLevel),
+        Mode.REGENERATIVE,
+    ),
+    (
+        4,
+        [Preference.COMFORT, Preference.HANDLING],
+        [BatteryBand.NORMAL],
+        [RoadLevel.UNKNOWN, RoadLevel.SMOOTH],
+        Mode.REGENERATIVE,
+    ),
+    (
+        5,
+        [Preference.COMFORT, Preference.HANDLING],
+        [BatteryBand.NORMAL],
+        [RoadLevel.ROUGH],
+        Mode.ACTIVE,
+    ),
+    (
+        6,
+        [Preference.COMFORT, Preference.HANDLING],
+        [BatteryBand.FULL],
+        list(RoadLevel),
+        Mode.ACTIVE,
+    ),
 ]
 
 
@@ -72,8 +97,11 @@ def test_each_row_through_the_stateful_decider(row: tuple) -> None:
     """Drive the decider with inputs that produce each row's levels and check its mode."""
     _, prefs, bands, roads, mode = row
     soc_of = {BatteryBand.LOW: 0.1, BatteryBand.NORMAL: 0.6, BatteryBand.FULL: 0.99}
-    phi0_of = {RoadLevel.UNKNOWN: (1e-6, False), RoadLevel.SMOOTH: (4e-6, True),
-               RoadLevel.ROUGH: (64e-6, True)}
+    phi0_of = {
+        RoadLevel.UNKNOWN: (1e-6, False),
+        RoadLevel.SMOOTH: (4e-6, True),
+        RoadLevel.ROUGH: (64e-6, True),
+    }
     for pref, band, road in itertools.product(prefs, bands, roads):
         other = Mode.PASSIVE if mode is not Mode.PASSIVE else Mode.ACTIVE
         d = ModeDecider(DecisionParams(min_dwell_s=0.0), pref, initial_mode=other)
@@ -118,8 +146,7 @@ def test_no_chatter_on_a_threshold() -> None:
 
 def test_soc_on_the_ceiling_does_not_chatter() -> None:
     d = ModeDecider(P, Preference.BATTERY_SAVING)
-    modes = [d.update(0.02 * k, 4e-6, True, 0.95 + (0.01 if k % 2 else -0.01))
-             for k in range(100)]
+    modes = [d.update(0.02 * k, 4e-6, True, 0.95 + (0.01 if k % 2 else -0.01)) for k in range(100)]
     assert modes[0] is Mode.REGENERATIVE and set(modes[1:]) == {Mode.PASSIVE}
     assert d.switches == 1
 

@@ -70,10 +70,12 @@ def test_relative_gains_need_no_tyre_deflection() -> None:
 
 def test_comfort_and_handling_laws_do_what_they_are_for() -> None:
     design = predict(V, C_MECH, LinearLaw(damping_ns_per_m=V.c1 - C_MECH), PHI0, SPEED)
-    comfort = predict(V, C_MECH, LinearLaw(design_lqr(V, C_MECH, COMFORT_WEIGHTS).gains),
-                      PHI0, SPEED)
-    handling = predict(V, C_MECH, LinearLaw(design_lqr(V, C_MECH, HANDLING_WEIGHTS).gains),
-                       PHI0, SPEED)
+    comfort = predict(
+        V, C_MECH, LinearLaw(design_lqr(V, C_MECH, COMFORT_WEIGHTS).gains), PHI0, SPEED
+    )
+    handling = predict(
+        V, C_MECH, LinearLaw(design_lqr(V, C_MECH, HANDLING_WEIGHTS).gains), PHI0, SPEED
+    )
     assert comfort.aw_rms_mps2 < 0.7 * design.aw_rms_mps2
     assert comfort.travel_rms_m < 1.1 * design.travel_rms_m
     assert handling.tyre_load_rms_rel < design.tyre_load_rms_rel
@@ -95,8 +97,10 @@ def test_predictions_match_the_integrator() -> None:
     dt = 1e-3
     n = 60_000
     roads = np.stack(
-        [RoadRealisation(RoadSpec(PHI0), seed).elevation_uniform(0.0, SPEED * dt, n)
-         for seed in range(4)]
+        [
+            RoadRealisation(RoadSpec(PHI0), seed).elevation_uniform(0.0, SPEED * dt, n)
+            for seed in range(4)
+        ]
     )
     res = simulate(V, roads, dt, C_MECH, law)
     keep = slice(5000, None)

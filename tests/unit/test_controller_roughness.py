@@ -106,8 +106,7 @@ def test_follows_b_to_d_and_back_within_the_window() -> None:
 def test_estimate_hardly_depends_on_the_law() -> None:
     """Same road, three laws: the model with the law in force brings them together."""
     results = [
-        drive(16e-6, 60.0, 6.0, law, seed=5)[-1][1].phi0_m3_per_rad
-        for law in LAWS.values()
+        drive(16e-6, 60.0, 6.0, law, seed=5)[-1][1].phi0_m3_per_rad for law in LAWS.values()
     ]
     assert max(results) / min(results) < 1.03
 

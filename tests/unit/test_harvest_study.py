@@ -34,8 +34,9 @@ PNGS = (
 @pytest.fixture(scope="module")
 def small_study(tmp_path_factory):
     out = tmp_path_factory.mktemp("harvest")
-    result = run_harvest_study("B,D", (40, 80), reps=4, length_m=300.0, seed=5, out_dir=out,
-                               progress=False, workers=1)
+    result = run_harvest_study(
+        "B,D", (40, 80), reps=4, length_m=300.0, seed=5, out_dir=out, progress=False, workers=1
+    )
     return out, result
 
 
@@ -85,10 +86,28 @@ def test_writes_markdown_and_every_figure(small_study):
 
 
 def test_parallel_workers_give_the_same_rows(tmp_path):
-    one = run_harvest_study("A", (30, 90), reps=2, length_m=100.0, seed=2, out_dir=tmp_path / "a",
-                            progress=False, workers=1, figures=False)
-    two = run_harvest_study("A", (30, 90), reps=2, length_m=100.0, seed=2, out_dir=tmp_path / "b",
-                            progress=False, workers=2, figures=False)
+    one = run_harvest_study(
+        "A",
+        (30, 90),
+        reps=2,
+        length_m=100.0,
+        seed=2,
+        out_dir=tmp_path / "a",
+        progress=False,
+        workers=1,
+        figures=False,
+    )
+    two = run_harvest_study(
+        "A",
+        (30, 90),
+        reps=2,
+        length_m=100.0,
+        seed=2,
+        out_dir=tmp_path / "b",
+        progress=False,
+        workers=2,
+        figures=False,
+    )
     assert one.rows == two.rows
     csv_a, csv_b = (tmp_path / d / "harvest.csv" for d in ("a", "b"))
     assert csv_a.read_text() == csv_b.read_text()
@@ -120,10 +139,30 @@ def test_command_line_defaults():
     assert args.classes == ("A", "B", "C", "D", "E")
     assert args.speeds == (30.0, 50.0, 60.0, 100.0)
     assert (args.reps, args.length, args.seed) == (10, 1000.0, 1)
-    args = parser().parse_args(["--classes", "c,a", "--speeds", "45.5", "--reps", "3",
-                                "--length", "250", "--seed", "7", "--out", "x"])
+    args = parser().parse_args(
+        [
+            "--classes",
+            "c,a",
+            "--speeds",
+            "45.5",
+            "--reps",
+            "3",
+            "--length",
+            "250",
+            "--seed",
+            "7",
+            "--out",
+            "x",
+        ]
+    )
     assert (args.classes, args.speeds, args.reps, args.length, args.seed, args.out) == (
-        ("C", "A"), (45.5,), 3, 250.0, 7, "x")
+        ("C", "A"),
+        (45.5,),
+        3,
+        250.0,
+        7,
+        "x",
+    )
 
 
 @pytest.mark.parametrize(
@@ -161,9 +200,22 @@ def test_run_rejects_bad_values_directly(tmp_path):
 
 
 def test_main_harvest_prints_the_table_and_returns_zero(tmp_path, capsys):
-    args = parser().parse_args(["--classes", "A", "--speeds", "50", "--reps", "2",
-                                "--length", "80", "--out", str(tmp_path), "--no-figures",
-                                "--no-progress"])
+    args = parser().parse_args(
+        [
+            "--classes",
+            "A",
+            "--speeds",
+            "50",
+            "--reps",
+            "2",
+            "--length",
+            "80",
+            "--out",
+            str(tmp_path),
+            "--no-figures",
+            "--no-progress",
+        ]
+    )
     assert main_harvest(args) == 0
     out = capsys.readouterr().out
     assert "| A | 1e-06 | 50 | 2 | 80 |" in out

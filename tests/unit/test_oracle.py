@@ -103,8 +103,9 @@ def test_quadrature_equals_adaptive_quad_for_any_waviness_and_light_damping():
 
     lo, hi = math.log(road.omega_min * v), math.log(road.omega_max * v)
     points = [math.log(7.35), math.log(70.3)]
-    ref, _err = scipy.integrate.quad(f, lo, hi, points=points, limit=1000, epsrel=1e-11,
-                                     epsabs=0.0)
+    ref, _err = scipy.integrate.quad(
+        f, lo, hi, points=points, limit=1000, epsrel=1e-11, epsabs=0.0
+    )
     assert got == pytest.approx(ref, rel=1e-8)
 
 
@@ -177,8 +178,10 @@ def test_monte_carlo_runs_land_inside_their_95_percent_interval():
     lead_m, length_m, reps = 50.0, 600.0, 8
     n_lead, n = int(lead_m * samples_per_m), int((lead_m + length_m) * samples_per_m)
     roads = np.stack(
-        [RoadRealisation(CLASS_C, seed=100 + r).elevation_uniform(0.0, 0.01, n)
-         for r in range(reps)]
+        [
+            RoadRealisation(CLASS_C, seed=100 + r).elevation_uniform(0.0, 0.01, n)
+            for r in range(reps)
+        ]
     )
     dt = 1.0 / (samples_per_m * v)
     result = simulate(V, roads, dt)
@@ -193,8 +196,9 @@ def test_monte_carlo_runs_land_inside_their_95_percent_interval():
     checks = {
         "rms_power_w": np.sqrt(np.mean(power**2, axis=1)),
         "rms_travel_m": np.std(result.suspension_travel_m[:, n_lead:], axis=1),
-        "rms_dynamic_tyre_load_n": np.sqrt(np.mean(result.dynamic_tyre_load_n[:, n_lead:] ** 2,
-                                                   axis=1)),
+        "rms_dynamic_tyre_load_n": np.sqrt(
+            np.mean(result.dynamic_tyre_load_n[:, n_lead:] ** 2, axis=1)
+        ),
         "rms_weighted_body_acceleration_mps2": np.sqrt(np.mean(aw**2, axis=1)),
     }
     for name, per_run in checks.items():
@@ -208,13 +212,15 @@ def test_a_wrong_damping_is_caught_by_the_monte_carlo_interval():
     v = 60 * KMH
     n = 40000
     roads = np.stack(
-        [RoadRealisation(CLASS_C, seed=200 + r).elevation_uniform(0.0, 0.01, n)
-         for r in range(6)]
+        [RoadRealisation(CLASS_C, seed=200 + r).elevation_uniform(0.0, 0.01, n) for r in range(6)]
     )
     result = simulate(V, roads, 1.0 / (100.0 * v))
     mean, half = _ci(result.suspension_travel_m[:, 3000:].std(axis=1), 0.95)
-    wrong = math.sqrt(oracle.output_variance(V, Output.SUSPENSION_TRAVEL, CLASS_C, v,
-                                             damping_ns_per_m=0.85 * V.c1))
+    wrong = math.sqrt(
+        oracle.output_variance(
+            V, Output.SUSPENSION_TRAVEL, CLASS_C, v, damping_ns_per_m=0.85 * V.c1
+        )
+    )
     assert abs(mean - wrong) > half
 
 

@@ -70,8 +70,7 @@ def reference_per_step(vehicle, road, dt, c_mech, law):
         def rhs(t, x, k=k, slope=slope):
             return a_cl @ x + ss.B[:, 0] * (y[k] + slope * t) + ss.B[:, 1] * slope
 
-        sol = scipy.integrate.solve_ivp(rhs, (0.0, dt), x, method="DOP853", rtol=1e-13,
-                                        atol=1e-16)
+        sol = scipy.integrate.solve_ivp(rhs, (0.0, dt), x, method="DOP853", rtol=1e-13, atol=1e-16)
         x = sol.y[:, -1]
         out.append(x)
     return np.array(out)
@@ -112,8 +111,10 @@ def test_passive_damper_equals_ideal_electric_damper(m1, m2, c1, c2, dt, seed, c
     power = np.concatenate([p.damper_power_w for p in parts])
     np.testing.assert_allclose(power, passive.damper_power_w, rtol=1e-7, atol=1e-9 * power.max())
     np.testing.assert_allclose(
-        np.concatenate([p.actuator_power_w for p in parts]), passive.damper_power_w,
-        rtol=1e-7, atol=1e-9 * power.max(),
+        np.concatenate([p.actuator_power_w for p in parts]),
+        passive.damper_power_w,
+        rtol=1e-7,
+        atol=1e-9 * power.max(),
     )
     assert np.all(passive.actuator_power_w == 0.0)
 
@@ -121,8 +122,12 @@ def test_passive_damper_equals_ideal_electric_damper(m1, m2, c1, c2, dt, seed, c
 def test_blocks_continue_exactly():
     dt = 1e-3
     road = sine_road(1000, dt, 5)
-    law = ActuatorLaw(gains=(0.0, 0.0, -800.0, 0.0), damping_ns_per_m=600.0,
-                      dead_band_mps=0.02, force_limit_n=400.0)
+    law = ActuatorLaw(
+        gains=(0.0, 0.0, -800.0, 0.0),
+        damping_ns_per_m=600.0,
+        dead_band_mps=0.02,
+        force_limit_n=400.0,
+    )
     whole = QuarterCar(V, dt, 200.0).step_block(road, law)
     car = QuarterCar(V, dt, 200.0)
     parts = [car.step_block(b, law) for b in np.array_split(road, 7)]
@@ -190,8 +195,12 @@ def test_outputs_are_consistent():
     total_force = r.mechanical_damper_force_n + r.actuator_force_n
     np.testing.assert_allclose(r.damper_power_w, total_force * r.damper_velocity_mps)
     # Newton on the wheel: m2·ÿ2 = k1·travel + c·(ẏ1 − ẏ2) − load − F.
-    m2_acc = (car.k1 * r.suspension_travel_m - r.mechanical_damper_force_n - r.dynamic_tyre_load_n
-              - r.actuator_force_n)
+    m2_acc = (
+        car.k1 * r.suspension_travel_m
+        - r.mechanical_damper_force_n
+        - r.dynamic_tyre_load_n
+        - r.actuator_force_n
+    )
     np.testing.assert_allclose(car.m2 * r.wheel_acceleration_mps2, m2_acc, atol=1e-9 * 1e4)
     channels = ("body_position_m", "damper_power_w", "speed_mps")
     with pytest.raises(IntegratorError, match="'speed_mps'"):
@@ -205,8 +214,15 @@ def test_simulate_equals_step_block_and_both_methods_agree():
     dt = 1e-3
     roads = np.stack([np.concatenate([[0.0], sine_road(2000, dt, s)]) for s in range(3)])
     law = ActuatorLaw(gains=(0.0, 0.0, -1000.0, 0.0), damping_ns_per_m=300.0)
-    modal = simulate(V, roads, dt, mechanical_damping_ns_per_m=800.0, law=law,
-                     initial_state=np.zeros(4), method="modal")
+    modal = simulate(
+        V,
+        roads,
+        dt,
+        mechanical_damping_ns_per_m=800.0,
+        law=law,
+        initial_state=np.zeros(4),
+        method="modal",
+    )
     recursion = simulate(V, roads, dt, 800.0, law, np.zeros(4), method="recursion")
     assert modal.states.shape == (3, 2001, 4) and modal.damper_power_w.shape == (3, 2001)
     scale = np.max(np.abs(recursion.states))
@@ -214,8 +230,12 @@ def test_simulate_equals_step_block_and_both_methods_agree():
     for i in range(3):
         block = QuarterCar(V, dt, 800.0).step_block(roads[i, 1:], law)
         assert np.max(np.abs(modal.states[i, 1:] - block.states)) < 1e-10 * scale
-        np.testing.assert_allclose(modal.actuator_force_n[i, 1:], block.actuator_force_n,
-                                   rtol=1e-7, atol=1e-8 * np.max(np.abs(block.actuator_force_n)))
+        np.testing.assert_allclose(
+            modal.actuator_force_n[i, 1:],
+            block.actuator_force_n,
+            rtol=1e-7,
+            atol=1e-8 * np.max(np.abs(block.actuator_force_n)),
+        )
     single = simulate(V, roads[1], dt, 800.0, law, np.zeros(4))
     np.testing.assert_allclose(single.states, modal.states[1], rtol=0, atol=1e-12 * scale)
 

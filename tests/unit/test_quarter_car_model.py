@@ -57,8 +57,9 @@ def test_modes_of_an_overdamped_and_an_undamped_car():
     free = model.modes(V.with_damping(0.0))
     assert free.body.damping_ratio == pytest.approx(0.0, abs=1e-9)
     # Undamped: ω² are the roots of m1·m2·ω⁴ − (k1(m1+m2) + k2·m1)·ω² + k1·k2 = 0.
-    roots = np.sort(np.sqrt(np.roots([V.m1 * V.m2, -(V.k1 * (V.m1 + V.m2) + V.k2 * V.m1),
-                                      V.k1 * V.k2]))) / (2 * math.pi)
+    roots = np.sort(
+        np.sqrt(np.roots([V.m1 * V.m2, -(V.k1 * (V.m1 + V.m2) + V.k2 * V.m1), V.k1 * V.k2]))
+    ) / (2 * math.pi)
     assert free.body.natural_frequency_hz == pytest.approx(roots[0], rel=1e-9)
     assert free.wheel.natural_frequency_hz == pytest.approx(roots[1], rel=1e-9)
 
@@ -112,10 +113,12 @@ def test_output_responses_are_consistent():
     np.testing.assert_allclose(
         fr[Output.DAMPER_VELOCITY], -s * fr[Output.SUSPENSION_TRAVEL], rtol=1e-9
     )
-    np.testing.assert_allclose(fr[Output.TYRE_DEFLECTION], fr[Output.WHEEL_POSITION] - 1.0,
-                               rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(fr[Output.DYNAMIC_TYRE_LOAD], V.k2 * fr[Output.TYRE_DEFLECTION],
-                               rtol=1e-9)
+    np.testing.assert_allclose(
+        fr[Output.TYRE_DEFLECTION], fr[Output.WHEEL_POSITION] - 1.0, rtol=1e-9, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        fr[Output.DYNAMIC_TYRE_LOAD], V.k2 * fr[Output.TYRE_DEFLECTION], rtol=1e-9
+    )
 
 
 def test_dynamic_tyre_load_includes_tyre_damping():

@@ -59,7 +59,6 @@ def _chain_params(p: dict[str, Any]) -> PowerChainParams:
     return PowerChainParams.from_flat({s.name: p[s.name] for s in FLAT_PARAMETERS})
 
 
-
 class BoostConverterNode(Node):
     """Thin node over :class:`boost_converter_node.chain.PowerChain`."""
 

@@ -146,9 +146,7 @@ class ControllerParams:
         if not (math.isfinite(self.speed_mps) and self.speed_mps > 0.0):
             raise ControllerError(f"speed_mps must be > 0 m/s, got {self.speed_mps!r}")
         if self.active_law not in ("lqr", "skyhook"):
-            raise ControllerError(
-                f"active_law must be lqr or skyhook, got {self.active_law!r}"
-            )
+            raise ControllerError(f"active_law must be lqr or skyhook, got {self.active_law!r}")
         sky = self.skyhook_damping_ns_per_m
         if not (math.isfinite(sky) and sky >= 0.0):
             raise ControllerError(f"skyhook_damping_ns_per_m must be >= 0 N·s/m, got {sky!r}")
@@ -209,7 +207,9 @@ class HarvestController:
         if preference is Preference.BATTERY_SAVING:
             k = p.chain.machine.machine_constant_n_per_a
             return harvest_damping(
-                p.vehicle, p.mechanical_damping_ns_per_m, self._max_damping,
+                p.vehicle,
+                p.mechanical_damping_ns_per_m,
+                self._max_damping,
                 k * k / p.chain.loop_resistance_ohm,
             )
         return regen_damping(
@@ -236,8 +236,12 @@ class HarvestController:
             p = self.params
             try:
                 fig = predict(
-                    p.vehicle, p.mechanical_damping_ns_per_m, LinearLaw(gains), 1.0,
-                    self._speed_mps, points=1500,
+                    p.vehicle,
+                    p.mechanical_damping_ns_per_m,
+                    LinearLaw(gains),
+                    1.0,
+                    self._speed_mps,
+                    points=1500,
                 )
                 unit = fig.damper_velocity_rms_mps**2
             except PlantError:
@@ -252,9 +256,7 @@ class HarvestController:
         sigma = 0.0
         est = self._estimator.estimate
         if p.force_velocity_sigmas > 0.0 and est.phi0_m3_per_rad > 0.0:
-            sigma = p.force_velocity_sigmas * self._damper_velocity_rms(
-                gains, est.phi0_m3_per_rad
-            )
+            sigma = p.force_velocity_sigmas * self._damper_velocity_rms(gains, est.phi0_m3_per_rad)
         return min(p.chain.machine.force_limit_n, self._chain.battery_force_limit_n(sigma))
 
     def _command_for(self, mode: Mode) -> Command:

@@ -229,7 +229,9 @@ def design_lqr(
     if not math.isfinite(cost_truncated):
         start = np.zeros(3)  # the mechanical damper alone is stable when c > 0
     result = scipy.optimize.minimize(
-        objective, start, method="Nelder-Mead",
+        objective,
+        start,
+        method="Nelder-Mead",
         options={"xatol": 1e-6, "fatol": 1e-12 * max(cost_full, 1e-30), "maxiter": 4000},
     )
     best = np.array([result.x[0] * scale[0], 0.0, result.x[1] * scale[1], result.x[2] * scale[2]])

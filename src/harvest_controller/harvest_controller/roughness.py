@@ -167,7 +167,10 @@ class RoughnessEstimator:
         self.mechanical_damping_ns_per_m = float(mechanical_damping_ns_per_m)
         self.dt_s = float(dt_s)
         self._sos = signal.butter(
-            self.params.filter_order, self.params.band_hz, btype="bandpass", fs=1.0 / dt_s,
+            self.params.filter_order,
+            self.params.band_hz,
+            btype="bandpass",
+            fs=1.0 / dt_s,
             output="sos",
         )
         self._window_n = max(1, round(self.params.window_s / dt_s))

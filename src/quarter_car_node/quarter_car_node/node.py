@@ -91,7 +91,6 @@ def _vehicle(p: dict[str, Any]) -> VehicleParams:
     )
 
 
-
 class QuarterCarNode(Node):
     """Thin node over :class:`quarter_car_node.integrator.QuarterCar`."""
 

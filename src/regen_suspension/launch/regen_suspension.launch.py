@@ -49,28 +49,57 @@ def _graph(context, *args, **kwargs):
     ]
     record = LaunchConfiguration("record").perform(context)
     if record:
-        actions.insert(0, Node(package="regen_suspension", executable="record",
-                               arguments=["--out", record], output="screen"))
+        actions.insert(
+            0,
+            Node(
+                package="regen_suspension",
+                executable="record",
+                arguments=["--out", record],
+                output="screen",
+            ),
+        )
     if LaunchConfiguration("rerun").perform(context).lower() in ("1", "true", "yes"):
-        actions.insert(0, Node(package="regen_suspension", executable="rerun_bridge",
-                               arguments=["--spawn"], output="screen"))
+        actions.insert(
+            0,
+            Node(
+                package="regen_suspension",
+                executable="rerun_bridge",
+                arguments=["--spawn"],
+                output="screen",
+            ),
+        )
     actions.append(road)
-    actions.append(RegisterEventHandler(OnProcessExit(
-        target_action=road, on_exit=[EmitEvent(event=Shutdown(reason="run complete"))])))
+    actions.append(
+        RegisterEventHandler(
+            OnProcessExit(
+                target_action=road, on_exit=[EmitEvent(event=Shutdown(reason="run complete"))]
+            )
+        )
+    )
     return actions
 
 
 def generate_launch_description():
-    return LaunchDescription([
-        # DDS stays on this host unless the user chose a discovery range.
-        SetEnvironmentVariable(
-            "ROS_AUTOMATIC_DISCOVERY_RANGE",
-            os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")),
-        DeclareLaunchArgument("params_file", default_value="",
-                              description="params file applied after the defaults"),
-        DeclareLaunchArgument("record", default_value="",
-                              description="record every topic into this bag directory"),
-        DeclareLaunchArgument("rerun", default_value="false",
-                              description="stream to a spawned Rerun viewer"),
-        OpaqueFunction(function=_graph),
-    ])
+    return LaunchDescription(
+        [
+            # DDS stays on this host unless the user chose a discovery range.
+            SetEnvironmentVariable(
+                "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+            ),
+            DeclareLaunchArgument(
+                "params_file",
+                default_value="",
+                description="params file applied after the defaults",
+            ),
+            DeclareLaunchArgument(
+                "record",
+                default_value="",
+                description="record every topic into this bag directory",
+            ),
+            DeclareLaunchArgument(
+                "rerun", default_value="false", description="stream to a spawned Rerun viewer"
+            ),
+            OpaqueFunction(function=_graph),
+        ]
+    )

@@ -91,8 +91,10 @@ def run(duration_s: float = 60.0, pairs: int = 3) -> dict[str, float]:
             recorded.append(
                 _simulate(["--processes", "composed", "--record", f"{tmp}/bag_{i}"], duration_s)
             )
-        rows["composed"] = (f"composed, lockstep (EventsExecutor), median of {pairs}",
-                            _median_run(plain))
+        rows["composed"] = (
+            f"composed, lockstep (EventsExecutor), median of {pairs}",
+            _median_run(plain),
+        )
         rows["composed_single"] = (
             "composed, lockstep (SingleThreadedExecutor)",
             _simulate(["--processes", "composed", "--executor", "single"], duration_s),
@@ -104,13 +106,21 @@ def run(duration_s: float = 60.0, pairs: int = 3) -> dict[str, float]:
         rows["composed_paced"] = (
             "composed, paced 1×, Rerun bridge saving",
             _simulate(
-                ["--processes", "composed", "--time-mode", "paced", "--rerun",
-                 f"save:{tmp}/bench.rrd"],
+                [
+                    "--processes",
+                    "composed",
+                    "--time-mode",
+                    "paced",
+                    "--rerun",
+                    f"save:{tmp}/bench.rrd",
+                ],
                 min(duration_s, 20.0),
             ),
         )
-        rows["composed_record"] = (f"composed, lockstep, recording, median of {pairs}",
-                                   _median_run(recorded))
+        rows["composed_record"] = (
+            f"composed, lockstep, recording, median of {pairs}",
+            _median_run(recorded),
+        )
     core_rtf = _closed_loop(duration_s)
     print(f"graph benchmark: {duration_s:g} s simulated, 1 kHz physics, default exchange rates")
     print(f"{'configuration':46s} {'RTF':>8s} {'msgs/sim-s':>11s} {'dropped':>8s} {'vs core':>8s}")

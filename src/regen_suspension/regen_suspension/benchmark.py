@@ -22,13 +22,19 @@ def build_parser() -> argparse.ArgumentParser:
         "process: road generation (direct sum vs chirp-z), the integrator (solve_ivp RK45 vs "
         "the exact discretisation) and the graph (real-time factor, composed and multi-process).",
     )
-    p.add_argument("which", nargs="?", default="all",
-                   choices=("road", "integrator", "graph", "all"))
+    p.add_argument(
+        "which", nargs="?", default="all", choices=("road", "integrator", "graph", "all")
+    )
     p.add_argument("--json", type=Path, help="write the measured numbers as JSON")
-    p.add_argument("--duration", type=float, default=60.0,
-                   help="graph benchmark: simulated seconds per run")
-    p.add_argument("--pairs", type=int, default=3,
-                   help="graph benchmark: alternating runs without and with recording")
+    p.add_argument(
+        "--duration", type=float, default=60.0, help="graph benchmark: simulated seconds per run"
+    )
+    p.add_argument(
+        "--pairs",
+        type=int,
+        default=3,
+        help="graph benchmark: alternating runs without and with recording",
+    )
     return p
 
 

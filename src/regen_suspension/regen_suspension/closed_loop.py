@@ -316,9 +316,16 @@ def run_closed_loop(scenario: ClosedLoopScenario) -> ClosedLoopResult:
     signals = {
         name: np.empty(total)
         for name in (
-            "time_s", "road_m", "body_acceleration_mps2", "wheel_acceleration_mps2",
-            "suspension_travel_m", "dynamic_tyre_load_n", "damper_velocity_mps",
-            "actuator_force_n", "damper_power_w", "actuator_power_w",
+            "time_s",
+            "road_m",
+            "body_acceleration_mps2",
+            "wheel_acceleration_mps2",
+            "suspension_travel_m",
+            "dynamic_tyre_load_n",
+            "damper_velocity_mps",
+            "actuator_force_n",
+            "damper_power_w",
+            "actuator_power_w",
         )
     }
     block_end = np.empty(blocks)

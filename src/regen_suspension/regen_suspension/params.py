@@ -94,11 +94,20 @@ def parameters_markdown() -> str:
         "with its name, value and range) and, unless read-only, may change at run time (a",
         "bad value is refused with the reason and the node keeps its last good set).",
     ]
-    for node in ("road_profile_node", "quarter_car_node", "harvest_controller",
-                 "boost_converter_node"):
+    for node in (
+        "road_profile_node",
+        "quarter_car_node",
+        "harvest_controller",
+        "boost_converter_node",
+    ):
         module = importlib.import_module(f"{node}.node")
-        lines += ["", f"## {node}", "", "| parameter | default | allowed | description |",
-                  "|---|---|---|---|"]
+        lines += [
+            "",
+            f"## {node}",
+            "",
+            "| parameter | default | allowed | description |",
+            "|---|---|---|---|",
+        ]
         for spec in module.PARAMS:
             default = "[]" if spec.default == [] else spec.default
             ro = " (read-only)" if spec.read_only else ""

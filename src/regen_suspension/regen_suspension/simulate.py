@@ -404,8 +404,10 @@ def run_multiprocess(
         # history is transient-local, but only while the publisher lives, and discovery
         # across processes can lag by seconds on a loaded machine.
         started: list[str] = []
-        for group in (("boost_converter_node", "harvest_controller", "quarter_car_node"),
-                      ("road_profile_node",)):
+        for group in (
+            ("boost_converter_node", "harvest_controller", "quarter_car_node"),
+            ("road_profile_node",),
+        ):
             for pkg in group:
                 cmd = [str(executable(pkg, pkg)), *ros_args]
                 children.append(subprocess.Popen(cmd, env=env))

@@ -174,9 +174,7 @@ ROUGHNESS = Topic(
     "Online estimate of the road's Φ0 and ISO 8608 class.",
     ROUGHNESS_CHANNELS,
 )
-DIAGNOSTICS = Topic(
-    "/diagnostics", DiagnosticArray, LOOP_QOS, EVERY_NODE, "Health and counters."
-)
+DIAGNOSTICS = Topic("/diagnostics", DiagnosticArray, LOOP_QOS, EVERY_NODE, "Health and counters.")
 
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK,

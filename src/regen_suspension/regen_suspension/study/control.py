@@ -95,7 +95,9 @@ def add_control_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``study control``."""
     parser.add_argument("--out", required=True, type=Path, help="output directory")
     parser.add_argument(
-        "--duration", type=float, default=DEFAULT_DURATION_S,
+        "--duration",
+        type=float,
+        default=DEFAULT_DURATION_S,
         help=f"simulated time per run (s, default {DEFAULT_DURATION_S:g})",
     )
     parser.add_argument(
@@ -105,25 +107,34 @@ def add_control_arguments(parser: argparse.ArgumentParser) -> None:
         "--speeds", default=DEFAULT_SPEEDS, help=f"speeds in km/h (default {DEFAULT_SPEEDS})"
     )
     parser.add_argument(
-        "--strategies", default=",".join(STRATEGIES),
+        "--strategies",
+        default=",".join(STRATEGIES),
         help=f"strategies (default {','.join(STRATEGIES)})",
     )
     parser.add_argument(
-        "--preference", default=Preference.COMFORT.value,
-        choices=[p.value for p in Preference], help="the controller's preference",
+        "--preference",
+        default=Preference.COMFORT.value,
+        choices=[p.value for p in Preference],
+        help="the controller's preference",
     )
     parser.add_argument("--seed", type=int, default=1, help="first road seed")
     parser.add_argument(
-        "--mechanical-damping", type=float, default=DEFAULT_MECHANICAL_DAMPING_NS_PER_M,
+        "--mechanical-damping",
+        type=float,
+        default=DEFAULT_MECHANICAL_DAMPING_NS_PER_M,
         help="mechanical damper in parallel with the machine (N·s/m, default "
         f"{DEFAULT_MECHANICAL_DAMPING_NS_PER_M:g})",
     )
     parser.add_argument(
-        "--settle", type=float, default=2.0,
+        "--settle",
+        type=float,
+        default=2.0,
         help="start-up left out of the ride figures (s, default 2)",
     )
     parser.add_argument(
-        "--workers", type=int, default=min(os.cpu_count() or 1, 4),
+        "--workers",
+        type=int,
+        default=min(os.cpu_count() or 1, 4),
         help="parallel processes (default: the CPU count, at most 4)",
     )
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG")
@@ -161,9 +172,7 @@ def _cases(args: argparse.Namespace) -> tuple[list[str], list[float], list[str]]
     if not (math.isfinite(args.duration) and args.duration > 0.0):
         raise StudyArgumentError(f"--duration must be > 0 s, got {args.duration!r}")
     if not (math.isfinite(args.settle) and 0.0 <= args.settle < args.duration):
-        raise StudyArgumentError(
-            f"--settle must be in [0, duration) s, got {args.settle!r}"
-        )
+        raise StudyArgumentError(f"--settle must be in [0, duration) s, got {args.settle!r}")
     if args.workers < 1:
         raise StudyArgumentError(f"--workers must be >= 1, got {args.workers!r}")
     return classes, speeds, strategies
@@ -304,13 +313,20 @@ def write_plot(rows: Sequence[ControlRow], path: Path) -> None:
     for strategy in dict.fromkeys(r.strategy for r in rows):
         pts = [r for r in rows if r.strategy == strategy]
         ax.scatter(
-            [r.net_power_w for r in pts], [r.aw_rms_mps2 for r in pts],
-            marker=markers.get(strategy, "x"), label=strategy, alpha=0.8,
+            [r.net_power_w for r in pts],
+            [r.aw_rms_mps2 for r in pts],
+            marker=markers.get(strategy, "x"),
+            label=strategy,
+            alpha=0.8,
         )
         for r in pts:
             ax.annotate(
-                f"{r.road_class}{r.speed_kmh:g}", (r.net_power_w, r.aw_rms_mps2),
-                fontsize=6, alpha=0.6, xytext=(2, 2), textcoords="offset points",
+                f"{r.road_class}{r.speed_kmh:g}",
+                (r.net_power_w, r.aw_rms_mps2),
+                fontsize=6,
+                alpha=0.6,
+                xytext=(2, 2),
+                textcoords="offset points",
             )
     ax.set_xscale("symlog", linthresh=1.0)
     ax.set_yscale("log")

@@ -144,11 +144,23 @@ def plot_power_spectra(path: Path, spectra: Sequence[PowerSpectrum]) -> Path:
     for i, sp in enumerate(spectra):
         color = f"C{i}"
         keep = sp.f_welch_hz > 0
-        ax.loglog(sp.f_welch_hz[keep], sp.g_welch[keep], color=color, alpha=0.5, lw=0.8,
-                  label=f"{sp.speed_kmh:g} km/h, one run (Welch)")
+        ax.loglog(
+            sp.f_welch_hz[keep],
+            sp.g_welch[keep],
+            color=color,
+            alpha=0.5,
+            lw=0.8,
+            label=f"{sp.speed_kmh:g} km/h, one run (Welch)",
+        )
         keep = (sp.f_oracle_hz > 0) & (sp.g_oracle > 0)
-        ax.loglog(sp.f_oracle_hz[keep], sp.g_oracle[keep], color=color, lw=1.6, ls="--",
-                  label=f"{sp.speed_kmh:g} km/h, oracle")
+        ax.loglog(
+            sp.f_oracle_hz[keep],
+            sp.g_oracle[keep],
+            color=color,
+            lw=1.6,
+            ls="--",
+            label=f"{sp.speed_kmh:g} km/h, oracle",
+        )
     ax.axvline(100.0, color="0.5", lw=0.8, ls=":")
     ax.set_xlim(0.1, 500.0)
     top = max(float(np.max(sp.g_oracle)) for sp in spectra)
@@ -199,8 +211,9 @@ def plot_time_series(
         ax.plot(t, y, lw=0.8)
         ax.set_ylabel(label, fontsize=8)
         ax.grid(True, alpha=0.3)
-    axes[-1].axhline(analytic_mean_w, color="C3", ls="--", lw=1.0,
-                     label=f"oracle mean {analytic_mean_w:.1f} W")
+    axes[-1].axhline(
+        analytic_mean_w, color="C3", ls="--", lw=1.0, label=f"oracle mean {analytic_mean_w:.1f} W"
+    )
     axes[-1].legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(title)
@@ -216,8 +229,9 @@ def plot_psd_check(
     ax = fig.add_subplot()
     keep = (omega >= spec.omega_min) & (omega <= spec.omega_max)
     ax.loglog(omega[keep], phi_estimate[keep], color="C0", lw=0.8, label="Welch estimate")
-    grid = np.logspace(math.log10(max(spec.omega_min, float(omega[keep][0]))),
-                       math.log10(spec.omega_max), 200)
+    grid = np.logspace(
+        math.log10(max(spec.omega_min, float(omega[keep][0]))), math.log10(spec.omega_max), 200
+    )
     ax.loglog(grid, spec.psd(grid), color="C3", lw=1.5, label=f"target, class {letter}")
     lo, hi = iso8608.class_limits(letter)
     ratio = spec.psd(grid) / spec.phi0
@@ -272,8 +286,9 @@ def draw_harvest_figures(
     speed_grid = np.asarray(CURVE_SPEEDS_KMH)
     per_speed = np.array([per_unit_phi0(v) for v in speed_grid])
     speed_curves = {x: per_speed * iso8608.phi0_for_class(x) for x in letters}
-    files.append(plot_power_vs_speed(out_dir / "power_vs_speed.png", rows, speed_grid,
-                                     speed_curves))
+    files.append(
+        plot_power_vs_speed(out_dir / "power_vs_speed.png", rows, speed_grid, speed_curves)
+    )
 
     # Spectrum of P(t): one run of class C at each spectrum speed (the 60 km/h run is the
     # study's own first run of that cell when C at 60 km/h is in the study).
@@ -320,6 +335,7 @@ def draw_harvest_figures(
     notes["psd_median_ratio"] = check.median_ratio
     notes["psd_max_log_deviation"] = check.max_log_deviation
     notes["psd_fitted_phi0"] = fitted.phi0
-    files.append(plot_psd_check(out_dir / "road_psd_check.png", omega, phi, cell.spec,
-                                spectrum_class))
+    files.append(
+        plot_psd_check(out_dir / "road_psd_check.png", omega, phi, cell.spec, spectrum_class)
+    )
     return files, notes

@@ -384,9 +384,7 @@ class Progress:
                 f"\r{self.label} [{bar}] {self.done}/{self.total} {elapsed:5.1f} s {what:<24}{end}"
             )
         else:
-            sys.stderr.write(
-                f"{self.label}: {self.done}/{self.total} ({elapsed:.1f} s) {what}\n"
-            )
+            sys.stderr.write(f"{self.label}: {self.done}/{self.total} ({elapsed:.1f} s) {what}\n")
         sys.stderr.flush()
 
 
@@ -535,9 +533,7 @@ def write_markdown(
 ) -> Path:
     """Write ``harvest.md``: the table, the method and the checks."""
     inside = [r.inside_ci for r in rows if not math.isnan(r.mean_ci95_w)]
-    worst = max(
-        (abs(r.mean_w / r.analytic_mean_w - 1.0) for r in rows), default=math.nan
-    )
+    worst = max((abs(r.mean_w / r.analytic_mean_w - 1.0) for r in rows), default=math.nan)
     lines = [
         "# Harvest potential of the passive suspension",
         "",
@@ -720,4 +716,3 @@ def main_harvest(args: argparse.Namespace) -> int:
     print(markdown_table(result.rows))
     print(f"\nwrote {len(result.files)} files to {result.out_dir} in {result.wall_time_s:.1f} s")
     return 0
-
