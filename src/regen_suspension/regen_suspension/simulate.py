@@ -410,7 +410,10 @@ def run_multiprocess(
         ):
             for pkg in group:
                 cmd = [str(executable(pkg, pkg)), *ros_args]
-                children.append(subprocess.Popen(cmd, env=env))
+                # A process group of their own: a Ctrl-C in the terminal reaches only this
+                # process, which then signals each node once (a second SIGINT would force
+                # a node out in the middle of its shutdown).
+                children.append(subprocess.Popen(cmd, env=env, process_group=0))
                 started.append(pkg)
             _wait_until_matched(executor, nodes, started, children)
         collector.start_clock()
@@ -431,15 +434,7 @@ def run_multiprocess(
 
 
 def _stop_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
-    """End the node processes: SIGINT, then SIGKILL after 10 s.
-
-    After a Ctrl-C in the terminal the children had the signal too (one process group):
-    they get 3 s to end on it, since a second SIGINT would force them out mid-shutdown.
-    """
-    if stop.requested():
-        end = time.monotonic() + 3.0
-        while time.monotonic() < end and any(c.poll() is None for c in children):
-            time.sleep(0.05)
+    """End the node processes: one SIGINT each, then SIGKILL after 10 s."""
     for child in children:
         if child.poll() is None:
             child.send_signal(signal.SIGINT)

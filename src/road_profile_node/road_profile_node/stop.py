@@ -126,7 +126,7 @@ def spin_until_stopped(
 
     def check() -> None:
         if _requested:
-            finish()  # before on_step: a Ctrl-C may have ended the processes it watches
+            finish()  # a stop wins over whatever on_step would report
         elif on_step is not None and (exc := on_step()) is not None:
             failure.append(exc)
             finish()
