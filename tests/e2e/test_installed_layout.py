@@ -90,7 +90,25 @@ def test_nodes_start_and_end_cleanly_on_sigint(install_dir: Path, node: str) -> 
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(3.0)
+    # SIGINT once the node is in the ROS graph: a signal during its imports would get
+    # Python's default (KeyboardInterrupt), not the node's handling (a sleep of 3 s was
+    # not always enough on a loaded machine).
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    probe = rclpy.create_node("layout_probe", context=context)
+    try:
+        deadline = time.monotonic() + 60.0
+        while node not in probe.get_node_names() and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()[1]
+            time.sleep(0.1)
+        assert node in probe.get_node_names(), probe.get_node_names()
+    finally:
+        probe.destroy_node()
+        rclpy.try_shutdown(context=context)
+    # In the graph means its rcl node exists, so rclpy was started through stop.init and
+    # the handler is in place.
     assert proc.poll() is None, proc.communicate()[1]
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=20)
