@@ -82,18 +82,23 @@ def test_a_signal_inside_a_busy_spin_stops_it_with_the_context_still_up(
         pp.node.destroy_node()
 
 
-def test_sigterm_stops_like_sigint(stop_session) -> None:
+@pytest.fixture()
+def idle_node(stop_session):
+    """A node with nothing to do, on a SingleThreadedExecutor."""
     import rclpy
 
-    node = rclpy.create_node("stop_term")
+    node = rclpy.create_node("stop_idle")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    yield node, executor
+    executor.remove_node(node)
+    node.destroy_node()
+
+
+def test_sigterm_stops_like_sigint(idle_node) -> None:
+    node, executor = idle_node
     timer = node.create_timer(0.01, lambda: (timer.cancel(), os.kill(os.getpid(), signal.SIGTERM)))
-    try:
-        assert stop.spin_until_stopped(executor, node, step_s=0.05) is True
-    finally:
-        executor.remove_node(node)
-        node.destroy_node()
+    assert stop.spin_until_stopped(executor, node, step_s=0.05) is True
 
 
 def test_a_second_signal_raises_keyboard_interrupt(stop_session) -> None:
@@ -144,15 +149,7 @@ def test_an_exception_from_on_step_ends_the_spin_and_is_raised(stop_session, kin
         pp.node.destroy_node()
 
 
-def test_a_request_before_the_spin_returns_at_once(stop_session) -> None:
-    import rclpy
-
-    node = rclpy.create_node("stop_early")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
+def test_a_request_before_the_spin_returns_at_once(idle_node) -> None:
+    node, executor = idle_node
     stop.request()
-    try:
-        assert stop.spin_until_stopped(executor, node) is True
-    finally:
-        executor.remove_node(node)
-        node.destroy_node()
+    assert stop.spin_until_stopped(executor, node) is True

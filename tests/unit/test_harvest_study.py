@@ -86,28 +86,20 @@ def test_writes_markdown_and_every_figure(small_study):
 
 
 def test_parallel_workers_give_the_same_rows(tmp_path):
-    one = run_harvest_study(
-        "A",
-        (30, 90),
-        reps=2,
-        length_m=100.0,
-        seed=2,
-        out_dir=tmp_path / "a",
-        progress=False,
-        workers=1,
-        figures=False,
-    )
-    two = run_harvest_study(
-        "A",
-        (30, 90),
-        reps=2,
-        length_m=100.0,
-        seed=2,
-        out_dir=tmp_path / "b",
-        progress=False,
-        workers=2,
-        figures=False,
-    )
+    def run(workers: int, folder: str):
+        return run_harvest_study(
+            "A",
+            (30, 90),
+            reps=2,
+            length_m=100.0,
+            seed=2,
+            out_dir=tmp_path / folder,
+            progress=False,
+            workers=workers,
+            figures=False,
+        )
+
+    one, two = run(1, "a"), run(2, "b")
     assert one.rows == two.rows
     csv_a, csv_b = (tmp_path / d / "harvest.csv" for d in ("a", "b"))
     assert csv_a.read_text() == csv_b.read_text()
