@@ -26,10 +26,10 @@ from regen_suspension.replay import (
     Replayer,
     bag_energy,
     road_timing,
-    spin_until_done,
     what_if,
 )
 from road_profile_node import graph
+from road_profile_node.stop import spin_until_done
 
 pytestmark = pytest.mark.ros
 
@@ -75,7 +75,7 @@ def test_whole_bag_replay_is_byte_identical(recorded_run: Path, tmp_path: Path) 
     replayer = Replayer(recorded_run, rate=15.0)
     executor.add_node(replayer)
     t0 = time.monotonic()
-    spin_until_done(executor, replayer.done, 60.0)
+    spin_until_done(executor, replayer, replayer.done, 60.0)
     wall = time.monotonic() - t0
     spin_for(executor, 0.3)
     executor.shutdown()
@@ -142,7 +142,7 @@ def test_lockstep_without_a_car_stalls_with_a_reason(recorded_run: Path) -> None
     )
     executor = EventsExecutor()
     executor.add_node(replayer)
-    spin_until_done(executor, replayer.done, 30.0)
+    spin_until_done(executor, replayer, replayer.done, 30.0)
     executor.shutdown()
     res = replayer.result
     replayer.destroy_node()
@@ -250,7 +250,7 @@ def test_rate_replay_of_a_topic_subset_makes_its_own_clock(recorded_run: Path) -
     spin_for(executor, 0.3)
     replayer = Replayer(recorded_run, [graph.CONVERTER_STATE.name], rate=20.0)
     executor.add_node(replayer)
-    spin_until_done(executor, replayer.done, 60.0)
+    spin_until_done(executor, replayer, replayer.done, 60.0)
     spin_for(executor, 0.3)
     executor.shutdown()
     res = replayer.result

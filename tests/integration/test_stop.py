@@ -153,3 +153,25 @@ def test_a_request_before_the_spin_returns_at_once(idle_node) -> None:
     node, executor = idle_node
     stop.request()
     assert stop.spin_until_stopped(executor, node) is True
+
+
+@pytest.mark.parametrize("kind", sorted(EXECUTORS))
+def test_spin_until_done_times_out_while_the_executor_stays_busy(stop_session, kind: str) -> None:
+    pp = _PingPong()
+    executor = EXECUTORS[kind]()
+    executor.add_node(pp.node)
+    pp.start()
+    try:
+        with pytest.raises(TimeoutError, match=r"not done within 0\.5 s"):
+            stop.spin_until_done(executor, pp.node, Future(), 0.5)
+        assert pp.count > 0
+    finally:
+        executor.remove_node(pp.node)
+        pp.node.destroy_node()
+
+
+def test_shutdown_clears_the_request() -> None:
+    stop.init(["test_stop"])
+    stop.request()
+    stop.shutdown()
+    assert not stop.requested()

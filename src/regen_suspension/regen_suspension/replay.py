@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 from rclpy.duration import Duration
-from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -490,19 +490,6 @@ def bag_energy(bag: Path | str) -> EnergySummary:
     )
 
 
-def spin_until_done(executor: Executor, future: Future, timeout_s: float) -> None:
-    """Spin until ``future`` is done.
-
-    Raises:
-        TimeoutError: not within ``timeout_s`` wall seconds.
-    """
-    end = time.monotonic() + timeout_s
-    while not future.done():
-        if time.monotonic() > end:
-            raise TimeoutError(f"not done within {timeout_s:g} s wall")
-        executor.spin_until_future_complete(future, timeout_sec=0.2)
-
-
 def what_if(
     bag: Path | str,
     nodes: Sequence[Node],
@@ -543,7 +530,7 @@ def what_if(
             executor.spin_once(timeout_sec=0.05)
         replayer = Replayer(bag, topics, lockstep=True, lookahead=lookahead)
         executor.add_node(replayer)
-        spin_until_done(executor, replayer.done, timeout_s)
+        stop.spin_until_done(executor, replayer, replayer.done, timeout_s)
         end = time.monotonic() + settle_s  # let the last records arrive
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)

@@ -32,14 +32,13 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Imu, JointState, PointCloud2
 from std_msgs.msg import String
 
-from road_profile_node import graph
+from road_profile_node import graph, stop
 
 PHYSICS_RATE_HZ = 1000.0
 EXCHANGE_RATE_HZ = 50.0
@@ -287,20 +286,6 @@ class RunResult:
     harvested_j: float
 
 
-def spin_until(executor: Executor, future: Future, timeout_s: float) -> None:
-    """Spin until ``future`` completes.
-
-    Raises:
-        TimeoutError: it did not within ``timeout_s`` wall seconds.
-    """
-    end = time.monotonic() + timeout_s
-    while not future.done():
-        if time.monotonic() > end:
-            raise TimeoutError(f"not done within {timeout_s:g} s")
-        # In C++ until done or 0.2 s: spin_once would return to Python after every event.
-        executor.spin_until_future_complete(future, timeout_sec=0.2)
-
-
 def run(
     n_blocks: int,
     extra: Sequence[Node] = (),
@@ -343,7 +328,7 @@ def run(
         t0 = time.monotonic()
         c0 = time.process_time()
         road.start()
-        spin_until(executor, road.done, timeout_s)
+        stop.spin_until_done(executor, road, road.done, timeout_s)
         wall = time.monotonic() - t0
         cpu = time.process_time() - c0
         end = time.monotonic() + settle_s
