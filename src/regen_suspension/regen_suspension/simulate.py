@@ -216,13 +216,14 @@ def _extra_nodes(args: argparse.Namespace) -> list[Node]:
     return nodes
 
 
-def _check_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
-    """Raise if a node process has ended (they run until we stop them)."""
+def _ended_child(children: Sequence[subprocess.Popen[bytes]]) -> SimulationError | None:
+    """The error to report if a node process has ended (they run until we stop them)."""
     for child in children:
         if child.poll() is not None:
-            raise SimulationError(
+            return SimulationError(
                 f"node process {child.args!r} ended early with exit code {child.returncode}"
             )
+    return None
 
 
 def _spin_until_done(
@@ -243,10 +244,8 @@ def _spin_until_done(
         if not quiet and now - last_print > 2.0:
             print(f"\r[simulate] {100 * collector.progress:5.1f} %", end="", file=sys.stderr)
             last_print = now
-        try:
-            _check_children(children)
-        except SimulationError as exc:
-            return exc
+        if (ended := _ended_child(children)) is not None:
+            return ended
         if now - t0 > timeout_s:
             return SimulationError(
                 f"the run did not complete within {timeout_s:.0f} s wall time "
@@ -365,7 +364,8 @@ def _wait_until_matched(
             return
         if stop.requested():
             raise SimulationInterrupted(None)
-        _check_children(children)
+        if (ended := _ended_child(children)) is not None:
+            raise ended
         if time.monotonic() > deadline:
             raise SimulationError(
                 f"the nodes {', '.join(started)} were not discovered within {timeout_s:.0f} s: "
