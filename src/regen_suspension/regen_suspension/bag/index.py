@@ -371,9 +371,12 @@ def scan(f: BoundedFile, file_name: str) -> Index:
             break
         pos = idx.good_end = end
     settle_damaged()
-    if not saw_data_end and not idx.problems:
+    if not idx.problems:
         idx.problems.append(
-            f"{file_name} has no summary or footer (the recorder did not close it): "
+            f"{file_name} has no usable summary (cut or damaged after its data): all of its "
+            "records were read"
+            if saw_data_end
+            else f"{file_name} has no summary or footer (the recorder did not close it): "
             "all of its records were read"
         )
     return idx

@@ -192,6 +192,36 @@ def _decompress(chunk: Chunk) -> bytes:
     raise RecordError(f"it uses an unsupported compression {chunk.compression!r}")
 
 
+_HEAD = struct.Struct("<BQ")
+_IN_CHUNKS = (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE)
+_MESSAGE_FIELDS = 22
+
+
+def _check_framing(data: bytes) -> None:
+    """Raise unless ``data`` is whole records of the kinds a chunk may hold.
+
+    The library's :func:`~mcap.stream_reader.breakup_chunk` skips any other record, so a
+    chunk of zeros would be millions of empty ones; and it reads a message shorter than its
+    fields as the rest of the chunk.
+    """
+    pos = 0
+    n = len(data)
+    while pos < n:
+        if n - pos < RECORD_HEAD:
+            raise RecordError(f"{n - pos} stray bytes end its records")
+        op, length = _HEAD.unpack_from(data, pos)
+        if op not in _IN_CHUNKS and op < 0x80:
+            kind = OPCODE_NAMES.get(op, f"0x{op:02x}")
+            raise RecordError(
+                f"it holds a {kind} record at +{pos} (chunks hold schemas, channels, messages)"
+            )
+        if op == Opcode.MESSAGE and length < _MESSAGE_FIELDS:
+            raise RecordError(f"a message record at +{pos} is shorter than its fields")
+        pos += RECORD_HEAD + length
+        if pos > n:
+            raise RecordError(f"a record overruns it by {pos - n} bytes")
+
+
 def chunk_records(chunk: Chunk) -> list[McapRecord]:
     """The records inside a chunk (messages, schemas, channels), checked first.
 
@@ -211,6 +241,7 @@ def chunk_records(chunk: Chunk) -> list[McapRecord]:
         )
     if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
         raise RecordError("CRC mismatch: its bytes are not those written")
+    _check_framing(data)
     plain = Chunk(
         compression="",
         data=data,
