@@ -46,6 +46,7 @@ from rclpy.utilities import remove_ros_args
 
 from regen_suspension.bag import (
     BagError,
+    BagWriteError,
     BagWriter,
     StampReader,
     StorageOptions,
@@ -187,7 +188,8 @@ class Recorder(Node):
         self._sim_now_ns = 0
         self._clock_seen = False
         self._foreign_stamps = 0
-        self._error: str | None = None
+        self._failure: BagError | None = None
+        self._failure_raised = False
         self._closed = False
         for t in graph.ALL_TOPICS:
             if wanted is None or t.name in wanted:
@@ -260,7 +262,7 @@ class Recorder(Node):
                     self._foreign_stamps += 1
                 write(cid, t, data)
             except (OSError, BagError) as exc:
-                self._fail(f"cannot write to {self.bag_path}: {exc}")
+                self._fail(exc)
 
         return on_message
 
@@ -305,12 +307,17 @@ class Recorder(Node):
         try:
             self._bag.flush_if_older()
         except (OSError, BagError) as exc:
-            self._fail(f"cannot write to {self.bag_path}: {exc}")
+            self._fail(exc)
 
-    def _fail(self, reason: str) -> None:
-        if self._error is None:
-            self._error = reason
-            self.get_logger().error(f"{reason}; recording stopped")
+    def _fail(self, exc: Exception) -> None:
+        """Stop recording; after a failed write, close the bag as far as it got, and say so."""
+        if self._failure is None:
+            if isinstance(exc, BagWriteError):
+                self._failure = BagWriteError(self._bag.salvage(), exc.kept_bytes)
+            else:
+                self._failure = BagError(f"cannot write to {self.bag_path}: {exc}")
+            if self.context.ok():
+                self.get_logger().error(str(self._failure))
         self._closed = True
 
     # ------------------------------------------------------------------ results
@@ -318,7 +325,7 @@ class Recorder(Node):
     @property
     def error(self) -> str | None:
         """Why recording stopped early, or None."""
-        return self._error
+        return None if self._failure is None else str(self._failure)
 
     @property
     def message_counts(self) -> dict[str, int]:
@@ -340,28 +347,34 @@ class Recorder(Node):
             self._bag.flush()
 
     def close(self) -> Path:
-        """Finish the bag (summary, ``metadata.yaml``); idempotent. Returns the bag dir."""
+        """Finish the bag (summary, ``metadata.yaml``); idempotent. Returns the bag dir.
+
+        Raises:
+            BagError: recording stopped early (:class:`BagWriteError`: a full disk, an I/O
+                error; the bag is closed as far as it got and the message says what it
+                holds). Raised by the first call after the failure only.
+        """
         self._closed = True
         if not self._bag.closed:
             try:
                 self._bag.close()
             except (OSError, BagError) as exc:
-                self.get_logger().error(
-                    f"cannot finish {self.bag_path}: {exc}; `record --recover` may repair it"
-                )
-                raise
-            if self._foreign_stamps and self.context.ok():
+                self._fail(exc)
+            if self._failure is None and self._foreign_stamps and self.context.ok():
                 self.get_logger().warning(
                     f"{self._foreign_stamps} messages were stamped more than 10 s away from "
                     "/clock (a node not on sim time?): they are filed at the sim time they "
                     "arrived"
                 )
-            if self.context.ok():  # after Ctrl-C the logger's /rosout is gone
+            if self._failure is None and self.context.ok():  # no logger after Ctrl-C
                 n = sum(self._bag.message_counts.values())
                 self.get_logger().info(
                     f"recorded {n} messages on {len(self._bag.topics())} topics into "
                     f"{self.bag_path}"
                 )
+        if self._failure is not None and not self._failure_raised:
+            self._failure_raised = True
+            raise self._failure
         return self.bag_path
 
     def destroy_node(self) -> None:
@@ -498,17 +511,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if node is not None:
             try:
                 node.close()
-                counts = node.message_counts
-                print(
-                    f"recorded {sum(counts.values())} messages on {len(counts)} topics "
-                    f"into {node.bag_path}"
-                )
-                if node.error:
-                    print(f"error: {node.error}", file=sys.stderr)
-                    code = 1
-            except (OSError, BagError) as exc:
+            except BagError as exc:
                 print(f"error: {exc}", file=sys.stderr)
                 code = 1
+            counts = node.message_counts
+            print(
+                f"recorded {sum(counts.values())} messages on {len(counts)} topics "
+                f"into {node.bag_path}"
+            )
             node.destroy_node()
         stop.shutdown()
     return code

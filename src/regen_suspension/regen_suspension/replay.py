@@ -618,6 +618,8 @@ def bag_info(reader: BagReader) -> str:
     for t in sorted(reader.topics.values(), key=lambda t: t.name):
         lines.append(f"  {t.name:{width}s}  {t.msg_type:40s} {t.message_count:8d}")
     lines += [f"problem:   {p}" for p in reader.problems]
+    if (loss := reader.loss_summary()) is not None:
+        lines.append(f"lost:      {loss}")
     return "\n".join(lines)
 
 
@@ -638,6 +640,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     reader.verify()  # say what was lost before publishing anything
     for p in reader.problems:
         print(f"warning: {p}; replaying what is readable", file=sys.stderr)
+    if (loss := reader.loss_summary()) is not None:
+        print(f"warning: {loss}", file=sys.stderr)
     stop.init(full)
     node: Replayer | None = None
     code = 0

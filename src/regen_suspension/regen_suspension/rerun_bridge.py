@@ -462,6 +462,9 @@ def bag_to_rerun(
 ) -> dict[str, int]:
     """Log a recorded bag to Rerun (no ROS traffic); returns the samples per entity.
 
+    A damaged bag is logged as far as it is readable, after a warning per damaged or
+    missing part and before one that totals what was lost (stderr).
+
     Raises:
         BagError: a missing or unreadable bag, or an unknown topic.
         RerunBridgeError: a bad sink.
@@ -471,18 +474,24 @@ def bag_to_rerun(
     from regen_suspension.bag import BagReader
     from regen_suspension.record import import_msg_type
 
+    def warn(problem: str) -> None:
+        print(f"warning: {problem}; converting what is readable", file=sys.stderr)
+
     with BagReader(bag) as reader:
+        reader.verify()  # every damaged chunk is named before anything is logged
         for p in reader.problems:
-            print(f"warning: {p}; converting what is readable", file=sys.stderr)
+            warn(p)
         selected = list(reader.topics) if topics is None else reader.check_topics(topics)
         classes = {t: import_msg_type(reader.topics[t].msg_type) for t in selected}
         rec = open_recording(sink)
         logger = RerunLogger(rec)
-        for m in reader.messages(selected):
+        for m in reader.messages(selected, on_problem=warn):
             logger.log_message(m.topic, deserialize_message(m.data, classes[m.topic]))
         logger.flush()
         rec.flush()
         rec.disconnect()
+        if (loss := reader.loss_summary()) is not None:
+            print(f"warning: {loss}", file=sys.stderr)
     return dict(logger.sample_counts)
 
 

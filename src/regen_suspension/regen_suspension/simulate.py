@@ -23,6 +23,7 @@ from typing import Any
 import rclpy
 from rclpy.node import Node
 
+from regen_suspension.bag import BagError
 from regen_suspension.params import (
     ParamsFileError,
     effective_params,
@@ -37,6 +38,34 @@ DEFAULT_PARAMS_FILES = ("vehicle_default.yaml", "scenario_default.yaml")
 
 class SimulationError(RuntimeError):
     """The graph did not complete the run."""
+
+
+class RecordingFailed(Exception):  # noqa: N818 (the run completed; its recording did not)
+    """The run completed but its recording could not be written whole (a full disk).
+
+    Attributes:
+        summary: The run's summary.
+        run_args: The parsed command line.
+    """
+
+    def __init__(self, summary: Summary, run_args: argparse.Namespace, reasons: list[str]) -> None:
+        super().__init__("; ".join(reasons))
+        self.summary = summary
+        self.run_args = run_args
+
+
+def _close_nodes(nodes: Sequence[Node]) -> list[str]:
+    """Close and destroy ``nodes``, last first; returns what a recorder could not write."""
+    errors: list[str] = []
+    for n in reversed(nodes):
+        close = getattr(n, "close", None)
+        try:
+            if callable(close):
+                close()
+        except BagError as exc:  # the recorder closed the bag as far as it got
+            errors.append(str(exc))
+        n.destroy_node()
+    return errors
 
 
 class SimulationInterrupted(Exception):  # noqa: N818 (a stop, like KeyboardInterrupt, not an error)
@@ -312,14 +341,13 @@ def run_composed(
         end = time.monotonic() + 0.3
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
-        return collector.summary()
+        summary = collector.summary()
     finally:
-        for n in reversed(nodes):
-            close = getattr(n, "close", None)
-            if callable(close):
-                close()
-            n.destroy_node()
+        errors = _close_nodes(nodes)
         stop.shutdown()
+    if errors:
+        raise RecordingFailed(summary, args, errors)
+    return summary
 
 
 def executable(package: str, name: str) -> Path:
@@ -422,15 +450,14 @@ def run_multiprocess(
         end = time.monotonic() + 1.5  # a diagnostics period, so the counters arrive
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
-        return collector.summary()
+        summary = collector.summary()
     finally:
         _stop_children(children)
-        for n in reversed(nodes):
-            close = getattr(n, "close", None)
-            if callable(close):
-                close()
-            n.destroy_node()
+        errors = _close_nodes(nodes)
         stop.shutdown()
+    if errors:
+        raise RecordingFailed(summary, args, errors)
+    return summary
 
 
 def _stop_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
@@ -455,6 +482,8 @@ def simulate(
         ParamsFileError: a params file is missing or malformed.
         SimulationError: the run did not complete.
         StartupParameterError: a node refused its parameters.
+        RecordingFailed: the run completed, its ``--record`` bag not (it carries the
+            summary).
     """
     args = build_parser().parse_args(list(argv))
     ensure_local_discovery()
@@ -481,11 +510,13 @@ def simulate(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one scenario; returns the exit code."""
-    from regen_suspension.bag import BagError
     from road_profile_node.node_support import StartupParameterError
 
+    recording_error: str | None = None
     try:
         summary, args = simulate(sys.argv[1:] if argv is None else argv)
+    except RecordingFailed as exc:
+        summary, args, recording_error = exc.summary, exc.run_args, str(exc)
     except (ParamsFileError, SimulationError, StartupParameterError, BagError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -504,12 +535,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     data = summary.as_dict()
     data["processes"] = args.processes
     text = json.dumps(data, indent=2, sort_keys=True)
-    if args.out is not None:
-        (args.out / "summary.json").write_text(text + "\n", encoding="utf-8")
-    if args.summary_json is not None:
-        args.summary_json.parent.mkdir(parents=True, exist_ok=True)
-        args.summary_json.write_text(text + "\n", encoding="utf-8")
-    return 0 if summary.messages_dropped == 0 else 3
+    code = 0 if summary.messages_dropped == 0 else 3
+    targets = [args.out / "summary.json"] if args.out is not None else []
+    targets += [args.summary_json] if args.summary_json is not None else []
+    for target in targets:  # each where it can: a full disk under one is not under all
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(text + "\n", encoding="utf-8")
+        except OSError as exc:
+            print(f"error: cannot write {target}: {exc.strerror or exc}", file=sys.stderr)
+            code = 1
+    if recording_error is not None:
+        print(f"error: {recording_error}", file=sys.stderr)
+        code = 1
+    return code
 
 
 if __name__ == "__main__":

@@ -538,7 +538,17 @@ class BagWriter:
 
         failure = self._mcap.failure
         stopped = fmt_time(self._mcap.last_log_time_ns)
-        idx, topics, why = close_in_place(self.mcap_path, self._mcap.kept_bytes, self.custom_data)
+        try:
+            idx, topics, why = close_in_place(
+                self.mcap_path, self._mcap.kept_bytes, self.custom_data
+            )
+        except OSError as exc:
+            self._kept = {}
+            self._salvaged = (
+                f"{failure}: recording stopped at {stopped} sim time; the bag {self.path} "
+                f"cannot be read back ({exc.strerror or exc})"
+            )
+            return self._salvaged
         self._kept = {t.name: t.message_count for t in topics}
         n = sum(self._kept.values())
         held = (
@@ -553,6 +563,7 @@ class BagWriter:
             f"some space, then `record --recover {self.path}`"
         )
         self._salvaged = f"{failure}: recording stopped at {stopped} sim time; {state}"
+        self._mcap.failure = BagWriteError(self._salvaged, self._mcap.kept_bytes)
         return self._salvaged
 
     def __enter__(self) -> BagWriter:
