@@ -21,6 +21,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+import zstandard
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.data_stream import RecordBuilder
@@ -314,3 +315,46 @@ def test_a_lost_channel_definition_is_counted(tmp_path: Path) -> None:
         text = "\n".join(r.problems)
     assert "chunk at byte" in text and "its 1 messages are lost" in text
     assert "3 messages on channels [1] whose definition was lost" in text
+
+
+# --------------------------------------------------------------------------- the library
+
+
+def test_time_order_is_the_librarys_own(tmp_path: Path) -> None:
+    """On a sound file BagReader gives exactly the sequence of the library's reader
+    (log time, then chunk, then place in the chunk), here with chunks that overlap."""
+    from mcap.reader import make_reader
+
+    bag = tmp_path / "b"
+    w = BagWriter(bag, StorageOptions(flush_period_s=0.1))
+    a = w.add_topic("/a", "std_msgs/msg/String")
+    b = w.add_topic("/b", "std_msgs/msg/String")
+    for k in range(50):
+        w.write(a, k * T, payload("/a", k))
+        w.write(b, (49 - k) * T, payload("/b", k))  # backwards: every chunk overlaps
+        w.write(b, k * T, payload("/c", k))  # and equal times across channels
+    w.close()
+    with open(bag / "b_0.mcap", "rb") as f:
+        theirs = [
+            (ch.topic, m.log_time, m.data)
+            for _s, ch, m in make_reader(f).iter_messages(log_time_order=True)
+        ]
+    with BagReader(bag) as r:
+        ours = [(m.topic, m.log_time_ns, m.data) for m in r.messages()]
+    assert ours == theirs and len(ours) == 150
+
+
+def test_why_not_the_librarys_reader(written: tuple[bytes, Sent], tmp_path: Path) -> None:
+    """The library's SeekingReader stops at the first damaged chunk; a bag tool must read
+    on. (Should the library learn to skip, BagReader could hand the reading back to it.)"""
+    from mcap.reader import make_reader
+
+    data, sent = written
+    pos, length = [(p, n) for p, op, n in top_records(data) if op == 0x06][1]
+    bag = as_bag(tmp_path, flipped(data, pos + length // 2))
+    with open(bag / "x_0.mcap", "rb") as f, pytest.raises((ValueError, zstandard.ZstdError)):
+        for _ in make_reader(f, validate_crcs=True).iter_messages(log_time_order=True):
+            pass
+    res = read_checked(bag, sent)
+    assert res is not None
+    assert sum(res[0].values()) == sum(sent.values()) - chunk_counts(data)[pos]

@@ -1,4 +1,4 @@
-"""``ros2 run regen_suspension benchmark {road,integrator,graph,all}``.
+"""``ros2 run regen_suspension benchmark {road,integrator,graph,bag,all}``.
 
 Every benchmark runs its baseline and the project's method in the same process and prints
 their ratio, so the numbers compare like with like on whatever machine runs them.
@@ -20,10 +20,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="benchmark",
         description="Speed benchmarks that print ratios against a baseline run in the same "
         "process: road generation (direct sum vs chirp-z), the integrator (solve_ivp RK45 vs "
-        "the exact discretisation) and the graph (real-time factor, composed and multi-process).",
+        "the exact discretisation), the graph (real-time factor, composed and multi-process) "
+        "and the bag writer (mcap library vs records packed by hand).",
     )
     p.add_argument(
-        "which", nargs="?", default="all", choices=("road", "integrator", "graph", "all")
+        "which", nargs="?", default="all", choices=("road", "integrator", "graph", "bag", "all")
     )
     p.add_argument("--json", type=Path, help="write the measured numbers as JSON")
     p.add_argument(
@@ -54,6 +55,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from regen_suspension import bench_graph
 
         results["graph"] = bench_graph.run(duration_s=args.duration, pairs=args.pairs)
+    if args.which in ("bag", "all"):
+        from regen_suspension import bench_bag
+
+        results["bag"] = bench_bag.run()
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2, default=float) + "\n")
     return 0
