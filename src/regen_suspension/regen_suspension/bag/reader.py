@@ -18,7 +18,6 @@ import heapq
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Any, BinaryIO
 
 from mcap.opcode import Opcode
@@ -38,6 +37,7 @@ from regen_suspension.bag.limits import (
 from regen_suspension.bag.rosbag2 import (
     METADATA_FILE,
     BagError,
+    Closing,
     TopicInfo,
     fmt_time,
     read_metadata_file,
@@ -69,7 +69,10 @@ def _resolve(path: Path) -> tuple[Path, Path]:
         raise BagError(f"no bag at {path}: the path does not exist")
     if not path.is_dir():
         return path.parent, path
-    files = sorted(x for x in path.iterdir() if x.suffix == ".mcap" and x.is_file())
+    try:
+        files = sorted(x for x in path.iterdir() if x.suffix == ".mcap" and x.is_file())
+    except OSError as exc:
+        raise BagError(f"cannot read the bag directory {path}: {exc.strerror or exc}") from exc
     if not files:
         raise BagError(f"{path} is not an MCAP bag: there is no .mcap file in it")
     if len(files) > 1:
@@ -80,7 +83,7 @@ def _resolve(path: Path) -> tuple[Path, Path]:
     return path, files[0]
 
 
-class BagReader:
+class BagReader(Closing):
     """Reads a bag directory (or a bare ``.mcap`` file), complete or damaged.
 
     A complete file is read through its summary. A file without one (the recorder was
@@ -347,14 +350,3 @@ class BagReader:
     def close(self) -> None:
         """Close the file."""
         self._file.close()
-
-    def __enter__(self) -> BagReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

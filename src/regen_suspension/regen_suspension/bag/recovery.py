@@ -18,7 +18,7 @@ import os
 import struct
 import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -165,17 +165,7 @@ def _rewrite(reader: BagReader) -> tuple[Path, dict[str, Any], dict[str, int]]:
             counts[topic] = counts.get(topic, 0) + 1
         writer.flush()
     start, end = writer.start_ns or 0, writer.end_ns
-    topics = [
-        TopicInfo(
-            t.name,
-            t.msg_type,
-            t.serialization_format,
-            t.offered_qos_profiles,
-            t.type_description_hash,
-            counts.get(t.name, 0),
-        )
-        for t in reader.topics.values()
-    ]
+    topics = [replace(t, message_count=counts.get(t.name, 0)) for t in reader.topics.values()]
     info = bag_metadata(topics, start, end, mcap_path.name)
     writer.add_metadata("rosbag2", serialized_metadata(info))
     writer.close()

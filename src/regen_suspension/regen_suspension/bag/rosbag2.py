@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import yaml
 
@@ -34,6 +34,20 @@ COMPRESSIONS = ("none", "zstd", "lz4")
 
 class BagError(Exception):
     """A bag that cannot be written, read or recovered as asked; the message says why."""
+
+
+class Closing:
+    """A context manager that calls ``self.close()`` on exit."""
+
+    def close(self) -> object:
+        """Release what the object holds."""
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,8 @@ import contextlib
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from types import TracebackType
 from typing import Any, BinaryIO
 
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
@@ -31,6 +30,7 @@ from regen_suspension.bag.rosbag2 import (
     NS_PER_S,
     PROFILE,
     BagError,
+    Closing,
     TopicInfo,
     bag_file_name,
     bag_metadata,
@@ -354,7 +354,7 @@ class StorageOptions:
             raise BagError(f"chunk_size = {self.chunk_size} B: allowed >= 1024 B")
 
 
-class BagWriter:
+class BagWriter(Closing):
     """Writes a rosbag2 MCAP bag directory: ``<dir>/<dir name>_0.mcap`` and ``metadata.yaml``.
 
     Use as a context manager or call :meth:`close`. ``metadata.yaml`` is written by
@@ -477,17 +477,7 @@ class BagWriter:
     def topics(self) -> list[TopicInfo]:
         """The registered topics with their current counts."""
         counts = self.message_counts
-        return [
-            TopicInfo(
-                t.name,
-                t.msg_type,
-                t.serialization_format,
-                t.offered_qos_profiles,
-                t.type_description_hash,
-                counts.get(t.name, 0),
-            )
-            for t in self._topics.values()
-        ]
+        return [replace(t, message_count=counts.get(t.name, 0)) for t in self._topics.values()]
 
     def close(self) -> Path:
         """Finish the ``.mcap`` (summary, rosbag2 metadata record) and write ``metadata.yaml``.
@@ -565,14 +555,3 @@ class BagWriter:
         self._salvaged = f"{failure}: recording stopped at {stopped} sim time; {state}"
         self._mcap.failure = BagWriteError(self._salvaged, self._mcap.kept_bytes)
         return self._salvaged
-
-    def __enter__(self) -> BagWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
