@@ -149,21 +149,24 @@ def test_recorder_hot_path_cost(tmp_path: Path, ros: None) -> None:
     callback(datas[0])  # registers the channel
 
     def per_message(work: Callable[[bytes], object]) -> float:
-        best = float("inf")
-        for _ in range(3):
-            t0 = time.perf_counter()
-            for d in datas[1:]:
-                work(d)
-            best = min(best, (time.perf_counter() - t0) / (len(datas) - 1))
-        return best
+        t0 = time.perf_counter()
+        for d in datas[1:]:
+            work(d)
+        return (time.perf_counter() - t0) / (len(datas) - 1)
 
-    cost = per_message(callback)
     # The baseline, in the same process: what any rclpy subscriber pays to take the same
     # message (deserialising it). The recorder keeps raw bytes, so it must cost far less.
-    baseline = per_message(lambda d: deserialize_message(d, PointCloud2))
+    # Alternating rounds, the best of each: a load spike on a shared machine hits one
+    # round, not one side.
+    rounds = 5
+    costs, baselines = [], []
+    for _ in range(rounds):
+        costs.append(per_message(callback))
+        baselines.append(per_message(lambda d: deserialize_message(d, PointCloud2)))
+    cost, baseline = min(costs), min(baselines)
     rec.close()
     with BagReader(tmp_path / "bag") as r:
-        assert r.topics[graph.SUSPENSION_STATE.name].message_count == 1 + 3 * 2999
+        assert r.topics[graph.SUSPENSION_STATE.name].message_count == 1 + rounds * 2999
     ratio = cost / baseline
     print(
         f"recorder hot path: {cost * 1e6:.2f} us per {len(datas[0])} B message, "
