@@ -143,11 +143,6 @@ class McapFileWriter:
         return dict(self._counts)
 
     @property
-    def pending_messages(self) -> int:
-        """Messages written since the last flush (not yet in the file)."""
-        return self._pending
-
-    @property
     def last_log_time_ns(self) -> int:
         """Log time of the last message written (ns); 0 before the first."""
         return self._last_ns
@@ -444,10 +439,6 @@ class BagWriter(Closing):
     def mcap(self) -> McapFileWriter:
         """The ``.mcap`` writer (its ``write`` is the hot path a recorder binds to)."""
         return self._mcap
-
-    def channel_of(self, topic: str) -> int | None:
-        """The channel id of a registered topic, or None."""
-        return self._channel_by_topic.get(topic)
 
     def write(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
         """Store one serialized message at a log time (ns)."""
