@@ -20,7 +20,7 @@ echo "[lint] ruff" >&2
 ruff check src tests
 ruff format --check src tests
 echo "[types] mypy" >&2
-mypy src/road_profile_node/road_profile_node src/quarter_car_node/quarter_car_node \
+mypy src/regen_graph/regen_graph src/road_profile_node/road_profile_node src/quarter_car_node/quarter_car_node \
     src/harvest_controller/harvest_controller src/boost_converter_node/boost_converter_node \
     src/regen_suspension/regen_suspension
 echo "[tests] pytest" >&2

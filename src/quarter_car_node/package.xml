@@ -7,12 +7,9 @@
   <maintainer email="maintainers@regen-suspension.invalid">Regen suspension maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>regen_graph</exec_depend>
   <exec_depend>road_profile_node</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 

@@ -7,6 +7,7 @@
   <maintainer email="maintainers@regen-suspension.invalid">Regen suspension maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>regen_graph</exec_depend>
   <exec_depend>road_profile_node</exec_depend>
   <exec_depend>quarter_car_node</exec_depend>
   <exec_depend>boost_converter_node</exec_depend>

@@ -3,15 +3,12 @@
 <package format="3">
   <name>road_profile_node</name>
   <version>0.1.0</version>
-  <description>ISO 8608 random road profiles published as the elevation under the wheel; also the graph contract (topic names, QoS, node helpers) shared by every package.</description>
+  <description>ISO 8608 random road profiles published as the elevation under the wheel, block by block in lockstep with the loop; the road node owns /clock and the run.</description>
   <maintainer email="maintainers@regen-suspension.invalid">Regen suspension maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>regen_graph</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

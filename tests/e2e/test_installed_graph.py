@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from road_profile_node import graph
+from regen_graph import graph
 
 pytestmark = [pytest.mark.e2e, pytest.mark.ros]
 
@@ -23,34 +23,20 @@ def _type_name(msg_type: type) -> str:
 
 
 def test_installed_nodes_as_processes(install_dir: Path, tmp_path: Path) -> None:
-    from regen_suspension.params import effective_params
+    from road_profile_node.config import RoadConfig
 
-    road = effective_params(
-        [install_dir / "regen_suspension/share/regen_suspension/config/scenario_default.yaml"],
-        "road_profile_node",
-    )
-    rate = float(road["exchange_rate_hz"])
+    rate = RoadConfig().exchange_rate_hz  # the nodes' defaults: no params file but this one
     block_ns = round(1e9 / rate)
     want = int(5 * rate)  # five simulated seconds of blocks
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    cfg = install_dir / "regen_suspension" / "share" / "regen_suspension" / "config"
     params = tmp_path / "run.yaml"
     params.write_text("road_profile_node:\n  ros__parameters:\n    duration: 0.0\n")
     procs = [
         subprocess.Popen(
-            [
-                str(install_dir / n / "lib" / n / n),
-                "--ros-args",
-                "--params-file",
-                str(cfg / "vehicle_default.yaml"),
-                "--params-file",
-                str(cfg / "scenario_default.yaml"),
-                "--params-file",
-                str(params),
-            ],
+            [str(install_dir / n / "lib" / n / n), "--ros-args", "--params-file", str(params)],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -225,3 +211,76 @@ def test_ctrl_c_ends_simulate_with_the_summary_so_far_and_a_whole_bag(
     # The recorder lives in the simulate process beside the summary: it kept every block
     # the summary counted (it may have taken one more or one fewer at the stop).
     assert abs(n_state - round(sim_s * 20.0)) <= 2, (n_state, sim_s)
+
+
+def test_a_refused_block_ends_the_road_process_with_its_error(
+    install_dir: Path, tmp_path: Path
+) -> None:
+    """The four installed nodes as processes (as ``ros2 run`` starts them), a 600 s run: a
+    NaN state block injected at block 40 is refused by the controller and the converter,
+    which say so on /diagnostics, and the road, which owns the run, ends at once with exit
+    code 1 and that error (not at the end of the run, and not stalled)."""
+    import numpy as np
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from regen_graph.cdr import read_stamp
+    from road_profile_node.config import RoadConfig
+
+    timing = RoadConfig().timing
+    procs = {
+        n: subprocess.Popen(
+            [str(install_dir / n / "lib" / n / n), "--ros-args", "-p", "duration:=600.0"]
+            if n == "road_profile_node"
+            else [str(install_dir / n / "lib" / n / n)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for n in NODES
+    }
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node("e2e_poison", context=context)
+    pub = node.create_publisher(
+        graph.SUSPENSION_STATE.msg_type, graph.SUSPENSION_STATE.name, graph.SUSPENSION_STATE.qos
+    )
+    seen: list[int] = []
+    node.create_subscription(
+        graph.SUSPENSION_STATE.msg_type,
+        graph.SUSPENSION_STATE.name,
+        lambda raw: seen.append(read_stamp(raw)),  # the poison too: only the stamps
+        graph.SUSPENSION_STATE.qos,
+        raw=True,
+    )
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    road = procs["road_profile_node"]
+    try:
+        deadline = time.monotonic() + 120.0
+        while (not seen or max(seen) < 20 * timing.block_ns) and time.monotonic() < deadline:
+            assert road.poll() is None, road.communicate()[1]
+            executor.spin_once(timeout_sec=0.1)
+        bad = np.full((timing.samples, len(graph.STATE_CHANNELS)), np.nan)
+        pub.publish(
+            graph.pack_block(40 * timing.block_ns, timing.dt_ns, graph.STATE_CHANNELS, bad)
+        )
+        while road.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        _, err = road.communicate(timeout=30)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs.values():
+            p.communicate(timeout=30)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert road.returncode == 1, err[-3000:]
+    assert "refused /suspension/state block 40 (t = 2.000 s)" in err, err[-3000:]
+    assert "non-finite values" in err and "Traceback" not in err
+    # It ended then, not at the end of the run.
+    last_block = 600 * round(RoadConfig().exchange_rate_hz) - 1
+    assert "done:" not in err and max(seen) < last_block * timing.block_ns

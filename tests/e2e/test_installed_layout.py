@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 PACKAGES = (
+    "regen_graph",
     "road_profile_node",
     "quarter_car_node",
     "harvest_controller",
@@ -24,7 +25,7 @@ TOOLS = ("simulate", "study", "record", "replay", "rerun_bridge", "benchmark")
 pytestmark = pytest.mark.e2e
 
 
-def test_colcon_lists_five_ament_python_packages(repo_root: Path) -> None:
+def test_colcon_lists_the_six_ament_python_packages(repo_root: Path) -> None:
     out = subprocess.run(
         [sys.executable, "-m", "colcon", "list", "--base-paths", "src"],
         cwd=repo_root,
@@ -50,7 +51,7 @@ def test_ament_index_and_share(install_dir: Path, pkg: str) -> None:
 def test_system_package_installs_launch_and_config(install_dir: Path) -> None:
     share = install_dir / "regen_suspension" / "share" / "regen_suspension"
     assert (share / "launch" / "regen_suspension.launch.py").is_file()
-    for name in ("vehicle_default.yaml", "scenario_default.yaml"):
+    for name in ("road_b_d_b.yaml", "dead_zone.yaml"):  # example overrides
         assert (share / "config" / name).is_file()
 
 
@@ -76,16 +77,9 @@ def test_tools_answer_help(install_dir: Path, tool: str) -> None:
 @pytest.mark.parametrize("node", NODES)
 def test_nodes_start_and_end_cleanly_on_sigint(install_dir: Path, node: str) -> None:
     path = install_dir / node / "lib" / node / node
-    cfg = install_dir / "regen_suspension" / "share" / "regen_suspension" / "config"
+    # No params file: the nodes' own defaults are the default scenario.
     proc = subprocess.Popen(
-        [
-            str(path),
-            "--ros-args",
-            "--params-file",
-            str(cfg / "vehicle_default.yaml"),
-            "--params-file",
-            str(cfg / "scenario_default.yaml"),
-        ],
+        [str(path)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

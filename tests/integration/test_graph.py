@@ -15,18 +15,17 @@ import pytest
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
-from road_profile_node import graph
+from regen_graph import graph
 
 pytestmark = pytest.mark.ros
 
 
 def _default_rates() -> tuple[float, int]:
     """(blocks per simulated second, samples per block) of the default scenario."""
-    from regen_suspension.params import effective_params, installed_config
+    from road_profile_node.config import RoadConfig
 
-    road = effective_params([installed_config("scenario_default.yaml")], "road_profile_node")
-    rate = float(road["exchange_rate_hz"])
-    return rate, round(float(road["physics_rate_hz"]) / rate)
+    road = RoadConfig()
+    return road.exchange_rate_hz, road.timing.samples
 
 
 BLOCKS_PER_S, SAMPLES_PER_BLOCK = _default_rates()
@@ -45,12 +44,11 @@ LOOP_TOPICS = (
 )
 
 # The electric damper emulating the passive c1 ideally: no mechanical damper, no diode
-# drops, no force limit within reach, the regenerative damping fixed at c1.
+# drops, no force limit within reach, the regenerative damping fixed at c1. (The
+# controller takes the car's mechanical damper from /suspension/vehicle.)
 IDEAL = [
     "--set",
     "quarter_car_node.mechanical_damping=0.0",
-    "--set",
-    "harvest_controller.mechanical_damping=0.0",
     "--set",
     "harvest_controller.strategy=regen",
     "--set",
@@ -110,10 +108,10 @@ def state_column(tap: Tap, channel: str) -> np.ndarray:
 
 
 def test_ideal_emulation_matches_the_pure_core_and_the_oracle(tmp_path: Path) -> None:
-    from quarter_car_node.actuator import ActuatorLaw
     from quarter_car_node.integrator import QuarterCar
     from quarter_car_node.oracle import expected_damper_power_w
     from quarter_car_node.vehicle import DEFAULT_VEHICLE
+    from regen_graph.wire import ActuatorLaw
     from road_profile_node.drive import RoadBlockSource, SpeedProfile
     from road_profile_node.road import RoadSpec
 
@@ -197,63 +195,141 @@ def test_summary_keys_and_energy_flow(tmp_path: Path) -> None:
     assert summary["mean_harvested_power_w"] < summary["mean_damper_power_w"]
 
 
-def test_road_changing_class_switches_mode_with_hysteresis(tmp_path: Path) -> None:
-    # B -> D -> B at 60 km/h (changes at 20 s and 45 s), comfort preference: row 4 (smooth:
-    # regenerative) and row 5 (rough: active) of the decision table.
-    summary, tap = run(
-        tmp_path,
-        "--duration",
-        "65",
-        "--preference",
-        "comfort",
-        "--set",
-        "road_profile_node.segment_starts=[0.0, 333.333, 750.0]",
-        "--set",
-        "road_profile_node.segment_classes=[B, D, B]",
-    )
+def _block_values(tap: Tap, topic: graph.Topic) -> list[tuple[int, np.ndarray]]:
+    """(stamp, values) of every block or record a tap kept, in order."""
+    out = []
+    for raw in tap.raw[topic.name]:
+        if topic.msg_type is graph.ROAD_PROFILE.msg_type:
+            block = graph.decode_block(raw, topic.channels)
+            out.append((block.start_ns, np.asarray(block.data)))
+        else:
+            stamp, values = graph.decode_record(raw, topic.channels)
+            out.append((stamp, np.asarray(values)))
+    return out
+
+
+def _assert_like_the_reference(tap: Tap, res) -> None:
+    """The graph's streams against the reference loop's, block by block.
+
+    Tolerance: the graph and the reference run the same stages over the same bytes on one
+    machine, so they agree to the bit; 1e-9 (relative, with an absolute floor of 1e-9 of
+    each channel's largest magnitude, for values that cross zero) is the issue's bound
+    and leaves room only for nothing.
+    """
+    blocks = res.scenario.blocks
+    block_ns = res.scenario.timing.block_ns
+    state = _block_values(tap, graph.SUSPENSION_STATE)
+    assert [t for t, _ in state] == [k * block_ns for k in range(blocks)]
+    got = np.concatenate([v for _, v in state])
+    scale = np.max(np.abs(res.state), axis=0)
+    for c in range(res.state.shape[1]):
+        np.testing.assert_allclose(
+            got[:, c], res.state[:, c], rtol=1e-9, atol=1e-9 * scale[c], err_msg=str(c)
+        )
+    conv = _block_values(tap, graph.CONVERTER_STATE)
+    assert len(conv) == blocks
+    conv_values = np.array([v for _, v in conv])
+    conv_scale = np.max(np.abs(res.converter), axis=0)
+    np.testing.assert_allclose(conv_values, res.converter, rtol=1e-9, atol=1e-9 * conv_scale.max())
+    # The battery: its first report (t = 0), then one after each block, as a float32.
+    socs = [
+        deserialize_message(raw, graph.BATTERY_STATE.msg_type).percentage
+        for raw in tap.raw[graph.BATTERY_STATE.name]
+    ]
+    assert len(socs) == blocks + 1
+    np.testing.assert_allclose(socs[1:], res.soc, rtol=1e-9, atol=0.0)
+    # The mode of each block: the command in force over it (the commands for 0 .. blocks).
+    commands = _block_values(tap, graph.HARVEST_COMMAND)
+    assert len(commands) == blocks + 1
+    assert [int(v[0]) for _, v in commands[:blocks]] == res.mode.tolist()
+
+
+def test_graph_composed_and_multiprocess_match_the_reference_loop(
+    tmp_path: Path, install_dir: Path
+) -> None:
+    """Road B -> D -> B (the installed example config/road_b_d_b.yaml): the adaptive
+    controller switches regenerative -> active -> regenerative. simulate composed, simulate
+    with one process per node, and run_closed_loop on the scenario the nodes' parameters
+    make: the same per-block streams of state, converter, battery and mode."""
     from std_msgs.msg import String
 
-    modes = [deserialize_message(r, String).data for r in tap.raw[graph.HARVEST_MODE.name]]
-    assert modes == ["regenerative", "active", "regenerative"]
-    # When: the command stamps of the switches, after the road changed and within the
-    # estimator's window (5 s) plus the dwell (2 s).
-    switches = []
-    last = None
-    for raw in tap.raw[graph.HARVEST_COMMAND.name]:
-        msg = deserialize_message(raw, graph.HARVEST_COMMAND.msg_type)
-        stamp, values = graph.unpack_record(msg)
-        if last is not None and values["mode"] != last:
-            switches.append(stamp * 1e-9)
-        last = values["mode"]
-    assert len(switches) == 2
-    assert 20.0 < switches[0] < 20.0 + 7.0
-    assert 45.0 < switches[1] < 45.0 + 7.0
-    assert summary["mode_changes"] == 2
+    from regen_suspension.closed_loop import run_closed_loop, scenario_from_params
+    from regen_suspension.params import effective_params
+
+    params_file = (
+        install_dir
+        / "regen_suspension"
+        / "share"
+        / "regen_suspension"
+        / "config"
+        / "road_b_d_b.yaml"
+    )
+    scenario = scenario_from_params(
+        {node: effective_params([params_file], node) for node in graph.NODE_NAMES}
+    )
+    res = run_closed_loop(scenario)
+    assert [m for _, m in res.mode_history()] == ["regenerative", "active", "regenerative"]
+
+    summaries = {}
+    for processes in ("composed", "multi"):
+        summary, tap = run(
+            tmp_path / processes, "--params-file", str(params_file), processes=processes
+        )
+        summaries[processes] = summary
+        assert summary["messages_dropped"] == summary["messages_refused"] == 0
+        _assert_like_the_reference(tap, res)
+        modes = [deserialize_message(r, String).data for r in tap.raw[graph.HARVEST_MODE.name]]
+        assert modes == ["regenerative", "active", "regenerative"]
+        # When: the command stamps of the switches, after the road changed (at 20 s and
+        # 45 s) and within the estimator's window (5 s) plus the dwell (2 s).
+        switches = []
+        last = None
+        for stamp, values in _block_values(tap, graph.HARVEST_COMMAND):
+            if last is not None and values[0] != last:
+                switches.append(stamp * 1e-9)
+            last = values[0]
+        assert len(switches) == 2
+        assert 20.0 < switches[0] < 20.0 + 7.0
+        assert 45.0 < switches[1] < 45.0 + 7.0
+    # The totals come from one place (RunTotals), so the same streams give the same totals.
+    reference = res.totals.as_dict()
+    for processes, summary in summaries.items():
+        for key, value in reference.items():
+            assert summary[key] == value, (processes, key)
+    assert summaries["composed"]["mode_changes"] == 2
 
 
-def test_non_finite_values_are_rejected_counted_and_not_propagated(tmp_path: Path) -> None:
-    class Poison(Node):
-        """Sends a road block full of NaN for a time the car has not reached."""
+class Poison(Node):
+    """Publishes a road block full of NaN for block 60 once the car has computed block 20."""
 
-        def __init__(self) -> None:
-            super().__init__("poison")
-            pub = self.create_publisher(
-                graph.ROAD_PROFILE.msg_type, graph.ROAD_PROFILE.name, graph.ROAD_PROFILE.qos
-            )
-            bad = np.full((20, len(graph.ROAD_CHANNELS)), np.nan)
-            pub.publish(graph.pack_block(3_000_000_000, 1_000_000, graph.ROAD_CHANNELS, bad))
-            self.diag: list[dict[str, str]] = []
-            self.create_subscription(
-                graph.DIAGNOSTICS.msg_type,
-                graph.DIAGNOSTICS.name,
-                self._on_diag,
-                graph.DIAGNOSTICS.qos,
-            )
+    def __init__(self) -> None:
+        super().__init__("poison")
+        self._pub = self.create_publisher(
+            graph.ROAD_PROFILE.msg_type, graph.ROAD_PROFILE.name, graph.ROAD_PROFILE.qos
+        )
+        self.create_subscription(
+            graph.SUSPENSION_STATE.msg_type,
+            graph.SUSPENSION_STATE.name,
+            self._on_state,
+            graph.SUSPENSION_STATE.qos,
+            raw=True,
+        )
+        self.sent = False
 
-        def _on_diag(self, msg) -> None:
-            for s in msg.status:
-                if s.name.endswith("quarter_car_node"):
-                    self.diag.append({kv.key: kv.value for kv in s.values})
+    def _on_state(self, raw: bytes) -> None:
+        block = graph.decode_block(raw, graph.STATE_CHANNELS)
+        if block.start_ns >= 20 * SAMPLES_PER_BLOCK * 1_000_000 and not self.sent:
+            bad = np.full((SAMPLES_PER_BLOCK, len(graph.ROAD_CHANNELS)), np.nan)
+            start = 60 * SAMPLES_PER_BLOCK * 1_000_000
+            self._pub.publish(graph.pack_block(start, 1_000_000, graph.ROAD_CHANNELS, bad))
+            self.sent = True
+
+
+def test_a_refused_block_ends_the_run_with_its_node_topic_and_block(tmp_path: Path) -> None:
+    """A NaN road block injected in the middle of a long run: the car refuses it, says so
+    at once on /diagnostics (ERROR), and simulate ends with that error, not with its
+    timeout (60 s here, against a 600 s run: a stall would end there instead)."""
+    from regen_suspension.simulate import SimulationError, simulate
 
     poisons: list[Poison] = []
 
@@ -261,13 +337,16 @@ def test_non_finite_values_are_rejected_counted_and_not_propagated(tmp_path: Pat
         poisons.append(Poison())
         return poisons[-1]
 
-    from regen_suspension.simulate import simulate
-
-    summary, _ = simulate(["--quiet", "--duration", "6", "--out", str(tmp_path)], extra=[make])
-    assert summary.messages_rejected >= 1
-    assert any(int(d.get("messages_rejected", 0)) >= 1 for d in poisons[0].diag)
-    assert summary.messages_dropped == 0
-    assert math.isfinite(summary.mean_damper_power_w)
+    with pytest.raises(SimulationError) as err:
+        simulate(
+            ["--quiet", "--duration", "600", "--timeout", "60", "--out", str(tmp_path)],
+            extra=[make],
+        )
+    message = str(err.value)
+    assert poisons[0].sent
+    assert "did not complete" not in message
+    assert "quarter_car_node refused /road/profile block 60 (t = 3.000 s)" in message, message
+    assert "non-finite values in channels distance_m, elevation_m" in message
 
 
 def test_what_if_replays_the_recorded_road_into_the_live_graph(tmp_path: Path) -> None:

@@ -12,13 +12,13 @@ import pytest
 pytestmark = pytest.mark.ros
 
 
-def test_graph_benchmark_reports_every_configuration_and_the_recording_ratio(
+def test_graph_benchmark_reports_every_configuration_and_the_reference(
     install_dir: Path, tmp_path: Path
 ) -> None:
     exe = install_dir / "regen_suspension" / "lib" / "regen_suspension" / "benchmark"
     out = tmp_path / "bench.json"
     res = subprocess.run(
-        [str(exe), "graph", "--duration", "2", "--pairs", "1", "--json", str(out)],
+        [str(exe), "graph", "--duration", "2", "--runs", "1", "--json", str(out)],
         capture_output=True,
         text=True,
         env=dict(os.environ),
@@ -47,4 +47,8 @@ def test_graph_benchmark_reports_every_configuration_and_the_recording_ratio(
     ratio = g["composed_record_rtf"] / g["composed_rtf"]
     assert g["record_ratio"] == pytest.approx(ratio)
     assert abs(g["composed_paced_rtf"] - 1.0) < 0.2
-    assert "median ratio with/without recording" in res.stdout
+    for key in ("composed", "multi_process"):
+        assert g[f"{key}_fraction_of_reference"] == pytest.approx(
+            g[f"{key}_rtf"] / g["closed_loop_rtf"]
+        )
+    assert "median with / without" in res.stdout and "reference closed loop" in res.stdout

@@ -18,9 +18,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 
-from regen_suspension import synthetic_graph as sg
+from regen_graph import graph
 from regen_suspension.bag import NS_PER_S, BagReader
-from road_profile_node import graph
+from support import synthetic_graph as sg
 
 pytestmark = pytest.mark.ros
 

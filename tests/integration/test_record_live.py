@@ -16,10 +16,10 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
-from regen_suspension import synthetic_graph as sg
+from regen_graph import graph
 from regen_suspension.bag import BagReader, leading_stamp_reader
 from regen_suspension.record import Recorder
-from road_profile_node import graph
+from support import synthetic_graph as sg
 
 pytestmark = pytest.mark.ros
 

@@ -19,17 +19,13 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, PointCloud2
 
-from regen_suspension import synthetic_graph as sg
+from regen_graph import graph
 from regen_suspension.bag import BagError, BagReader
 from regen_suspension.record import Recorder
-from regen_suspension.replay import (
-    Replayer,
-    bag_energy,
-    road_timing,
-    what_if,
-)
-from road_profile_node import graph
-from road_profile_node.stop import spin_until_done
+from regen_suspension.replay import Replayer, road_timing
+from support import synthetic_graph as sg
+from support.spin import spin_until_done
+from support.what_if import bag_energy, what_if
 
 pytestmark = pytest.mark.ros
 

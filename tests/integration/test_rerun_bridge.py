@@ -12,7 +12,7 @@ import pytest
 import rclpy
 import rerun.chunk as rc
 
-from regen_suspension import synthetic_graph as sg
+from regen_graph import graph
 from regen_suspension.record import Recorder
 from regen_suspension.rerun_bridge import (
     TIMELINE,
@@ -20,7 +20,7 @@ from regen_suspension.rerun_bridge import (
     RerunBridgeError,
     parse_sink,
 )
-from road_profile_node import graph
+from support import synthetic_graph as sg
 
 pytestmark = pytest.mark.ros
 
@@ -78,10 +78,12 @@ def test_bridge_saves_every_sample_on_sim_time(tmp_path: Path, ros: None) -> Non
         assert rows[f"/road/profile/{ch}"] == samples, ch
     for ch in graph.CONVERTER_CHANNELS:
         assert rows[f"/converter/state/{ch}"] == N_BLOCKS, ch
+    # As in the graph's lockstep: the commands for blocks 0 .. N (the last one comes out of
+    # block N − 1), the battery's first report and one after each block.
     for ch in graph.COMMAND_CHANNELS:
-        assert rows[f"/harvest/command/{ch}"] == N_BLOCKS, ch
-    assert rows["/battery/state/percentage"] == N_BLOCKS
-    assert rows["/battery/state/current"] == N_BLOCKS
+        assert rows[f"/harvest/command/{ch}"] == N_BLOCKS + 1, ch
+    assert rows["/battery/state/percentage"] == N_BLOCKS + 1
+    assert rows["/battery/state/current"] == N_BLOCKS + 1
     assert rows["/suspension/body/imu/linear_acceleration/z"] == N_BLOCKS
     assert rows["/harvest/roughness/phi0_m3_per_rad"] == N_BLOCKS // 10
     assert rows["/harvest/mode"] == counts["/harvest/mode"] > 0  # text log of the modes

@@ -1,4 +1,4 @@
-"""SIGINT and SIGTERM stop a spin between callbacks, never inside rclpy (road_profile_node.stop).
+"""SIGINT and SIGTERM stop a spin between callbacks, never inside rclpy (regen_graph.stop).
 
 CI once saw ``harvest_controller`` end with exit code 1 on SIGINT: rclpy's own handler shut
 the context down from its thread while the executor's thread was inside ``take_message``.
@@ -16,7 +16,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.task import Future
 from std_msgs.msg import Int32
 
-from road_profile_node import stop
+from regen_graph import stop
+from support.spin import spin_until_done
 
 pytestmark = pytest.mark.ros
 
@@ -163,7 +164,7 @@ def test_spin_until_done_times_out_while_the_executor_stays_busy(stop_session, k
     pp.start()
     try:
         with pytest.raises(TimeoutError, match=r"not done within 0\.5 s"):
-            stop.spin_until_done(executor, pp.node, Future(), 0.5)
+            spin_until_done(executor, pp.node, Future(), 0.5)
         assert pp.count > 0
     finally:
         executor.remove_node(pp.node)

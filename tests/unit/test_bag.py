@@ -14,6 +14,7 @@ from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState, PointCloud2
 
+from regen_graph import graph
 from regen_suspension.bag import (
     MCAP_MAGIC,
     BagError,
@@ -27,7 +28,6 @@ from regen_suspension.bag import (
     qos_profile_dict,
     recover_bag,
 )
-from road_profile_node import graph
 
 T = 20_000_000  # block period (ns)
 DT = 1_000_000

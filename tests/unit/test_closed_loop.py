@@ -11,6 +11,7 @@ from boost_converter_node.chain import PowerChain
 from harvest_controller.controller import HarvestController
 from harvest_controller.decision import DecisionParams
 from quarter_car_node.integrator import QuarterCar
+from regen_graph.contract import Mode
 from regen_suspension.closed_loop import (
     ClosedLoopError,
     ClosedLoopScenario,
@@ -18,7 +19,6 @@ from regen_suspension.closed_loop import (
     run_many,
 )
 from road_profile_node.drive import RoadBlockSource, RoughnessSchedule, SpeedProfile
-from road_profile_node.graph import Mode
 from road_profile_node.iso8608 import phi0_for_class
 from road_profile_node.road import RoadSpec
 
@@ -54,7 +54,8 @@ def test_the_documented_sequence_to_the_bit() -> None:
         state = car.step_block(road[:, 0], law)
         body.append(state.body_acceleration_mps2)
         modes.append(int(cmd.mode))
-        soc_seen.append(chain.battery_percentage)  # after block k − 1
+        # after block k − 1, as /battery/state carries it (a float32)
+        soc_seen.append(float(np.float32(chain.battery_percentage)))
         cmd = controller.update(
             state.time_s,
             state.body_acceleration_mps2,

@@ -22,11 +22,11 @@ from harvest_controller.controller import (
 from harvest_controller.decision import DecisionParams, Preference
 from harvest_controller.laws import COMFORT_WEIGHTS, HANDLING_WEIGHTS, design_lqr
 from harvest_controller.plant import LinearLaw
-from quarter_car_node.actuator import ActuatorLaw
 from quarter_car_node.integrator import QuarterCar
 from quarter_car_node.vehicle import DEFAULT_VEHICLE
+from regen_graph.contract import COMMAND_CHANNELS, Mode
+from regen_graph.wire import ActuatorLaw
 from road_profile_node.drive import RoadBlockSource, SpeedProfile
-from road_profile_node.graph import COMMAND_CHANNELS, Mode
 from road_profile_node.road import RoadSpec
 
 DT = 1e-3

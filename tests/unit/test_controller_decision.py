@@ -20,7 +20,7 @@ from harvest_controller.decision import (
     table_mode,
     table_row,
 )
-from road_profile_node.graph import Mode
+from regen_graph.contract import Mode
 
 P = DecisionParams()
 

@@ -23,10 +23,10 @@ from harvest_controller.laws import (
     skyhook_gains,
 )
 from harvest_controller.plant import LinearLaw
-from quarter_car_node.actuator import ActuatorLaw
 from quarter_car_node.integrator import simulate
 from quarter_car_node.iso2631 import weighted_rms
 from quarter_car_node.vehicle import DEFAULT_VEHICLE
+from regen_graph.wire import ActuatorLaw
 from road_profile_node.road import RoadRealisation, RoadSpec
 
 V = DEFAULT_VEHICLE

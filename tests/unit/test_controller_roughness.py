@@ -15,10 +15,10 @@ from harvest_controller.roughness import (
     RoughnessParams,
     class_index_of,
 )
-from quarter_car_node.actuator import ActuatorLaw
 from quarter_car_node.integrator import QuarterCar
 from quarter_car_node.model import Output, frequency_response
 from quarter_car_node.vehicle import DEFAULT_VEHICLE
+from regen_graph.wire import ActuatorLaw
 from road_profile_node.drive import RoadBlockSource, RoughnessSchedule, SpeedProfile
 from road_profile_node.iso8608 import CLASS_LETTERS, phi0_for_class
 from road_profile_node.road import RoadSpec

@@ -14,10 +14,9 @@ from boost_converter_node.emulation import (
     emulation_range,
     max_emulated_damping_ns_per_m,
 )
-from boost_converter_node.errors import PowerChainError
 from boost_converter_node.params import PowerChainParams
-from quarter_car_node.actuator import ActuatorLaw
-from road_profile_node.graph import COMMAND_CHANNELS, CONVERTER_CHANNELS, Mode
+from regen_graph.contract import COMMAND_CHANNELS, CONVERTER_CHANNELS, Mode
+from regen_graph.wire import ActuatorLaw, CommandError
 
 P = PowerChainParams()
 K = P.machine.machine_constant_n_per_a
@@ -48,13 +47,14 @@ def test_command_mirrors_the_contract() -> None:
         "force_limit_n": 1500.0,
     }
     assert Command.from_values(values) == c
-    with pytest.raises(PowerChainError, match="mode code"):
+    # The command is a wire type of the graph layer: its errors are the wire's.
+    with pytest.raises(CommandError, match="mode code"):
         Command.from_values([7.0, 0, 0, 0, 0, 0, 1.0])
-    with pytest.raises(PowerChainError, match="7 values"):
+    with pytest.raises(CommandError, match="7 values"):
         Command.from_values([1.0, 0.0])
-    with pytest.raises(PowerChainError, match="target_damping_ns_per_m"):
+    with pytest.raises(CommandError, match="target_damping_ns_per_m"):
         Command(Mode.REGENERATIVE, -5.0)
-    with pytest.raises(PowerChainError, match="force_limit_n"):
+    with pytest.raises(CommandError, match="force_limit_n"):
         Command(Mode.ACTIVE, force_limit_n=0.0)
 
 

@@ -32,7 +32,7 @@ import pytest
 from boost_converter_node.chain import BlockEnergy, Command, EnergyTotals, PowerChain
 from boost_converter_node.components import BatteryParams, BoostParams
 from boost_converter_node.params import PowerChainParams
-from road_profile_node.graph import CONVERTER_CHANNELS, Mode
+from regen_graph.contract import CONVERTER_CHANNELS, Mode
 
 DATA = Path(__file__).parent / "data" / "power_chain_golden.npz"
 RTOL = 1e-12

@@ -22,7 +22,7 @@ from boost_converter_node.components import (
 from boost_converter_node.errors import PowerChainError
 from boost_converter_node.params import FLAT_PARAMETERS, PowerChainParams
 from boost_converter_node.switched import ChainCircuit, SwitchedSimulator, constant_emf
-from road_profile_node.graph import Mode
+from regen_graph.contract import Mode
 
 
 @pytest.mark.parametrize(

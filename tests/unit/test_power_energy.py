@@ -13,7 +13,7 @@ from boost_converter_node.emulation import EmulationDutyController, emulation_ra
 from boost_converter_node.energy import account_energy
 from boost_converter_node.params import PowerChainParams
 from boost_converter_node.switched import SwitchedSimulator, sampled_emf
-from road_profile_node.graph import Mode
+from regen_graph.contract import Mode
 
 P = PowerChainParams()
 K = P.machine.machine_constant_n_per_a

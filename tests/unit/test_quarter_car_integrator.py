@@ -12,10 +12,10 @@ import scipy.integrate
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from quarter_car_node.actuator import ActuatorLaw
 from quarter_car_node.integrator import IntegratorError, QuarterCar, discretise, simulate
 from quarter_car_node.model import state_space
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParameterError, VehicleParams
+from regen_graph.wire import ActuatorLaw
 
 V = DEFAULT_VEHICLE
 

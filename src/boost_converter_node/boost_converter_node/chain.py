@@ -22,7 +22,6 @@ Laws by mode:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -52,88 +51,11 @@ from boost_converter_node.flows import (
     synchronous_rows,
 )
 from boost_converter_node.params import PowerChainParams
-from quarter_car_node.actuator import ActuatorLaw
-from road_profile_node.contract import COMMAND_CHANNELS, CONVERTER_CHANNELS, Mode
+from regen_graph.contract import CONVERTER_CHANNELS, Mode
+from regen_graph.wire import ActuatorLaw, Command
 
 Array = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
-
-
-def mode_from_code(code: float) -> Mode:
-    """The operating mode from its float code in a command record."""
-    if not math.isfinite(code) or abs(code - round(code)) > 1e-6:
-        raise PowerChainError(f"mode code must be one of {[int(m) for m in Mode]}, got {code!r}")
-    try:
-        return Mode(round(code))
-    except ValueError:
-        raise PowerChainError(
-            f"mode code must be one of {[int(m) for m in Mode]} "
-            f"({', '.join(m.label for m in Mode)}), got {code!r}"
-        ) from None
-
-
-@dataclass(frozen=True)
-class Command:
-    """The controller's command for the next exchange period (``graph.COMMAND_CHANNELS``).
-
-    Attributes:
-        mode: Operating mode.
-        target_damping_ns_per_m: Regenerative mode: damping to emulate (N·s/m), >= 0.
-        gain_body_position_n_per_m: Active mode: gain on y1 (N/m).
-        gain_wheel_position_n_per_m: Active mode: gain on y2 (N/m).
-        gain_body_velocity_ns_per_m: Active mode: gain on ẏ1 (N·s/m).
-        gain_wheel_velocity_ns_per_m: Active mode: gain on ẏ2 (N·s/m).
-        force_limit_n: The controller's own force limit (N), > 0 (inf for none).
-    """
-
-    mode: Mode = Mode.PASSIVE
-    target_damping_ns_per_m: float = 0.0
-    gain_body_position_n_per_m: float = 0.0
-    gain_wheel_position_n_per_m: float = 0.0
-    gain_body_velocity_ns_per_m: float = 0.0
-    gain_wheel_velocity_ns_per_m: float = 0.0
-    force_limit_n: float = math.inf
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.mode, Mode):
-            object.__setattr__(self, "mode", mode_from_code(float(self.mode)))
-        c = self.target_damping_ns_per_m
-        if not (math.isfinite(c) and c >= 0.0):
-            raise PowerChainError(f"target_damping_ns_per_m must be finite and >= 0, got {c!r}")
-        if not all(math.isfinite(g) for g in self.gains):
-            raise PowerChainError(f"state-feedback gains must be finite, got {self.gains!r}")
-        if not (self.force_limit_n > 0.0) or math.isnan(self.force_limit_n):
-            raise PowerChainError(
-                f"force_limit_n must be > 0 (inf for none), got {self.force_limit_n!r}"
-            )
-
-    @property
-    def gains(self) -> tuple[float, float, float, float]:
-        """Gains on [y1, y2, ẏ1, ẏ2]."""
-        return (
-            self.gain_body_position_n_per_m,
-            self.gain_wheel_position_n_per_m,
-            self.gain_body_velocity_ns_per_m,
-            self.gain_wheel_velocity_ns_per_m,
-        )
-
-    def as_values(self) -> list[float]:
-        """Values in the order of ``graph.COMMAND_CHANNELS`` (the mode as its code)."""
-        # Messages carry finite numbers only: no force limit travels as 0.
-        limit = 0.0 if math.isinf(self.force_limit_n) else self.force_limit_n
-        return [float(int(self.mode)), self.target_damping_ns_per_m, *self.gains, limit]
-
-    @classmethod
-    def from_values(cls, values: Sequence[float]) -> Command:
-        """Inverse of :meth:`as_values`."""
-        if len(values) != len(COMMAND_CHANNELS):
-            raise PowerChainError(
-                f"a command has {len(COMMAND_CHANNELS)} values ({', '.join(COMMAND_CHANNELS)}), "
-                f"got {len(values)}"
-            )
-        v = [float(x) for x in values]
-        limit = math.inf if v[6] == 0.0 else v[6]
-        return cls(mode_from_code(v[0]), v[1], v[2], v[3], v[4], v[5], limit)
 
 
 @dataclass(frozen=True)

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from boost_converter_node.chain import Command, EnergyTotals, PowerChain
+from boost_converter_node.chain import EnergyTotals, PowerChain
 from boost_converter_node.errors import PowerChainError, require_positive
 from boost_converter_node.params import PowerChainParams
-from quarter_car_node.actuator import ActuatorLaw
-from road_profile_node.contract import Mode
+from regen_graph.contract import Mode
+from regen_graph.wire import ActuatorLaw, Command
 
 Array = npt.NDArray[np.float64]
 

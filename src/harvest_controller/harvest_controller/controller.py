@@ -33,7 +33,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
-from boost_converter_node.chain import Command, PowerChain
+from boost_converter_node.chain import PowerChain
 from boost_converter_node.emulation import max_emulated_damping_ns_per_m
 from boost_converter_node.params import PowerChainParams
 from harvest_controller.decision import DecisionParams, ModeDecider, Preference
@@ -47,8 +47,13 @@ from harvest_controller.laws import (
 )
 from harvest_controller.plant import LinearLaw, PlantError
 from harvest_controller.roughness import RoughnessEstimate, RoughnessEstimator, RoughnessParams
-from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
-from road_profile_node.contract import Mode
+from quarter_car_node.vehicle import (
+    DEFAULT_MECHANICAL_DAMPING_NS_PER_M,
+    DEFAULT_VEHICLE,
+    VehicleParams,
+)
+from regen_graph.contract import Mode
+from regen_graph.wire import Command
 
 FloatArray = npt.NDArray[np.float64]
 Gains = tuple[float, float, float, float]
@@ -106,11 +111,12 @@ class ControllerParams:
         roughness: Roughness estimator settings.
         vehicle: Vehicle parameters.
         mechanical_damping_ns_per_m: The mechanical damper in parallel with the machine
-            (N·s/m); must match the car's.
+            (N·s/m), the car's (in the graph: from ``/suspension/vehicle``).
         dt_s: Sample interval of the accelerometer blocks, the physics time step (s).
         speed_mps: Speed assumed before the first block (s).
         chain: The power chain (machine force limit, the damping it can emulate, the
-            battery's current limit); must match the converter's.
+            battery's current limit), the converter's (in the graph: from
+            ``/converter/chain``).
         regen_damping_ns_per_m: Damping the machine emulates in regenerative mode (N·s/m),
             for every preference; None chooses it by preference (:mod:`.laws`).
         active_law: ``lqr`` or ``skyhook``.
@@ -125,7 +131,7 @@ class ControllerParams:
     decision: DecisionParams = field(default_factory=DecisionParams)
     roughness: RoughnessParams = field(default_factory=RoughnessParams)
     vehicle: VehicleParams = DEFAULT_VEHICLE
-    mechanical_damping_ns_per_m: float = 400.0
+    mechanical_damping_ns_per_m: float = DEFAULT_MECHANICAL_DAMPING_NS_PER_M
     dt_s: float = 1e-3
     speed_mps: float = 60.0 / 3.6
     chain: PowerChainParams = field(default_factory=PowerChainParams)

@@ -43,7 +43,7 @@ import enum
 import math
 from dataclasses import dataclass
 
-from road_profile_node.contract import Mode
+from regen_graph.contract import Mode
 
 
 class DecisionError(ValueError):

@@ -8,7 +8,7 @@ linear-quadratic regulator is the optimal stationary controller for
 
 (F_t = k2·(y2 − y0), the dynamic tyre load; ÿ1 contains F_act, hence a cross term). The
 Riccati equation is solved with :func:`scipy.linalg.solve_continuous_are`. The car applies
-gains on [y1, y2, ẏ1, ẏ2] only (:mod:`quarter_car_node.actuator`): the road elevation, and
+gains on [y1, y2, ẏ1, ẏ2] only (:mod:`regen_graph.wire`): the road elevation, and
 so the tyre deflection y2 − y0, is not available to the law. The LQR's tyre-deflection gain
 is therefore dropped, and the three remaining gains are refined by minimising the same
 cost J over them (exact, by the Lyapunov equation of the closed loop), starting from the

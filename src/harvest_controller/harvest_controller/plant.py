@@ -1,7 +1,7 @@
 """The quarter car under a linear actuator law: what the controller predicts with.
 
 Built on :mod:`quarter_car_node.model` (state x = [y1, y2, ẏ1, ẏ2], inputs
-u = [y0, ẏ0, F_act]). The linear part of an actuator law (:mod:`quarter_car_node.actuator`),
+u = [y0, ẏ0, F_act]). The linear part of an actuator law (:mod:`regen_graph.wire`),
 
     F_act = g · x + c_e · v_d = K · x,     K = g + c_e · [0, 0, −1, 1],
 
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from quarter_car_node.actuator import ActuatorLaw
 from quarter_car_node.model import Output, output_matrices, state_space
 from quarter_car_node.vehicle import VehicleParams
+from regen_graph.wire import ActuatorLaw
 from road_profile_node.iso8608 import DEFAULT_WAVINESS, OMEGA0_RAD_PER_M
 
 FloatArray = npt.NDArray[np.float64]

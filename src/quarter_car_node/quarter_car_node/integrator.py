@@ -13,7 +13,7 @@ exact through the matrix exponential of the augmented system
 No truncation error is made for a linear law (no dead band, no saturation): the result is
 the exact solution of the continuous system for the interpolated road, for any dt.
 
-With a dead band or a saturation the law of :mod:`quarter_car_node.actuator` is piecewise
+With a dead band or a saturation the law of :mod:`regen_graph.wire` is piecewise
 affine in the state. Its regime (inside the band; linear above or below it; saturated at
 +F_max or −F_max) is decided from the state at the start of each step, and the step uses
 that regime's exact affine discretisation. The law is continuous, so the only error is in
@@ -27,7 +27,7 @@ velocity range (0.12 % at 0.5 ms). A dead band of 0 is no regime boundary (dz(v,
 Two entry points:
 
 * :class:`QuarterCar`, the core of the ROS node: advances a block of steps from its own
-  state under an :class:`~quarter_car_node.actuator.ActuatorLaw`, in a scalar loop over
+  state under an :class:`~regen_graph.wire.ActuatorLaw`, in a scalar loop over
   cached discretisations (a few µs per step);
 * :func:`simulate`, vectorised over many road realisations at once for the studies
   (linear laws only): modal decomposition of the exact discrete system into first-order
@@ -47,9 +47,9 @@ import numpy.typing as npt
 import scipy.linalg
 import scipy.signal
 
-from quarter_car_node.actuator import ActuatorLaw
 from quarter_car_node.model import state_space
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParameterError, VehicleParams
+from regen_graph.wire import ActuatorLaw
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -4,15 +4,15 @@
     ros2 launch regen_suspension regen_suspension.launch.py \
         params_file:=/path/to/my_scenario.yaml record:=/tmp/run_bag rerun:=true
 
-The default params files (vehicle and scenario) are the installed ones; ``params_file``
-is applied after them. The launch ends when the road node has computed the whole
-duration. Needs a full ROS 2 install (launch and launch_ros are not on PyPI); the
+The nodes' own defaults are the default scenario; ``params_file`` holds the overrides
+(e.g. the installed ``config/road_b_d_b.yaml``). The launch ends when the road node has
+computed the whole duration, or when it ends the run on a refused block. Needs a full
+ROS 2 install (launch and launch_ros are not on PyPI); the
 ``simulate`` executable runs the same graph on any machine.
 """
 
 import os
 
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import (
     DeclareLaunchArgument,
@@ -28,14 +28,8 @@ from launch_ros.actions import Node
 
 
 def _graph(context, *args, **kwargs):
-    share = get_package_share_directory("regen_suspension")
-    files = [
-        os.path.join(share, "config", "vehicle_default.yaml"),
-        os.path.join(share, "config", "scenario_default.yaml"),
-    ]
     extra = LaunchConfiguration("params_file").perform(context)
-    if extra:
-        files.append(extra)
+    files = [extra] if extra else []
     road = Node(
         package="road_profile_node",
         executable="road_profile_node",
@@ -90,7 +84,7 @@ def generate_launch_description():
             DeclareLaunchArgument(
                 "params_file",
                 default_value="",
-                description="params file applied after the defaults",
+                description="params file of overrides (the defaults are the nodes' own)",
             ),
             DeclareLaunchArgument(
                 "record",

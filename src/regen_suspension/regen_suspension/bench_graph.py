@@ -1,21 +1,24 @@
-"""Graph benchmark: real-time factor of the whole graph at 1 kHz physics.
+"""Graph benchmark: real-time factor of the whole graph at 1 kHz physics, against the reference.
 
-Runs ``simulate`` (each configuration in a process of its own, so that every run starts
-from a clean middleware) composed and multi-process in lockstep, and paced with the
-Rerun bridge attached, and in this process the reference closed loop without ROS: the
-ratio graph / closed loop is the cost of the middleware. Prints the real-time factor,
-the messages published per simulated second and the messages dropped.
+Each configuration runs ``runs`` times (at least five by default) and its row is the
+median: ``simulate`` composed (EventsExecutor, and SingleThreadedExecutor), composed with
+``--record``, and multi-process, in lockstep, each run in a process of its own so that
+every run starts from a clean middleware; paced with the Rerun bridge attached, once. In
+this process, in the same rounds, the reference closed loop without ROS
+(:func:`~regen_suspension.closed_loop.run_closed_loop`) on the same scenario, the nodes'
+defaults: each graph row's fraction of its median is what the middleware costs. The
+rounds interleave the configurations, so that all of them see the same machine.
 
-The recorder's cost: composed runs with and without ``--record`` alternate, a few pairs,
-so that both see the same machine; the ratio of their median real-time factors is what
-recording costs the lockstep graph (goal: at least 0.8). The composed row is the median
-of the runs without recording.
+The graph's wall time runs from the first state block (start-up and discovery are not
+counted); the reference's excludes the realisation of the road (built before the run by
+the road node too).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -23,10 +26,23 @@ import time
 from pathlib import Path
 from typing import Any
 
+GRAPH_ROWS: dict[str, tuple[str, list[str]]] = {
+    "composed": ("composed, lockstep (EventsExecutor)", ["--processes", "composed"]),
+    "composed_single": (
+        "composed, lockstep (SingleThreadedExecutor)",
+        ["--processes", "composed", "--executor", "single"],
+    ),
+    "multi_process": ("multi-process, lockstep", ["--processes", "multi"]),
+    "composed_record": ("composed, lockstep, recording", ["--processes", "composed", "--record"]),
+}
+"""Key → (row label, simulate options); ``--record`` gets a directory per run."""
+
 
 def _simulate(extra: list[str], duration_s: float) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="regen_bench_") as tmp:
         out = Path(tmp) / "summary.json"
+        if extra and extra[-1] == "--record":
+            extra = [*extra, f"{tmp}/bag"]
         cmd = [
             sys.executable,
             "-m",
@@ -50,101 +66,64 @@ def _simulate(extra: list[str], duration_s: float) -> dict[str, Any]:
 
 
 def _closed_loop(duration_s: float) -> float:
-    """Real-time factor of the reference closed loop (the same cores, no ROS)."""
-    from regen_suspension.closed_loop import ClosedLoopScenario, run_closed_loop
-    from regen_suspension.params import effective_params, installed_config
-    from regen_suspension.simulate import DEFAULT_PARAMS_FILES
+    """Real-time factor of the reference closed loop on the nodes' default scenario."""
+    import dataclasses
 
-    # The same scenario as the graph runs: the installed defaults' block size and damper.
-    files = [installed_config(n) for n in DEFAULT_PARAMS_FILES]
-    road = effective_params(files, "road_profile_node")
-    car = effective_params(files, "quarter_car_node")
-    scenario = ClosedLoopScenario(
-        duration_s=duration_s,
-        dt_s=1.0 / float(road["physics_rate_hz"]),
-        samples_per_block=round(float(road["physics_rate_hz"]) / float(road["exchange_rate_hz"])),
-        mechanical_damping_ns_per_m=float(car["mechanical_damping"]),
-    )
+    from regen_suspension.closed_loop import run_closed_loop, scenario_from_params
+
+    scenario = dataclasses.replace(scenario_from_params({}), duration_s=duration_s)
+    t0 = time.perf_counter()
+    scenario.road_source()  # what the road node does before the first block
+    build_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     run_closed_loop(scenario)
-    return duration_s / (time.perf_counter() - t0)
+    return duration_s / (time.perf_counter() - t0 - build_s)
 
 
-def _median_run(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    """The run with the median real-time factor (the lower one of an even count)."""
-    return sorted(runs, key=lambda r: float(r["real_time_factor"]))[(len(runs) - 1) // 2]
+def _median(runs: list[dict[str, Any]], key: str) -> float:
+    return float(statistics.median(float(r[key]) for r in runs))
 
 
-def run(duration_s: float = 60.0, pairs: int = 3) -> dict[str, float]:
-    """Measure and print; returns the numbers.
-
-    Composed runs without and with ``--record`` alternate ``pairs`` times, so that both see
-    the same machine; each of the two rows is its median run, and their ratio is what
-    recording costs the lockstep graph.
-    """
-    rows: dict[str, tuple[str, dict[str, Any]]] = {}
+def run(duration_s: float = 60.0, runs: int = 5) -> dict[str, float]:
+    """Measure and print; returns the numbers (medians of ``runs`` runs each)."""
+    graph: dict[str, list[dict[str, Any]]] = {key: [] for key in GRAPH_ROWS}
+    core: list[float] = []
+    for _ in range(runs):
+        core.append(_closed_loop(duration_s))
+        for key, (_, extra) in GRAPH_ROWS.items():
+            graph[key].append(_simulate(extra, duration_s))
     with tempfile.TemporaryDirectory(prefix="regen_bench_rrd_") as tmp:
-        plain: list[dict[str, Any]] = []
-        recorded: list[dict[str, Any]] = []
-        for i in range(pairs):
-            plain.append(_simulate(["--processes", "composed"], duration_s))
-            recorded.append(
-                _simulate(["--processes", "composed", "--record", f"{tmp}/bag_{i}"], duration_s)
-            )
-        rows["composed"] = (
-            f"composed, lockstep (EventsExecutor), median of {pairs}",
-            _median_run(plain),
+        paced = _simulate(
+            ["--processes", "composed", "--time-mode", "paced", "--rerun", f"save:{tmp}/b.rrd"],
+            min(duration_s, 20.0),
         )
-        rows["composed_single"] = (
-            "composed, lockstep (SingleThreadedExecutor)",
-            _simulate(["--processes", "composed", "--executor", "single"], duration_s),
-        )
-        rows["multi_process"] = (
-            "multi-process, lockstep",
-            _simulate(["--processes", "multi"], duration_s),
-        )
-        rows["composed_paced"] = (
-            "composed, paced 1×, Rerun bridge saving",
-            _simulate(
-                [
-                    "--processes",
-                    "composed",
-                    "--time-mode",
-                    "paced",
-                    "--rerun",
-                    f"save:{tmp}/bench.rrd",
-                ],
-                min(duration_s, 20.0),
-            ),
-        )
-        rows["composed_record"] = (
-            f"composed, lockstep, recording, median of {pairs}",
-            _median_run(recorded),
-        )
-    core_rtf = _closed_loop(duration_s)
-    print(f"graph benchmark: {duration_s:g} s simulated, 1 kHz physics, default exchange rates")
-    print(f"{'configuration':46s} {'RTF':>8s} {'msgs/sim-s':>11s} {'dropped':>8s} {'vs core':>8s}")
-    out: dict[str, float] = {"closed_loop_rtf": core_rtf}
-    for key, (name, d) in rows.items():
-        rtf = float(d["real_time_factor"])
-        mps = float(d.get("messages_published", 0)) / float(d["sim_time_s"])
-        print(
-            f"{name:46s} {rtf:8.1f} {mps:11.0f} {d['messages_dropped']:8d} {rtf / core_rtf:8.3f}"
-        )
-        out[f"{key}_rtf"] = rtf
-        out[f"{key}_dropped"] = float(d["messages_dropped"])
-        out["messages_per_sim_s"] = mps
-    print(f"{'reference closed loop (no ROS)':46s} {core_rtf:8.1f}")
-    out["record_ratio"] = out["composed_record_rtf"] / out["composed_rtf"]
+    core_rtf = float(statistics.median(core))
+    out: dict[str, float] = {"closed_loop_rtf": core_rtf, "runs": float(runs)}
     print(
-        f"recording, {pairs} alternating pairs of composed runs: without "
-        + ", ".join(f"{float(r['real_time_factor']):.1f}" for r in plain)
-        + "; with "
-        + ", ".join(f"{float(r['real_time_factor']):.1f}" for r in recorded)
-        + f"; median ratio with/without recording {out['record_ratio']:.3f}"
+        f"graph benchmark: {duration_s:g} s simulated, 1 kHz physics, the default scenario, "
+        f"median of {runs} runs per row"
     )
+    print(f"{'configuration':46s} {'RTF':>8s} {'msgs/sim-s':>11s} {'dropped':>8s} {'of ref':>8s}")
+    rows = {key: (label, graph[key]) for key, (label, _) in GRAPH_ROWS.items()}
+    rows["composed_paced"] = ("composed, paced 1×, Rerun bridge saving (1 run)", [paced])
+    for key, (label, results) in rows.items():
+        rtf = _median(results, "real_time_factor")
+        published = _median(results, "messages_published") / _median(results, "sim_time_s")
+        dropped = max(int(r["messages_dropped"]) for r in results)
+        print(f"{label:46s} {rtf:8.1f} {published:11.0f} {dropped:8d} {rtf / core_rtf:8.3f}")
+        out[f"{key}_rtf"] = rtf
+        out[f"{key}_fraction_of_reference"] = rtf / core_rtf
+        out[f"{key}_dropped"] = float(dropped)
+        out["messages_per_sim_s"] = published
+    print(f"{'reference closed loop (no ROS)':46s} {core_rtf:8.1f}")
+    for key, results in (*graph.items(), ("closed_loop", [{"real_time_factor": c} for c in core])):
+        print(
+            f"  {key} runs: " + ", ".join(f"{float(r['real_time_factor']):.1f}" for r in results)
+        )
+    out["record_ratio"] = out["composed_record_rtf"] / out["composed_rtf"]
+    print(f"recording: median with / without {out['record_ratio']:.3f}")
     print(
-        "goals: composed ≥ 20×, multi-process ≥ 5×, paced ≈ 1.0× with the bridge, 0 dropped; "
+        "goals: composed ≥ 20×, multi-process ≥ 8×, paced ≈ 1.0× with the bridge, 0 dropped; "
         "recording ≥ 0.8 of the composed speed"
     )
     return out

@@ -30,10 +30,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--duration", type=float, default=60.0, help="graph benchmark: simulated seconds per run"
     )
     p.add_argument(
-        "--pairs",
+        "--runs",
         type=int,
-        default=3,
-        help="graph benchmark: alternating runs without and with recording",
+        default=5,
+        help="graph benchmark: runs per configuration, each row their median (default 5)",
     )
     return p
 
@@ -53,7 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.which in ("graph", "all"):
         from regen_suspension import bench_graph
 
-        results["graph"] = bench_graph.run(duration_s=args.duration, pairs=args.pairs)
+        results["graph"] = bench_graph.run(duration_s=args.duration, runs=args.runs)
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2, default=float) + "\n")
     return 0

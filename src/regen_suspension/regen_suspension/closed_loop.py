@@ -1,7 +1,12 @@
 """The reference closed loop: road, car, controller and power chain in lockstep, without ROS.
 
-The four pure cores run in exactly the order the graph uses, so that the graph's
-correctness test can compare its streams against :func:`run_closed_loop`:
+The graph's four nodes are thin wrappers over the stages of their packages (the join of
+their inputs and the call of their core); this loop runs the same stages, joined by the
+same lockstep (:mod:`regen_graph.lockstep`), and passes every block and record through
+the same CDR codec (:mod:`regen_graph.cdr`) as the graph, only without the middleware.
+So it computes what the graph computes, block by block (a test holds the graph,
+composed and in separate processes, to it), and its totals come from the same
+:class:`~regen_graph.totals.RunTotals`. The order it amounts to::
 
     cmd_0 = controller.initial_command();  law_0 = chain.law_for(cmd_0)
     for each block k = 0, 1, ...:
@@ -14,38 +19,58 @@ correctness test can compare its streams against :func:`run_closed_loop`:
         law_k+1 = chain.law_for(cmd_k+1)
 
 The SOC the controller sees at block k is the one the battery reported at the start of
-block k (its initial SOC for k = 0), as the node sees ``/battery/state`` stamped at t_k.
-Everything is deterministic: a scenario gives the same result to the bit.
+block k (its initial SOC for k = 0) as ``/battery/state`` carries it (a float32). No rclpy
+is imported here (a test checks it in a fresh interpreter). Everything is deterministic: a
+scenario gives the same result to the bit.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from boost_converter_node.chain import PowerChain
+from boost_converter_node import config as chain_config
 from boost_converter_node.params import PowerChainParams
-from harvest_controller.controller import ControllerParams, HarvestController, Strategy
+from boost_converter_node.stage import ConverterStage, ConverterStep
+from harvest_controller import config as controller_config
+from harvest_controller.controller import ControllerParams, Strategy
 from harvest_controller.decision import DecisionParams, Preference
 from harvest_controller.roughness import RoughnessParams
-from quarter_car_node.integrator import QuarterCar
+from harvest_controller.stage import ControllerStage, Decision
+from quarter_car_node import config as car_config
+from quarter_car_node.config import CarConfig
 from quarter_car_node.iso2631 import weighted_rms
-from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
+from quarter_car_node.stage import CarBlock, CarStage
+from quarter_car_node.vehicle import DEFAULT_MECHANICAL_DAMPING_NS_PER_M, VehicleParams
+from regen_graph import cdr
+from regen_graph.contract import (
+    COMMAND_CHANNELS,
+    CONVERTER_CHANNELS,
+    LAW_CHANNELS,
+    LAW_TOPIC,
+    ROAD_CHANNELS,
+    STATE_CHANNELS,
+    Block,
+    Mode,
+)
+from regen_graph.lockstep import SendWindow, Timing
+from regen_graph.totals import RunTotals
+from regen_graph.wire import ActuatorLaw, Command
+from road_profile_node import config as road_config
 from road_profile_node.drive import RoadBlockSource, RoughnessSchedule, SpeedProfile
-from road_profile_node.graph import Mode
 from road_profile_node.iso8608 import resolve_phi0
 from road_profile_node.road import RoadSpec
 
 FloatArray = npt.NDArray[np.float64]
 
-DEFAULT_MECHANICAL_DAMPING_NS_PER_M = 400.0
-"""Residual mechanical damper of the reference runs (N·s/m, ≈ 0.3·c1): with the machine
-open (the passive fallback) the car stays damped (body ζ ≈ 0.08). The graph's default
-params file uses 0 (the machine emulates all of c1): pass 0 to compare with it."""
+_ROAD = road_config.RoadConfig()
+_CONTROLLER = ControllerParams()
 
 
 class ClosedLoopError(ValueError):
@@ -54,16 +79,17 @@ class ClosedLoopError(ValueError):
 
 @dataclass(frozen=True)
 class ClosedLoopScenario:
-    """One run of the closed loop.
+    """One run of the closed loop; the defaults are the nodes' own (the default scenario).
 
     Attributes:
         road_class: ISO 8608 class letter (A-H), or None when ``phi0`` is given.
         phi0: Φ0 (m³/rad), or None when ``road_class`` is given.
         seed: Road realisation seed.
         speed_kmh: Constant vehicle speed (km/h), unless ``speed_profile`` is given.
-        duration_s: Simulated time (s), rounded down to whole blocks.
-        dt_s: Physics time step (s).
+        duration_s: Simulated time (s), in whole blocks (the last may end after it).
+        dt_s: Physics time step (s), a whole number of ns.
         samples_per_block: Physics samples per exchange block.
+        lookahead_blocks: Road blocks sent ahead of the loop's progress.
         strategy: ``passive``, ``regen``, ``active`` or ``adaptive``.
         preference: ``battery_saving``, ``comfort`` or ``handling``.
         schedule: Roughness by road segment (default: Φ0 everywhere).
@@ -82,26 +108,27 @@ class ClosedLoopScenario:
         road_spec_kwargs: Extra :class:`RoadSpec` fields (band, ΔΩ, waviness).
     """
 
-    road_class: str | None = "C"
+    road_class: str | None = _ROAD.road_class
     phi0: float | None = None
-    seed: int = 1
-    speed_kmh: float = 60.0
-    duration_s: float = 60.0
-    dt_s: float = 1e-3
-    samples_per_block: int = 20
-    strategy: str = "adaptive"
-    preference: str = "comfort"
+    seed: int = _ROAD.seed
+    speed_kmh: float = _ROAD.speed_kmh
+    duration_s: float = _ROAD.duration
+    dt_s: float = _ROAD.timing.dt_s
+    samples_per_block: int = _ROAD.timing.samples
+    lookahead_blocks: int = _ROAD.lookahead_blocks
+    strategy: str = _CONTROLLER.strategy.value
+    preference: str = _CONTROLLER.preference.value
     schedule: RoughnessSchedule | None = None
     speed_profile: SpeedProfile | None = None
-    vehicle: VehicleParams = DEFAULT_VEHICLE
+    vehicle: VehicleParams = CarConfig().vehicle
     mechanical_damping_ns_per_m: float = DEFAULT_MECHANICAL_DAMPING_NS_PER_M
     chain: PowerChainParams = field(default_factory=PowerChainParams)
     initial_soc: float | None = None
     decision: DecisionParams = field(default_factory=DecisionParams)
     roughness: RoughnessParams = field(default_factory=RoughnessParams)
-    active_law: str = "lqr"
-    skyhook_damping_ns_per_m: float = 2500.0
-    regen_damping_ns_per_m: float | None = None
+    active_law: str = _CONTROLLER.active_law
+    skyhook_damping_ns_per_m: float = _CONTROLLER.skyhook_damping_ns_per_m
+    regen_damping_ns_per_m: float | None = _CONTROLLER.regen_damping_ns_per_m
     road_spec_kwargs: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
@@ -112,6 +139,8 @@ class ClosedLoopScenario:
             raise ClosedLoopError(f"speed_kmh must be > 0 km/h, got {self.speed_kmh!r}")
         if not (math.isfinite(self.dt_s) and self.dt_s > 0.0):
             raise ClosedLoopError(f"dt_s must be > 0 s, got {self.dt_s!r}")
+        if abs(self.dt_s * 1e9 - round(self.dt_s * 1e9)) > 1e-6:
+            raise ClosedLoopError(f"dt_s must be a whole number of ns, got {self.dt_s!r}")
         if not (isinstance(self.samples_per_block, int) and self.samples_per_block >= 1):
             raise ClosedLoopError(
                 f"samples_per_block must be an integer >= 1, got {self.samples_per_block!r}"
@@ -130,9 +159,16 @@ class ClosedLoopScenario:
         return resolve_phi0(self.road_class if self.phi0 is None else None, self.phi0)
 
     @property
+    def timing(self) -> Timing:
+        """The physics step and the blocks."""
+        return Timing(round(self.dt_s * 1e9), self.samples_per_block)
+
+    @property
     def blocks(self) -> int:
-        """Number of exchange blocks."""
-        return math.floor(self.duration_s / (self.samples_per_block * self.dt_s) + 1e-9)
+        """Number of exchange blocks (as the road node counts them)."""
+        n = self.timing.blocks_in(self.duration_s)
+        assert n is not None  # at least one block (checked)
+        return n
 
     def chain_params(self) -> PowerChainParams:
         """The chain with the scenario's initial SOC."""
@@ -140,6 +176,10 @@ class ClosedLoopScenario:
             return self.chain
         battery = replace(self.chain.battery, initial_soc=self.initial_soc)
         return self.chain.replace(battery=battery)
+
+    def car_config(self) -> CarConfig:
+        """The car's configuration for this scenario."""
+        return CarConfig(self.vehicle, self.mechanical_damping_ns_per_m)
 
     def controller_params(self) -> ControllerParams:
         """The controller's configuration for this scenario."""
@@ -161,47 +201,149 @@ class ClosedLoopScenario:
             regen_damping_ns_per_m=self.regen_damping_ns_per_m,
         )
 
+    def road_source(self) -> RoadBlockSource:
+        """The road core for this scenario."""
+        speed = self.speed_profile or SpeedProfile.constant(self.speed_kmh / 3.6)
+        spec = RoadSpec(self.phi0_m3_per_rad, **dict(self.road_spec_kwargs))  # type: ignore[arg-type]
+        t = self.timing
+        return RoadBlockSource(spec, self.seed, t.dt_s, t.samples, speed, self.schedule)
+
+
+def scenario_from_params(params: Mapping[str, Mapping[str, Any]]) -> ClosedLoopScenario:
+    """The scenario the graph runs with these node parameters ({node name: {name: value}}).
+
+    Each node's parameters go through its package's own ``from_params`` (the defaults of
+    a missing name are the node's), so the reference loop runs what the nodes would.
+
+    Raises:
+        ValueError: an unknown node or parameter, or a value a node would refuse.
+    """
+    unknown = sorted(
+        set(params)
+        - {"road_profile_node", "quarter_car_node", "harvest_controller", "boost_converter_node"}
+    )
+    if unknown:
+        raise ClosedLoopError(f"no node named {', '.join(unknown)} in the graph")
+    road = road_config.from_params(params.get("road_profile_node", {}))
+    car = car_config.from_params(params.get("quarter_car_node", {}))
+    ctl = controller_config.from_params(params.get("harvest_controller", {}))
+    chain = chain_config.from_params(params.get("boost_converter_node", {}))
+    spec = road.spec
+    if road.n_blocks is None:
+        raise ClosedLoopError("the reference loop needs a finite duration (duration > 0)")
+    return ClosedLoopScenario(
+        road_class=None,
+        phi0=spec.phi0,
+        seed=road.seed,
+        duration_s=road.duration,
+        dt_s=road.timing.dt_s,
+        samples_per_block=road.timing.samples,
+        lookahead_blocks=road.lookahead_blocks,
+        strategy=ctl.strategy.value,
+        preference=ctl.preference.value,
+        schedule=road.schedule,
+        speed_profile=road.speed,
+        vehicle=car.vehicle,
+        mechanical_damping_ns_per_m=car.mechanical_damping_ns_per_m,
+        chain=chain,
+        decision=ctl.decision,
+        roughness=ctl.roughness,
+        active_law=ctl.active_law,
+        skyhook_damping_ns_per_m=ctl.skyhook_damping_ns_per_m,
+        regen_damping_ns_per_m=ctl.regen_damping_ns_per_m,
+        road_spec_kwargs=tuple(
+            (name, getattr(spec, name))
+            for name in ("waviness", "omega_min", "omega_max", "d_omega")
+        ),
+    )
+
 
 @dataclass(frozen=True)
 class ClosedLoopResult:
     """Per-sample signals, per-block records and totals of a closed-loop run.
 
-    Per sample (N = blocks × samples_per_block): ``time_s``, ``road_m``,
-    ``body_acceleration_mps2``, ``wheel_acceleration_mps2``, ``suspension_travel_m``,
-    ``dynamic_tyre_load_n``, ``damper_velocity_mps``, ``actuator_force_n``,
-    ``damper_power_w`` (mechanical damper and machine, absorbed from the motion),
-    ``actuator_power_w`` (F_act·v_d, > 0 the machine absorbs).
+    Per sample (N = blocks × samples_per_block): ``time_s`` and ``state`` (N ×
+    ``STATE_CHANNELS``, what ``/suspension/state`` carries), with views of its channels:
+    ``road_m``, ``body_acceleration_mps2``, ``wheel_acceleration_mps2``,
+    ``suspension_travel_m``, ``dynamic_tyre_load_n``, ``damper_velocity_mps``,
+    ``actuator_force_n``, ``damper_power_w`` (mechanical damper and machine, absorbed
+    from the motion), ``actuator_power_w`` (F_act·v_d, > 0 the machine absorbs).
 
     Per block: ``block_end_s``, ``mode`` (in force over the block, codes of
-    :class:`~road_profile_node.graph.Mode`), ``soc`` (after the block),
-    ``harvested_power_w`` (block mean into the battery's OCV, < 0 when driving),
-    ``phi0_estimate`` / ``class_estimate`` / ``estimate_valid`` (after the block),
-    ``force_limit_n`` (of the law in force).
+    :class:`~regen_graph.contract.Mode`), ``soc`` (after the block, as
+    ``/battery/state`` reports it), ``converter`` (blocks × ``CONVERTER_CHANNELS``, what
+    ``/converter/state`` carries; ``harvested_power_w`` its block mean into the
+    battery's OCV, < 0 when driving), ``phi0_estimate`` / ``class_estimate`` /
+    ``estimate_valid`` (after the block), ``force_limit_n`` (of the law in force).
     """
 
     scenario: ClosedLoopScenario
     time_s: FloatArray
-    road_m: FloatArray
-    body_acceleration_mps2: FloatArray
-    wheel_acceleration_mps2: FloatArray
-    suspension_travel_m: FloatArray
-    dynamic_tyre_load_n: FloatArray
-    damper_velocity_mps: FloatArray
-    actuator_force_n: FloatArray
-    damper_power_w: FloatArray
-    actuator_power_w: FloatArray
+    state: FloatArray
     block_end_s: FloatArray
     mode: npt.NDArray[np.int64]
     soc: FloatArray
-    harvested_power_w: FloatArray
+    converter: FloatArray
     phi0_estimate: FloatArray
     class_estimate: npt.NDArray[np.int64]
     estimate_valid: npt.NDArray[np.bool_]
     force_limit_n: FloatArray
     distance_m: float
-    battery_energy_j: float
     energy_balance_error_j: float
-    mode_switches: int
+    totals: RunTotals
+
+    def _state(self, channel: str) -> FloatArray:
+        return self.state[:, STATE_CHANNELS.index(channel)]
+
+    @property
+    def road_m(self) -> FloatArray:
+        """Road elevation under the wheel (m)."""
+        return self._state("road_elevation_m")
+
+    @property
+    def body_acceleration_mps2(self) -> FloatArray:
+        """Body acceleration (m/s², gravity not included)."""
+        return self._state("body_acceleration_mps2")
+
+    @property
+    def wheel_acceleration_mps2(self) -> FloatArray:
+        """Wheel acceleration (m/s²)."""
+        return self._state("wheel_acceleration_mps2")
+
+    @property
+    def suspension_travel_m(self) -> FloatArray:
+        """y1 − y2 (m)."""
+        return self._state("suspension_travel_m")
+
+    @property
+    def dynamic_tyre_load_n(self) -> FloatArray:
+        """k2·(y2 − y0) + c2·(ẏ2 − ẏ0) (N)."""
+        return self._state("dynamic_tyre_load_n")
+
+    @property
+    def damper_velocity_mps(self) -> FloatArray:
+        """ẏ2 − ẏ1 (m/s)."""
+        return self._state("damper_velocity_mps")
+
+    @property
+    def actuator_force_n(self) -> FloatArray:
+        """F_act (N)."""
+        return self._state("actuator_force_n")
+
+    @property
+    def damper_power_w(self) -> FloatArray:
+        """Power absorbed by the mechanical damper and the machine (W)."""
+        return self._state("damper_power_w")
+
+    @property
+    def actuator_power_w(self) -> FloatArray:
+        """F_act·v_d (W)."""
+        return self._state("actuator_power_w")
+
+    @property
+    def harvested_power_w(self) -> FloatArray:
+        """Block means of the power into the battery's OCV (W)."""
+        return self.converter[:, CONVERTER_CHANNELS.index("harvested_power_w")]
 
     # ---------------------------------------------------------------- totals
 
@@ -213,27 +355,37 @@ class ClosedLoopResult:
     @property
     def mean_damper_power_w(self) -> float:
         """Mean power absorbed by the mechanical damper and the machine (W)."""
-        return float(np.mean(self.damper_power_w))
+        return self.totals.mean_damper_power_w
 
     @property
     def rms_damper_power_w(self) -> float:
         """RMS of the damper power (W)."""
-        return float(np.sqrt(np.mean(self.damper_power_w**2)))
+        return self.totals.rms_damper_power_w
 
     @property
     def mean_actuator_power_w(self) -> float:
         """Mean F_act·v_d (W)."""
-        return float(np.mean(self.actuator_power_w))
+        return self.totals.mean_actuator_power_w
+
+    @property
+    def battery_energy_j(self) -> float:
+        """Energy into the battery's OCV (J, < 0: drawn from it)."""
+        return self.totals.battery_energy_j
 
     @property
     def mean_harvested_power_w(self) -> float:
         """Mean power into the battery's OCV (W, < 0: drawn from it)."""
-        return self.battery_energy_j / self.duration_s
+        return self.totals.mean_harvested_power_w
 
     @property
     def final_soc(self) -> float:
         """State of charge at the end."""
-        return float(self.soc[-1])
+        return self.totals.final_soc
+
+    @property
+    def mode_switches(self) -> int:
+        """Mode changes, the command for the block after the run included."""
+        return self.totals.mode_changes
 
     @property
     def net_energy_j_per_km(self) -> float:
@@ -296,109 +448,158 @@ class ClosedLoopResult:
 
 
 def run_closed_loop(scenario: ClosedLoopScenario) -> ClosedLoopResult:
-    """Run the four cores in lockstep over the scenario (see the module docstring).
+    """Run the four stages in lockstep over the scenario (see the module docstring).
 
     Raises:
         ClosedLoopError: for an invalid scenario (the cores raise their own errors for
             values they refuse).
     """
     sc = scenario
-    n = sc.samples_per_block
-    speed = sc.speed_profile or SpeedProfile.constant(sc.speed_kmh / 3.6)
-    spec = RoadSpec(sc.phi0_m3_per_rad, **dict(sc.road_spec_kwargs))  # type: ignore[arg-type]
-    source = RoadBlockSource(spec, sc.seed, sc.dt_s, n, speed, schedule=sc.schedule)
-    car = QuarterCar(sc.vehicle, sc.dt_s, sc.mechanical_damping_ns_per_m)
-    controller = HarvestController(sc.controller_params())
-    chain = PowerChain(sc.chain_params())
+    timing = sc.timing
+    n, blocks = timing.samples, sc.blocks
+    source = sc.road_source()
+    car = CarStage(sc.car_config())
+    controller = ControllerStage(sc.controller_params(), sc.car_config(), sc.chain_params())
+    converter = ConverterStage(sc.chain_params())
+    window = SendWindow(sc.lookahead_blocks, blocks)
+    totals = RunTotals(timing.block_ns * 1e-9)
+    rec = _Record(blocks, n)
+    queue: deque[Callable[[], None]] = deque()
 
-    blocks = sc.blocks
-    total = blocks * n
-    signals = {
-        name: np.empty(total)
-        for name in (
-            "time_s",
-            "road_m",
-            "body_acceleration_mps2",
-            "wheel_acceleration_mps2",
-            "suspension_travel_m",
-            "dynamic_tyre_load_n",
-            "damper_velocity_mps",
-            "actuator_force_n",
-            "damper_power_w",
-            "actuator_power_w",
-        )
-    }
-    block_end = np.empty(blocks)
-    modes = np.empty(blocks, dtype=np.int64)
-    socs = np.empty(blocks)
-    harvested = np.empty(blocks)
-    phi0s = np.empty(blocks)
-    classes = np.empty(blocks, dtype=np.int64)
-    valid = np.empty(blocks, dtype=bool)
-    limits = np.empty(blocks)
-    distance = 0.0
+    def later(
+        then: Callable[[list[Any]], None], put: Callable[..., list[Any]], *args: Any
+    ) -> None:
+        """Deliver ``args`` to a stage's ``put`` in turn, and its outputs to ``then``."""
+        queue.append(lambda: then(put(*args)))
 
-    command = controller.initial_command()
-    law = chain.law_for(command)
-    soc = chain.battery_percentage
-    switches = 0
-    for k in range(blocks):
-        road = source.block(k)
-        state = car.step_block(road[:, 0], law)
-        sl = slice(k * n, (k + 1) * n)
-        signals["time_s"][sl] = state.time_s
-        signals["road_m"][sl] = road[:, 0]
-        signals["body_acceleration_mps2"][sl] = state.body_acceleration_mps2
-        signals["wheel_acceleration_mps2"][sl] = state.wheel_acceleration_mps2
-        signals["suspension_travel_m"][sl] = state.suspension_travel_m
-        signals["dynamic_tyre_load_n"][sl] = state.dynamic_tyre_load_n
-        signals["damper_velocity_mps"][sl] = state.damper_velocity_mps
-        signals["actuator_force_n"][sl] = state.actuator_force_n
-        signals["damper_power_w"][sl] = state.damper_power_w
-        signals["actuator_power_w"][sl] = state.actuator_power_w
-        modes[k] = int(command.mode)
-        limits[k] = law.force_limit_n
+    def pump() -> None:
+        for k in window.due():
+            start = timing.grid.start_ns(k)
+            road = _wire_block(start, timing.dt_ns, ROAD_CHANNELS, source.block(k))
+            rec.distance_m = float(road.column("distance_m")[-1])
+            window.mark_sent(k)
+            later(on_state, car.put_road, road)
 
-        next_command = controller.update(
-            state.time_s,
-            state.body_acceleration_mps2,
-            state.wheel_acceleration_mps2,
-            road[:, 4],
-            soc,
-        )
-        energy = chain.process_block(state.damper_velocity_mps, state.actuator_force_n, sc.dt_s)
-        soc = chain.battery_percentage
-        law = chain.law_for(next_command)
-        if next_command.mode != command.mode:
-            switches += 1
-        command = next_command
+    def on_state(computed: list[CarBlock]) -> None:
+        for b in computed:
+            state = _wire_block(b.start_ns, b.dt_ns, STATE_CHANNELS, b.samples)
+            rec.take_state(b.k, state)
+            totals.add_state(state.column("damper_power_w"), state.column("actuator_power_w"))
+            later(on_decisions, controller.put_state, state)
+            later(on_steps, converter.put_state, state)
 
-        block_end[k] = float(state.time_s[-1])
-        socs[k] = soc
-        harvested[k] = energy.harvested_power_w
-        est = controller.roughness
-        phi0s[k] = est.phi0_m3_per_rad
-        classes[k] = est.class_index
-        valid[k] = est.valid
-        distance = float(road[-1, 3])
+    def on_decisions(decisions: list[Decision]) -> None:
+        for d in decisions:
+            rec.take_decision(d)
+            totals.add_mode(d.command.mode.label)
+            stamp, values = _wire_record(d.stamp_ns, COMMAND_CHANNELS, d.command.as_values())
+            later(on_steps, converter.put_command, stamp, Command.from_values(values))
 
-    totals = chain.totals
+    def on_steps(steps: list[ConverterStep]) -> None:
+        for s in steps:
+            if s.energy is not None:
+                _, values = _wire_record(
+                    s.energy_stamp_ns, CONVERTER_CHANNELS, s.energy.as_values()
+                )
+                totals.add_converter(values[CONVERTER_CHANNELS.index("harvested_power_w")])
+                rec.converter[s.j - 1] = values
+                soc = _wire_soc(s.stamp_ns, s.battery)
+                rec.soc[s.j - 1] = soc
+                totals.add_soc(soc)
+                later(on_decisions, controller.put_soc, s.stamp_ns, soc)
+            stamp, values = _wire_record(s.stamp_ns, LAW_CHANNELS, s.law.as_values())
+            law = ActuatorLaw.from_values(values)
+            if s.j < blocks:
+                rec.force_limit_n[s.j] = law.force_limit_n
+            if s.j > 0:
+                window.ack(LAW_TOPIC, stamp, s.j - 1)
+                pump()
+            later(on_state, car.put_law, stamp, law)
+
+    # What the nodes publish at start: the command for block 0, the battery's first report.
+    start = controller.start()
+    assert start is not None
+    on_decisions([start])
+    later(on_decisions, controller.put_soc, 0, _wire_soc(0, converter.battery()))
+    pump()
+    while not window.done:
+        if not queue:
+            raise ClosedLoopError(f"the loop stalled at block {window.acked + 1}")
+        queue.popleft()()
+    totals_energy = converter.chain.totals
     return ClosedLoopResult(
         scenario=sc,
-        **signals,
-        block_end_s=block_end,
-        mode=modes,
-        soc=socs,
-        harvested_power_w=harvested,
-        phi0_estimate=phi0s,
-        class_estimate=classes,
-        estimate_valid=valid,
-        force_limit_n=limits,
-        distance_m=distance,
-        battery_energy_j=float(totals.stored_j),
-        energy_balance_error_j=float(totals.balance_error_j),
-        mode_switches=switches,
+        time_s=rec.time_s,
+        state=rec.state,
+        block_end_s=rec.block_end_s,
+        mode=rec.mode,
+        soc=rec.soc,
+        converter=rec.converter,
+        phi0_estimate=rec.phi0,
+        class_estimate=rec.classes,
+        estimate_valid=rec.valid,
+        force_limit_n=rec.force_limit_n,
+        distance_m=rec.distance_m,
+        energy_balance_error_j=float(totals_energy.balance_error_j),
+        totals=totals,
     )
+
+
+def _wire_block(
+    start_ns: int, dt_ns: int, channels: tuple[str, ...], samples: FloatArray
+) -> Block:
+    """A block as a subscriber decodes it: through the graph's CDR codec."""
+    decoded = cdr.read_block(cdr.write_block(start_ns, dt_ns, channels, samples), channels)
+    assert decoded is not None
+    return Block.from_table(decoded[0], channels, decoded[1])
+
+
+def _wire_record(
+    stamp_ns: int, channels: tuple[str, ...], values: Sequence[float]
+) -> tuple[int, tuple[float, ...]]:
+    """A record as a subscriber decodes it."""
+    decoded = cdr.read_record(cdr.write_record(stamp_ns, channels, values), channels)
+    assert decoded is not None
+    return decoded
+
+
+def _wire_soc(stamp_ns: int, battery: cdr.BatteryReading) -> float:
+    """The battery's state of charge as ``/battery/state`` carries it (a float32)."""
+    decoded = cdr.read_battery_percentage(cdr.write_battery(stamp_ns, battery))
+    assert decoded is not None
+    return decoded[1]
+
+
+class _Record:
+    """The per-sample and per-block arrays of a run, filled as the blocks come."""
+
+    def __init__(self, blocks: int, samples: int) -> None:
+        self.samples = samples
+        self.time_s = np.empty(blocks * samples)
+        self.state = np.empty((blocks * samples, len(STATE_CHANNELS)))
+        self.block_end_s = np.empty(blocks)
+        self.mode = np.empty(blocks, dtype=np.int64)
+        self.soc = np.empty(blocks)
+        self.converter = np.empty((blocks, len(CONVERTER_CHANNELS)))
+        self.phi0 = np.empty(blocks)
+        self.classes = np.empty(blocks, dtype=np.int64)
+        self.valid = np.empty(blocks, dtype=bool)
+        self.force_limit_n = np.empty(blocks)
+        self.distance_m = 0.0
+
+    def take_state(self, k: int, state: Block) -> None:
+        rows = slice(k * self.samples, (k + 1) * self.samples)
+        self.time_s[rows] = state.times_ns * 1e-9
+        self.state[rows] = state.data
+        self.block_end_s[k] = state.end_ns * 1e-9
+
+    def take_decision(self, d: Decision) -> None:
+        if d.k + 1 < self.mode.size:
+            self.mode[d.k + 1] = int(d.command.mode)
+        if d.estimate is not None:
+            self.phi0[d.k] = d.estimate.phi0_m3_per_rad
+            self.classes[d.k] = d.estimate.class_index
+            self.valid[d.k] = d.estimate.valid
 
 
 def run_many(scenarios: Sequence[ClosedLoopScenario], workers: int = 1) -> list[ClosedLoopResult]:

@@ -89,10 +89,17 @@ def parameters_markdown() -> str:
         "# Node parameters",
         "",
         "Generated from the nodes' declarations (`python -m regen_suspension.params`);",
-        "a test checks that this file matches them. Every parameter is declared with a",
+        "a test checks that this file matches them. The defaults are the default scenario",
+        "(each is the default of the core dataclass it configures), so a node started",
+        "without a params file runs the same graph. Every parameter is declared with a",
         "descriptor (`ros2 param describe`), is checked at start (a bad value ends the node",
         "with its name, value and range) and, unless read-only, may change at run time (a",
         "bad value is refused with the reason and the node keeps its last good set).",
+        "",
+        "The controller has no vehicle and no power chain of its own: it designs its laws",
+        "for the vehicle the car publishes on `/suspension/vehicle` and respects the limits",
+        "of the chain the converter publishes on `/converter/chain`; set those on the car",
+        "and on the converter.",
     ]
     for node in (
         "road_profile_node",
@@ -100,7 +107,7 @@ def parameters_markdown() -> str:
         "harvest_controller",
         "boost_converter_node",
     ):
-        module = importlib.import_module(f"{node}.node")
+        module = importlib.import_module(f"{node}.config")
         lines += [
             "",
             f"## {node}",

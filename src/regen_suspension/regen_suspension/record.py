@@ -44,6 +44,7 @@ from rclpy.qos import (
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rclpy.utilities import remove_ros_args
 
+from regen_graph import graph, stop
 from regen_suspension.bag import (
     BagError,
     BagWriter,
@@ -57,7 +58,6 @@ from regen_suspension.bag import (
     qos_profile_dict,
     recover_bag,
 )
-from road_profile_node import graph, stop
 
 NODE_NAME = "recorder"
 IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events"})
@@ -376,7 +376,7 @@ class Recorder(Node):
 
 
 def spin_until_shutdown(node: Node, executor: Executor | None = None) -> None:
-    """Spin ``node`` until SIGINT / SIGTERM (see :mod:`road_profile_node.stop`).
+    """Spin ``node`` until SIGINT / SIGTERM (see :mod:`regen_graph.stop`).
 
     On the EventsExecutor by default (the fastest here), in steps of 0.2 s: a blocking
     ``spin()`` would not return on a signal, and ``spin_once`` returns to Python after

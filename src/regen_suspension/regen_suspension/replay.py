@@ -4,18 +4,21 @@
 log-time order, either
 
 * at their recorded timing scaled by ``rate`` (sim seconds per wall second), or
-* in lockstep with a live car (``lockstep=True``): road block k+W goes out only once
-  ``/suspension/state`` stamped t_k has come back (blocks 0..W−1 at once), exactly as the
-  road node does, and ``/clock`` carries the sim time through which the car has computed.
-  Any other replayed topic goes out in log-time order between the road blocks.
+* in lockstep with a live car (``lockstep=True``): road block k+W goes out only once the
+  loop has taken block k, which the converter's law for block k+1 says (blocks 0..W−1 at
+  once), exactly as the road node does (:class:`~regen_graph.lockstep.SendWindow`), and
+  ``/clock`` carries the sim time through which the loop has computed. An ERROR status on
+  ``/diagnostics`` (a node refused a block) or an ack that does not fit the window ends
+  the replay with that error. Any other replayed topic goes out in log-time order
+  between the road blocks.
 
 Replaying the whole bag gives the recorded payloads byte for byte. Replaying only
 ``/road/profile`` into a live car, controller and converter re-runs the rest of the graph
-on the recorded road: the what-if (:func:`what_if`, :func:`bag_energy`).
+on the recorded road: the what-if (``simulate --replay-road``).
 
 ``/clock``: when the bag's ``/clock`` is replayed its recorded messages are published; else
 the replayer publishes its own (rate mode: the log time of each message as it goes out;
-lockstep: the end of the car's last state block).
+lockstep: the end of the last block the loop has taken).
 
 A damaged bag is replayed as far as it is readable, after the replayer has said what was
 lost (:attr:`BagReader.problems`).
@@ -29,7 +32,7 @@ import math
 import sys
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,8 +45,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import PointCloud2
 
+from regen_graph import graph, stop
+from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, BlockRefused, SendWindow
+from regen_graph.node_support import error_of, subscription
 from regen_suspension.bag import (
     NS_PER_S,
     BagError,
@@ -52,11 +57,11 @@ from regen_suspension.bag import (
     parse_topic_list,
 )
 from regen_suspension.record import import_msg_type
-from road_profile_node import graph, stop
 
 NODE_NAME = "replayer"
 ROAD = graph.ROAD_PROFILE.name
 STATE = graph.SUSPENSION_STATE.name
+LAW = graph.ACTUATOR_LAW.name
 CLOCK = graph.CLOCK.name
 
 
@@ -140,7 +145,7 @@ class Replayer(Node):
             that lists the bag's topics.
         rate: Sim seconds per wall second (rate mode; in lockstep mode, when given, road
             blocks also wait for their wall time).
-        lockstep: Gate the road on the live car's ``/suspension/state`` (see module doc).
+        lockstep: Gate the road on the live loop's ``/actuator/law`` (see module doc).
         lookahead: W, road blocks sent ahead of the car's progress.
         clock: Publish ``/clock`` (the recorded one when replayed, else our own).
         wait_for_subscribers_s: Before starting, wait up to this long (wall s) until every
@@ -172,8 +177,8 @@ class Replayer(Node):
     ) -> None:
         if rate is not None and not (rate > 0.0 and math.isfinite(rate)):
             raise BagError(f"rate = {rate}: allowed a finite factor > 0 (sim s per wall s)")
-        if lookahead < 1:
-            raise BagError(f"lookahead = {lookahead}: allowed >= 1 block")
+        if not 1 <= lookahead <= MAX_LOOKAHEAD_BLOCKS:
+            raise BagError(f"lookahead = {lookahead}: allowed 1 to {MAX_LOOKAHEAD_BLOCKS} blocks")
         self.reader = bag if isinstance(bag, BagReader) else BagReader(bag)
         try:
             selected = (
@@ -190,7 +195,7 @@ class Replayer(Node):
                 for own in (STATE, CLOCK):
                     if own in selected:
                         raise BagError(
-                            f"--lockstep waits for a live car's {STATE} and publishes {CLOCK} "
+                            f"--lockstep runs a live car (its {STATE}) and publishes {CLOCK} "
                             f"from its progress: leave {own} out of the replayed topics "
                             f"(e.g. --topics {ROAD})"
                         )
@@ -219,14 +224,14 @@ class Replayer(Node):
         )
         self._cond = threading.Condition()
         self._stop = threading.Event()
-        self._acked = -1
         self._last_ack_wall = time.monotonic()
         self._road_stamps: list[int] = []
+        self._window = SendWindow(lookahead)
         if lockstep:
             self._road_stamps = self._scan_road_stamps()
-            self.create_subscription(
-                PointCloud2, STATE, self._on_state, graph.SUSPENSION_STATE.qos
-            )
+            self._window = SendWindow(lookahead, max(len(self._road_stamps), 1))
+            subscription(self, graph.ACTUATOR_LAW, self._on_law, raw=True)
+            subscription(self, graph.DIAGNOSTICS, self._on_diagnostics)
         for p in self.reader.problems:
             self.get_logger().warning(f"bag {self.reader.path}: {p}; replaying what is readable")
         self._thread: threading.Thread | None = None
@@ -276,38 +281,63 @@ class Replayer(Node):
             stamps.append(m.log_time_ns if t is None else t)
         return stamps
 
-    def _on_state(self, msg: PointCloud2) -> None:
-        stamp = graph.from_time_msg(msg.header.stamp)
-        k = bisect.bisect_right(self._road_stamps, stamp) - 1
+    def _on_law(self, raw: bytes) -> None:
+        """Law j (stamped at the start of road block j, or at the end of the last) acks j−1."""
         try:
-            end = int(graph.unpack_block(msg).times_ns[-1])
-        except (graph.MessageContentError, IndexError):
-            end = stamp
-        with self._cond:
-            if k <= self._acked:
-                return
-            self._acked = k
-            self._last_ack_wall = time.monotonic()
-            self._cond.notify_all()
-        self.result.acked_blocks = k + 1
+            stamp, _ = graph.decode_record(raw, graph.LAW_CHANNELS)
+            j = bisect.bisect_left(self._road_stamps, stamp)
+            if j < len(self._road_stamps) and self._road_stamps[j] != stamp:
+                raise BlockRefused(LAW, stamp, None, "stamp between two recorded road blocks")
+            if j == 0:
+                return  # the law for block 0: the loop starts
+            with self._cond:
+                self._window.ack(LAW, stamp, j - 1)
+                self._last_ack_wall = time.monotonic()
+                self._cond.notify_all()
+        except (BlockRefused, ValueError) as exc:
+            self._fail(f"{NODE_NAME} refused {exc}")
+            return
+        self.result.acked_blocks = j
         if self._clock_pub is not None:
-            self._clock_pub.publish(Clock(clock=graph.to_time_msg(end)))
+            self._clock_pub.publish(graph.encode_clock(stamp))
             self.result.clock_published += 1
 
-    def _wait_for_ack(self, k: int) -> bool:
-        """Block until road block k may go out (k ≤ acked + W); False when stopped/stalled."""
+    def _on_diagnostics(self, msg: Any) -> None:
+        for status in msg.status:
+            error = error_of(status)
+            if error is not None:
+                self._fail(error)
+
+    def _fail(self, error: str) -> None:
+        """End the replay with ``error`` (the first one)."""
         with self._cond:
-            while k > self._acked + self.lookahead:
+            if self.result.error is None:
+                self.result.error = error
+            self._stop.set()
+            self._cond.notify_all()
+
+    def _wait_for(self, ready: Callable[[], bool]) -> bool:
+        """Block (holding the condition) until ``ready()``; False when stopped or stalled."""
+        with self._cond:
+            while not ready():
                 if self._stop.is_set():
                     return False
                 if time.monotonic() - self._last_ack_wall > self.stall_timeout_s:
                     self.result.error = (
-                        f"the car has not answered for {self.stall_timeout_s:g} s "
-                        f"(last {STATE} for block {self._acked}): is it running?"
+                        f"the car has not answered for {self.stall_timeout_s:g} s (last "
+                        f"{LAW} for block {self._window.acked + 1}): is the graph running?"
                     )
                     return False
                 self._cond.wait(timeout=0.1)
         return True
+
+    def _wait_for_ack(self, k: int) -> bool:
+        """Block until road block k may go out; False when stopped or stalled."""
+        return self._wait_for(lambda: k in self._window.due())
+
+    def _wait_until_done(self) -> None:
+        """Block until the loop has taken every road block (or stopped or stalled)."""
+        self._wait_for(lambda: self._window.done)
 
     # ------------------------------------------------------------------ worker
 
@@ -369,6 +399,8 @@ class Replayer(Node):
                     if not self._wait_for_ack(road_k):
                         res.error = res.error or "stopped"
                         break
+                    with self._cond:
+                        self._window.mark_sent(road_k)
                     road_k += 1
                 if self.rate is not None:
                     due = wall0 + (m.log_time_ns - t0) / NS_PER_S / self.rate
@@ -388,10 +420,10 @@ class Replayer(Node):
                 res.published[m.topic] = res.published.get(m.topic, 0) + 1
                 res.end_ns = m.log_time_ns
             if self.lockstep and res.error is None and n_road:
-                # the run is complete when the car has computed the last road block
-                self._wait_for_ack(n_road - 1 + self.lookahead)
-                if self._acked < n_road - 1 and res.error is None:
-                    res.error = "stopped before the car computed the last road block"
+                # the run is complete when the loop has taken the last road block
+                self._wait_until_done()
+                if not self._window.done and res.error is None:
+                    res.error = "stopped before the loop took the last road block"
             res.wall_s = 0.0 if wall0 is None else time.monotonic() - wall0
             self._wait_for_acks()
         except Exception as exc:  # the thread must always complete `done`
@@ -403,7 +435,7 @@ class Replayer(Node):
             self.done.set_result(res)
 
 
-# --------------------------------------------------------------------------- what-if
+# --------------------------------------------------------------------------- the road of a bag
 
 
 def road_timing(bag: Path | str | BagReader) -> tuple[int, int]:
@@ -426,121 +458,6 @@ def road_timing(bag: Path | str | BagReader) -> tuple[int, int]:
     if len(stamps) < 2:
         raise BagError(f"{reader.path} has {len(stamps)} road block(s): need at least 2")
     return len(stamps), int(np.median(np.diff(stamps)))
-
-
-@dataclass(frozen=True)
-class EnergySummary:
-    """Energy figures of a recorded run (from the bag alone).
-
-    Attributes:
-        harvested_energy_j: Σ ``harvested_power_w`` × block duration over
-            ``/converter/state`` (into the battery's EMF; < 0 when the machine drives).
-        mechanical_energy_j: Σ ``mechanical_power_w`` × block duration.
-        mean_damper_power_w: Mean of ``damper_power_w`` over every ``/suspension/state``
-            sample.
-        final_soc: Last ``/battery/state`` percentage (NaN when none).
-        converter_records: ``/converter/state`` records used.
-        state_samples: ``/suspension/state`` samples used.
-    """
-
-    harvested_energy_j: float
-    mechanical_energy_j: float
-    mean_damper_power_w: float
-    final_soc: float
-    converter_records: int
-    state_samples: int
-
-
-def bag_energy(bag: Path | str) -> EnergySummary:
-    """The energy figures of a run from its bag (for a what-if side by side)."""
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import BatteryState, JointState
-
-    with BagReader(bag) as reader:
-        have = set(reader.topics)
-        stamps: list[int] = []
-        harvested: list[float] = []
-        mech: list[float] = []
-        if graph.CONVERTER_STATE.name in have:
-            for m in reader.messages([graph.CONVERTER_STATE.name]):
-                stamp, v = graph.unpack_record(deserialize_message(m.data, JointState))
-                stamps.append(stamp)
-                harvested.append(v["harvested_power_w"])
-                mech.append(v["mechanical_power_w"])
-        p_sum = 0.0
-        n = 0
-        if STATE in have:
-            for m in reader.messages([STATE]):
-                block = graph.unpack_block(deserialize_message(m.data, PointCloud2))
-                p = block.column("damper_power_w")
-                p_sum += float(np.sum(p))
-                n += len(p)
-        soc = math.nan
-        if graph.BATTERY_STATE.name in have:
-            for m in reader.messages([graph.BATTERY_STATE.name]):
-                soc = float(deserialize_message(m.data, BatteryState).percentage)
-    block_s = float(np.median(np.diff(stamps))) / NS_PER_S if len(stamps) > 1 else 0.0
-    return EnergySummary(
-        harvested_energy_j=float(np.sum(harvested)) * block_s,
-        mechanical_energy_j=float(np.sum(mech)) * block_s,
-        mean_damper_power_w=p_sum / n if n else math.nan,
-        final_soc=soc,
-        converter_records=len(stamps),
-        state_samples=n,
-    )
-
-
-def what_if(
-    bag: Path | str,
-    nodes: Sequence[Node],
-    *,
-    record_to: Path | str | None = None,
-    topics: Sequence[str] = (ROAD,),
-    lookahead: int = 2,
-    timeout_s: float = 600.0,
-    settle_s: float = 0.5,
-) -> ReplayResult:
-    """Re-run the graph on a recorded road: replay ``topics`` in lockstep into ``nodes``.
-
-    ``nodes`` are the live car, controller and converter (with the other preference or
-    converter of the what-if), already constructed in the current rclpy context. They are
-    spun with the replayer (and a :class:`~regen_suspension.record.Recorder` writing
-    ``record_to``) on one EventsExecutor until the car has computed the last recorded road
-    block. The caller destroys ``nodes``; compare the runs with :func:`bag_energy`.
-
-    Returns:
-        The replay's result (``complete`` False when the car stalled).
-
-    Raises:
-        BagError: bad bag or topics.
-        TimeoutError: the re-run took longer than ``timeout_s``.
-    """
-    from rclpy.experimental import EventsExecutor
-
-    from regen_suspension.record import Recorder
-
-    executor = EventsExecutor()
-    recorder = Recorder(record_to) if record_to is not None else None
-    replayer: Replayer | None = None
-    try:
-        for n in [*([recorder] if recorder else []), *nodes]:
-            executor.add_node(n)
-        end = time.monotonic() + settle_s
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        replayer = Replayer(bag, topics, lockstep=True, lookahead=lookahead)
-        executor.add_node(replayer)
-        stop.spin_until_done(executor, replayer, replayer.done, timeout_s)
-        end = time.monotonic() + settle_s  # let the last records arrive
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        return replayer.result
-    finally:
-        executor.shutdown()
-        if replayer is not None:
-            replayer.destroy_node()
-        if recorder is not None:
-            recorder.destroy_node()
 
 
 # --------------------------------------------------------------------------- CLI

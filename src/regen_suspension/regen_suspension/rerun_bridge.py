@@ -37,7 +37,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
-from road_profile_node import graph, stop
+from regen_graph import graph, stop
 
 NODE_NAME = "rerun_bridge"
 TIMELINE = "sim_time"

@@ -23,16 +23,9 @@ from typing import Any
 import rclpy
 from rclpy.node import Node
 
-from regen_suspension.params import (
-    ParamsFileError,
-    effective_params,
-    installed_config,
-    write_params_file,
-)
+from regen_graph import graph, stop
+from regen_suspension.params import ParamsFileError, effective_params, write_params_file
 from regen_suspension.summary import Summary, SummaryCollector
-from road_profile_node import graph, stop
-
-DEFAULT_PARAMS_FILES = ("vehicle_default.yaml", "scenario_default.yaml")
 
 
 class SimulationError(RuntimeError):
@@ -66,8 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=None,
         metavar="FILE",
-        help="ROS 2 params file (repeatable; later files win). Default: the "
-        "installed vehicle_default.yaml and scenario_default.yaml.",
+        help="ROS 2 params file of overrides (repeatable; later files win). Without one, "
+        "the nodes' own defaults: the default scenario.",
     )
     road = p.add_mutually_exclusive_group()
     road.add_argument("--road-class", metavar="A-H", help="ISO 8608 road class")
@@ -184,23 +177,21 @@ def _node_specs(node: str) -> dict[str, Any]:
     """The declared parameters of one of the graph's nodes (graph.NODE_NAMES), by name."""
     import importlib
 
-    module = importlib.import_module(f"{node}.node")  # each node package's node module
+    module = importlib.import_module(f"{node}.config")  # each node package's pure config
     return {s.name: s for s in module.PARAMS}
 
 
 def _road_timing(files: Sequence[Path]) -> tuple[int, int]:
     """(number of blocks, block duration ns) of the run described by ``files``."""
-    from road_profile_node.node import PARAMS
+    from road_profile_node import config
 
-    p: dict[str, Any] = {s.name: s.default for s in PARAMS}
-    p.update(effective_params(files, "road_profile_node"))
-    dt_ns = round(1e9 / float(p["physics_rate_hz"]))
-    n = round(float(p["physics_rate_hz"]) / float(p["exchange_rate_hz"]))
-    block_ns = n * dt_ns
-    duration_ns = round(float(p["duration"]) * 1e9)
-    if duration_ns <= 0:
+    try:
+        road = config.from_params(effective_params(files, "road_profile_node"))
+    except ValueError as exc:
+        raise SimulationError(f"road_profile_node: {exc}") from exc
+    if road.n_blocks is None:
         raise SimulationError("simulate needs a finite duration (road_profile_node.duration > 0)")
-    return -(-duration_ns // block_ns), block_ns
+    return road.n_blocks, road.timing.block_ns
 
 
 def _extra_nodes(args: argparse.Namespace) -> list[Node]:
@@ -253,10 +244,27 @@ def _spin_until_done(
             )
         return None
 
-    if stop.spin_until_stopped(executor, collector, collector.done, step_s=1.0, on_step=step):
+    try:
+        stopped = stop.spin_until_stopped(
+            executor, collector, collector.done, step_s=1.0, on_step=step
+        )
+    except SimulationError:
+        # A node process ended: when it ended the run on a refused block, the collector
+        # hears the ERROR status that says which (wait a moment for it).
+        end = time.monotonic() + 1.0
+        while not collector.done.done() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        if not collector.done.done() or collector.done.result() is None:
+            raise
+    else:
+        if stopped:
+            if not quiet:
+                print(file=sys.stderr)
+            raise SimulationInterrupted(collector.summary())
+    if collector.done.result() is not None:
         if not quiet:
             print(file=sys.stderr)
-        raise SimulationInterrupted(collector.summary())
+        raise SimulationError(f"the run ended: {collector.done.result()}")
     if not quiet:
         print("\r[simulate] 100.0 %", file=sys.stderr)
 
@@ -275,21 +283,15 @@ def run_composed(
     from boost_converter_node.node import BoostConverterNode
     from harvest_controller.node import HarvestControllerNode
     from quarter_car_node.node import QuarterCarNode
+    from regen_graph.node_support import make_executor
     from road_profile_node.node import RoadProfileNode
-    from road_profile_node.node_support import make_executor
 
-    ros_args = ["simulate", "--ros-args"]
-    for f in files:
-        ros_args += ["--params-file", str(f)]
-    stop.init(ros_args)
+    stop.init(["simulate", *_ros_args(files)])
     nodes: list[Node] = []
+    executor = make_executor(args.executor)
     try:
-        collector = SummaryCollector(n_blocks, block_ns)
-        nodes.append(collector)
-        nodes.extend(_extra_nodes(args))
-        nodes.extend(f() for f in extra)
+        collector = _local_nodes(nodes, n_blocks, block_ns, args, extra)
         nodes.extend([BoostConverterNode(), HarvestControllerNode(), QuarterCarNode()])
-        executor = make_executor(args.executor)
         for n in nodes:
             executor.add_node(n)
         collector.start_clock()
@@ -314,12 +316,48 @@ def run_composed(
             executor.spin_once(timeout_sec=0.05)
         return collector.summary()
     finally:
-        for n in reversed(nodes):
-            close = getattr(n, "close", None)
-            if callable(close):
-                close()
-            n.destroy_node()
-        stop.shutdown()
+        _teardown(executor, nodes)
+
+
+def _ros_args(files: Sequence[Path]) -> list[str]:
+    args = ["--ros-args"]
+    for f in files:
+        args += ["--params-file", str(f)]
+    return args
+
+
+def _local_nodes(
+    nodes: list[Node],
+    n_blocks: int,
+    block_ns: int,
+    args: argparse.Namespace,
+    extra: Sequence[NodeFactory],
+) -> SummaryCollector:
+    """The nodes of this process beside the graph: the summary, a recorder, a bridge, extras.
+
+    They go into ``nodes`` as they are made, so that a failure still tears them down.
+    """
+    collector = SummaryCollector(n_blocks, block_ns)
+    nodes.append(collector)
+    nodes.extend(_extra_nodes(args))
+    nodes.extend(f() for f in extra)
+    return collector
+
+
+def _teardown(executor: rclpy.executors.Executor, nodes: Sequence[Node]) -> None:
+    """Shut the executor down, then close and destroy the nodes and the context.
+
+    The executor first: an EventsExecutor that is not shut down keeps the publishers of
+    destroyed nodes alive, and with them their transient-local history, which a later run
+    in the same process then receives (seen here: a run refused the last one's blocks).
+    """
+    executor.shutdown()
+    for n in reversed(nodes):
+        close = getattr(n, "close", None)
+        if callable(close):
+            close()
+        n.destroy_node()
+    stop.shutdown()
 
 
 def executable(package: str, name: str) -> Path:
@@ -382,21 +420,16 @@ def run_multiprocess(
     extra: Sequence[NodeFactory] = (),
 ) -> Summary:
     """One process per node, started from the installed executables."""
+    from regen_graph.node_support import make_executor
+
     env = ensure_local_discovery(dict(os.environ))
-    ros_args = ["--ros-args"]
-    for f in files:
-        ros_args += ["--params-file", str(f)]
+    ros_args = _ros_args(files)
     stop.init(["simulate", *ros_args])
     nodes: list[Node] = []
     children: list[subprocess.Popen[bytes]] = []
+    executor = make_executor(args.executor)
     try:
-        collector = SummaryCollector(n_blocks, block_ns)
-        nodes.append(collector)
-        nodes.extend(_extra_nodes(args))
-        nodes.extend(f() for f in extra)
-        from road_profile_node.node_support import make_executor
-
-        executor = make_executor(args.executor)
+        collector = _local_nodes(nodes, n_blocks, block_ns, args, extra)
         for n in nodes:
             executor.add_node(n)
         # The road starts the loop, so it starts last: every subscription in this process
@@ -425,12 +458,7 @@ def run_multiprocess(
         return collector.summary()
     finally:
         _stop_children(children)
-        for n in reversed(nodes):
-            close = getattr(n, "close", None)
-            if callable(close):
-                close()
-            n.destroy_node()
-        stop.shutdown()
+        _teardown(executor, nodes)
 
 
 def _stop_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
@@ -458,9 +486,7 @@ def simulate(
     """
     args = build_parser().parse_args(list(argv))
     ensure_local_discovery()
-    files = [
-        Path(f) for f in (args.params_file or [installed_config(n) for n in DEFAULT_PARAMS_FILES])
-    ]
+    files = [Path(f) for f in args.params_file or []]
     for f in files:
         effective_params([f], "road_profile_node")  # reads and checks the layout
     out_dir = args.out or Path(tempfile.mkdtemp(prefix="regen_simulate_"))
@@ -481,8 +507,8 @@ def simulate(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one scenario; returns the exit code."""
+    from regen_graph.node_support import StartupParameterError
     from regen_suspension.bag import BagError
-    from road_profile_node.node_support import StartupParameterError
 
     try:
         summary, args = simulate(sys.argv[1:] if argv is None else argv)

@@ -1,27 +1,30 @@
 """The run summary, computed from what the graph published (the same in every mode).
 
 :class:`SummaryCollector` listens to the car's state blocks, the converter's records, the
-battery and the diagnostics, counts missing blocks, and knows when the run is complete
-(the last block of the car and of the converter have arrived).
+battery, the mode and the diagnostics, feeds :class:`~regen_graph.totals.RunTotals` (the
+one place where a run's totals are computed), counts missing blocks, and knows when the
+run is over: complete (the last block of the car and of the converter have arrived), or
+ended by a refused block (an ERROR status on ``/diagnostics``, which names the node, the
+topic and the block).
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.task import Future
-from sensor_msgs.msg import BatteryState, JointState, PointCloud2
 from std_msgs.msg import String
 
-from road_profile_node import graph
-from road_profile_node.node_support import subscription
+from regen_graph import graph
+from regen_graph.node_support import error_of, subscription
+from regen_graph.totals import RunTotals
+
+_HARVESTED = graph.CONVERTER_CHANNELS.index("harvested_power_w")
 
 
 @dataclass
@@ -38,7 +41,7 @@ class Summary:
     wall_time_s: float
     real_time_factor: float
     messages_dropped: int
-    messages_rejected: int
+    messages_refused: int
     messages_published: int
     blocks: int
     state_samples: int
@@ -63,14 +66,17 @@ class Summary:
                 f"battery energy      {self.battery_energy_j:10.1f} J",
                 f"final SOC           {self.final_soc:10.5f}",
                 f"mode                {self.final_mode} ({self.mode_changes} changes)",
-                f"messages dropped    {self.messages_dropped:10d}   rejected "
-                f"{self.messages_rejected}",
+                f"messages dropped    {self.messages_dropped:10d}   refused "
+                f"{self.messages_refused}",
             ]
         )
 
 
 class SummaryCollector(Node):
-    """Accumulates the summary; ``done`` completes when the last block has arrived."""
+    """Accumulates the summary; ``done`` completes when the run is over.
+
+    ``done``'s result is None for a complete run, else the error that ended it.
+    """
 
     def __init__(self, n_blocks: int, block_ns: int, name: str = "summary_collector") -> None:
         """Listen for a run of ``n_blocks`` blocks of ``block_ns`` each."""
@@ -78,25 +84,18 @@ class SummaryCollector(Node):
         self.n_blocks = n_blocks
         self.block_ns = block_ns
         self.done: Future = Future()
-        self._p_sum = 0.0
-        self._p_sq = 0.0
-        self._pa_sum = 0.0
-        self._n_samples = 0
-        self._harvest_j = 0.0
-        self._soc = math.nan
+        self.totals = RunTotals(block_ns * 1e-9)
         self._state_k = -1
         self._conv_k = -1
         self._gaps = 0
-        self._node_dropped: dict[str, int] = {}
-        self._node_rejected: dict[str, int] = {}
+        self._node_refused: dict[str, int] = {}
         self._node_published: dict[str, int] = {}
-        self._modes: list[str] = []
         self._wall0: float | None = None  # set by the first state block: start-up excluded
         self._wall_end: float | None = None
         self._first_k = 0
-        subscription(self, graph.SUSPENSION_STATE, self._on_state)
-        subscription(self, graph.CONVERTER_STATE, self._on_conv)
-        subscription(self, graph.BATTERY_STATE, self._on_battery)
+        subscription(self, graph.SUSPENSION_STATE, self._on_state, raw=True)
+        subscription(self, graph.CONVERTER_STATE, self._on_conv, raw=True)
+        subscription(self, graph.BATTERY_STATE, self._on_battery, raw=True)
         subscription(self, graph.DIAGNOSTICS, self._on_diag)
         subscription(self, graph.HARVEST_MODE, self._on_mode)
 
@@ -112,11 +111,11 @@ class SummaryCollector(Node):
             self._gaps += int(k - last - 1)
         return int(k)
 
-    def _on_state(self, msg: PointCloud2) -> None:
+    def _on_state(self, raw: bytes) -> None:
         try:
-            block = graph.unpack_block(msg, graph.STATE_CHANNELS)
+            block = graph.decode_block(raw, graph.STATE_CHANNELS)
         except graph.MessageContentError:
-            return
+            return  # the nodes refuse it and end the run; the summary only counts
         k = self._block_index(block.start_ns, self._state_k)
         if k is None:
             return
@@ -125,47 +124,50 @@ class SummaryCollector(Node):
             self._wall0 = time.monotonic()
             self._first_k = k
         self._state_k = k
-        p = block.column("damper_power_w")
-        self._p_sum += float(np.sum(p))
-        self._p_sq += float(np.sum(p * p))
-        self._pa_sum += float(np.sum(block.column("actuator_power_w")))
-        self._n_samples += len(p)
+        self.totals.add_state(block.column("damper_power_w"), block.column("actuator_power_w"))
         self._check_done()
 
-    def _on_conv(self, msg: JointState) -> None:
+    def _on_conv(self, raw: bytes) -> None:
         try:
-            stamp, values = graph.unpack_record(msg, graph.CONVERTER_CHANNELS)
+            stamp, values = graph.decode_record(raw, graph.CONVERTER_CHANNELS)
         except graph.MessageContentError:
             return
         k = self._block_index(stamp, self._conv_k)
         if k is None:
             return
         self._conv_k = k
-        self._harvest_j += values["harvested_power_w"] * self.block_ns * 1e-9
+        self.totals.add_converter(values[_HARVESTED])
         self._check_done()
 
-    def _on_battery(self, msg: BatteryState) -> None:
-        if math.isfinite(msg.percentage):
-            self._soc = float(msg.percentage)
+    def _on_battery(self, raw: bytes) -> None:
+        try:
+            _, soc = graph.decode_battery(raw)
+        except graph.MessageContentError:
+            return
+        self.totals.add_soc(soc)
 
     def _on_mode(self, msg: String) -> None:
-        self._modes.append(msg.data)
+        self.totals.add_mode(msg.data)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
-            if "messages_dropped" in values:
-                self._node_dropped[status.name] = int(values["messages_dropped"])
-            if "messages_rejected" in values:
-                self._node_rejected[status.name] = int(values["messages_rejected"])
-            if "messages_published" in values:
-                self._node_published[status.name] = int(values["messages_published"])
+            for key, table in (
+                ("messages_refused", self._node_refused),
+                ("messages_published", self._node_published),
+            ):
+                if values.get(key, "").isdigit():
+                    table[status.name] = int(values[key])
+            error = error_of(status)
+            if error is not None and not self.done.done():
+                self._wall_end = time.monotonic()
+                self.done.set_result(error)
 
     def _check_done(self) -> None:
         last = self.n_blocks - 1
         if self._state_k >= last and self._conv_k >= last and not self.done.done():
             self._wall_end = time.monotonic()
-            self.done.set_result(True)
+            self.done.set_result(None)
 
     @property
     def progress(self) -> float:
@@ -174,8 +176,8 @@ class SummaryCollector(Node):
 
     def summary(self) -> Summary:
         """The summary of what arrived so far."""
-        n = max(self._n_samples, 1)
-        sim_s = (self._state_k + 1) * self.block_ns * 1e-9
+        t = self.totals
+        sim_s = t.sim_time_s
         # Wall time from the first state block to the end, scaled to the whole run (the
         # first block's own time is not measured): start-up and discovery excluded.
         blocks = self._state_k + 1
@@ -184,23 +186,21 @@ class SummaryCollector(Node):
             wall = 0.0
         else:
             wall = ((self._wall_end or time.monotonic()) - self._wall0) * blocks / measured
-        modes = self._modes
-        changes = sum(1 for a, b in itertools.pairwise(modes) if a != b)
         return Summary(
-            mean_damper_power_w=self._p_sum / n,
-            rms_damper_power_w=math.sqrt(self._p_sq / n),
-            mean_actuator_power_w=self._pa_sum / n,
-            mean_harvested_power_w=self._harvest_j / sim_s if sim_s > 0 else 0.0,
-            battery_energy_j=self._harvest_j,
-            final_soc=self._soc,
+            mean_damper_power_w=t.mean_damper_power_w,
+            rms_damper_power_w=t.rms_damper_power_w,
+            mean_actuator_power_w=t.mean_actuator_power_w,
+            mean_harvested_power_w=t.mean_harvested_power_w,
+            battery_energy_j=t.battery_energy_j,
+            final_soc=t.final_soc,
             sim_time_s=sim_s,
             wall_time_s=wall,
             real_time_factor=sim_s / wall if wall > 0 else math.inf,
-            messages_dropped=self._gaps + sum(self._node_dropped.values()),
-            messages_rejected=sum(self._node_rejected.values()),
+            messages_dropped=self._gaps,
+            messages_refused=sum(self._node_refused.values()),
             messages_published=sum(self._node_published.values()),
-            blocks=self._state_k + 1,
-            state_samples=self._n_samples,
-            mode_changes=changes,
-            final_mode=modes[-1] if modes else "",
+            blocks=t.state_blocks,
+            state_samples=t.samples,
+            mode_changes=t.mode_changes,
+            final_mode=t.final_mode,
         )

@@ -1,12 +1,3 @@
-"""Road profiles (ISO 8608) and the graph contract shared by every package.
+"""Road profiles (ISO 8608) and the road under a moving wheel, block by block."""
 
-The road core generates profiles and publishes the elevation under the wheel; graph.py
-defines topic names, message types, channel layouts and QoS for the whole simulator.
-"""
-
-import os as _os
-
-# Every matrix here is tiny: BLAS threads only contend for the two cores (measured: a
-# 4x4 matrix exponential goes from ~12 us to 50 us and worse with two threads).
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    _os.environ.setdefault(_var, "1")
+import regen_graph  # noqa: F401  (first: one BLAS thread, see regen_graph)

@@ -129,6 +129,31 @@ class RoughnessSchedule:
         return self.phi0s[max(i, 0)]
 
 
+def check_drive(spec: RoadSpec, dt_s: float, samples_per_block: int, speed: SpeedProfile) -> None:
+    """Check that a road can be driven at this step and speed, without realising it.
+
+    Sampled in time at dt while moving at up to v_max, the road is sampled in space every
+    v_max·dt: that must resolve the band, or the wheel sees an aliased road.
+
+    Raises:
+        DriveError: a step that is not > 0, no sample per block, or an aliased road.
+    """
+    if not (math.isfinite(dt_s) and dt_s > 0.0):
+        raise DriveError(f"physics time step must be > 0 s, got {dt_s!r}")
+    if samples_per_block < 1:
+        raise DriveError(f"samples per block must be ≥ 1, got {samples_per_block}")
+    v_max = max(speed.speeds_mps)
+    try:
+        check_sampling(spec, 1.0 / (v_max * dt_s))
+    except RoadParameterError as exc:
+        raise DriveError(
+            f"at {3.6 * v_max:g} km/h and a {dt_s * 1e3:g} ms physics step the road "
+            f"is sampled every {v_max * dt_s * 1e3:.3g} mm and aliases: raise the "
+            f"physics rate above {v_max * spec.omega_max / math.pi:.0f} Hz or lower "
+            f"omega_max ({exc})"
+        ) from exc
+
+
 class RoadBlockSource:
     """The road samples of each exchange block, at the physics time step.
 
@@ -155,27 +180,12 @@ class RoadBlockSource:
             speed: Speed profile.
             schedule: Roughness by segment (default: spec.phi0 everywhere).
         """
-        if not (math.isfinite(dt_s) and dt_s > 0.0):
-            raise DriveError(f"physics time step must be > 0 s, got {dt_s!r}")
-        if samples_per_block < 1:
-            raise DriveError(f"samples per block must be ≥ 1, got {samples_per_block}")
+        check_drive(spec, dt_s, samples_per_block, speed)
         self.spec = spec
         self.dt_s = float(dt_s)
         self.n = int(samples_per_block)
         self.speed = speed
         self.schedule = schedule or RoughnessSchedule.uniform(spec.phi0)
-        # Sampled in time at dt while moving at up to v_max, the road is sampled in space
-        # every v_max·dt: that must resolve the band, or the wheel sees an aliased road.
-        v_max = max(speed.speeds_mps)
-        try:
-            check_sampling(spec, 1.0 / (v_max * self.dt_s))
-        except RoadParameterError as exc:
-            raise DriveError(
-                f"at {3.6 * v_max:g} km/h and a {self.dt_s * 1e3:g} ms physics step the road "
-                f"is sampled every {v_max * self.dt_s * 1e3:.3g} mm and aliases: raise the "
-                f"physics rate above {v_max * spec.omega_max / math.pi:.0f} Hz or lower "
-                f"omega_max ({exc})"
-            ) from exc
         self.track = RoadTrack(RoadRealisation(spec, seed))
         # Blocks are computed a chunk (about one simulated second) at a time: one chirp-z
         # transform per chunk instead of one per block.

@@ -44,7 +44,6 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
-from boost_converter_node.chain import Command
 from boost_converter_node.components import DiodeParams
 from boost_converter_node.emulation import SATURATED_LOW, DeadZoneSweep, dead_zone_sweep
 from boost_converter_node.energy import EnergyAccount, account_energy
@@ -60,7 +59,8 @@ from boost_converter_node.reference import (
     simulate_reference,
 )
 from boost_converter_node.switched import SwitchedSimulator, constant_emf
-from road_profile_node.graph import Mode
+from regen_graph.contract import Mode
+from regen_graph.wire import Command
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import signal
 import threading
-import time
 from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import Any
@@ -145,20 +144,3 @@ def spin_until_stopped(
     if failure:
         raise failure[0]
     return _requested
-
-
-def spin_until_done(executor: Executor, node: Node, future: Future, timeout_s: float) -> None:
-    """Spin until ``future`` is done (a stop request also ends it).
-
-    Raises:
-        TimeoutError: not within ``timeout_s`` wall seconds (checked by the timer of
-            :func:`spin_until_stopped`, so also while the executor stays busy).
-    """
-    end = time.monotonic() + timeout_s
-
-    def overdue() -> BaseException | None:
-        if time.monotonic() > end:
-            return TimeoutError(f"not done within {timeout_s:g} s wall")
-        return None
-
-    spin_until_stopped(executor, node, future, on_step=overdue)

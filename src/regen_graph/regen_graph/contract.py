@@ -1,12 +1,20 @@
-"""The graph's pure facts: operating modes, channel layouts, node names (no rclpy).
+"""The graph's pure facts: operating modes, channel layouts, node names, blocks (no rclpy).
 
-The pure cores import these from here; :mod:`road_profile_node.graph` adds the ROS side
+The pure cores import these from here; :mod:`regen_graph.graph` adds the ROS side
 (topics, message types, QoS, codecs) and re-exports them.
+
+*Signal blocks.* Time series that cross the loop travel as blocks of samples: block k
+starts at t_k (its stamp) and holds the samples taken at t_k + dt, ..., t_k + N·dt (it
+covers the half-open (t_k, t_k + N·dt]); :class:`Block` is a decoded one.
 """
 
 from __future__ import annotations
 
 import enum
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
 
 # --------------------------------------------------------------------------- modes
 
@@ -40,7 +48,20 @@ class Mode(enum.IntEnum):
         )
 
 
+# --------------------------------------------------------------------------- loop topics
+
+ROAD_TOPIC = "/road/profile"
+STATE_TOPIC = "/suspension/state"
+LAW_TOPIC = "/actuator/law"
+COMMAND_TOPIC = "/harvest/command"
+BATTERY_TOPIC = "/battery/state"
+"""The names of the loop's topics (:mod:`regen_graph.graph` gives them types and QoS); the
+pure stages name their inputs by them, so a refusal names the topic."""
+
 # --------------------------------------------------------------------------- channels
+
+TIME_OFFSET_FIELD = "time_offset_ns"
+"""The first field of every block: each sample's time after the block's start (ns)."""
 
 ROAD_CHANNELS: tuple[str, ...] = (
     "elevation_m",  # y0, road elevation under the wheel
@@ -127,3 +148,61 @@ NODE_NAMES: tuple[str, ...] = (
     "harvest_controller",
     "boost_converter_node",
 )
+
+
+class MessageContentError(ValueError):
+    """A message that does not follow the contract (channels, sizes, non-finite values)."""
+
+
+@dataclass(frozen=True)
+class Block:
+    """A decoded signal block.
+
+    Attributes:
+        start_ns: t_k, the sim time at the start of the block (ns).
+        times_ns: Absolute sample times (ns), t_k + dt ... t_k + N·dt.
+        channels: Channel names, in the order of the data's columns.
+        data: Samples, shape (N, len(channels)).
+    """
+
+    start_ns: int
+    times_ns: npt.NDArray[np.int64]
+    channels: tuple[str, ...]
+    data: npt.NDArray[np.float64]
+
+    @property
+    def end_ns(self) -> int:
+        """Sim time of the last sample, the end of the block (ns)."""
+        return int(self.times_ns[-1])
+
+    @property
+    def sample_ns(self) -> int:
+        """Spacing of the samples (ns)."""
+        return int(self.times_ns[0]) - self.start_ns
+
+    @classmethod
+    def from_table(
+        cls, start_ns: int, channels: tuple[str, ...], table: npt.NDArray[np.float64]
+    ) -> Block:
+        """The block of a table (time offsets in ns, then the channels), as it travels.
+
+        Raises:
+            MessageContentError: a non-finite value (naming its channels) or no sample.
+        """
+        finite = np.isfinite(table)
+        if not finite.all():
+            names = (TIME_OFFSET_FIELD, *channels)
+            bad = sorted({names[j] for j in np.argwhere(~finite)[:, 1]})
+            raise MessageContentError(f"non-finite values in channels {', '.join(bad)}")
+        if table.shape[0] == 0:
+            raise MessageContentError("a block needs at least one sample")
+        return cls(start_ns, start_ns + table[:, 0].astype(np.int64), channels, table[:, 1:])
+
+    def column(self, name: str) -> npt.NDArray[np.float64]:
+        """One channel's samples."""
+        try:
+            return self.data[:, self.channels.index(name)]
+        except ValueError:
+            raise MessageContentError(
+                f"block has no channel {name!r}; it has {', '.join(self.channels)}"
+            ) from None

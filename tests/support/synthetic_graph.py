@@ -1,19 +1,19 @@
 """A stand-in for the four nodes: the contract's topics, sizes and lockstep, no physics.
 
-For measuring and testing what sits beside the graph (recorder, replay, Rerun bridge)
-without depending on the physics. Every topic of :mod:`road_profile_node.graph` is
-published with its type and QoS and realistic sizes (20-sample blocks at 50 blocks per sim
-second), and the loop is serialized like the real one:
+For testing what sits beside the graph (recorder, replay, Rerun bridge) without depending
+on the physics. Every topic of :mod:`regen_graph.graph` is published with its type and
+QoS and realistic sizes (20-sample blocks at 50 blocks per sim second), and the loop runs
+the graph's lockstep (:mod:`regen_graph.lockstep`):
 
-    road k (+ law k−1) → car: state k, IMUs → controller: command k (mode, roughness)
-    → converter: law k, converter state k, battery → car ...
+    road k and law k → car: state k, IMUs → controller: command k+1 (mode, roughness)
+    → converter: law k+1, converter state k, battery at t_k+1 → car ... and the road's ack
 
-The road sends block k+W once the car's state k has arrived and publishes ``/clock`` =
-(k+1)·T after it. The values are simple deterministic functions of the road and of the
-controller's ``gain`` (the "preference" of a what-if), so a replayed road reproduces every
-payload byte for byte with the same gain and changes the energy with another.
+The road sends block k+W once law k+1 has arrived and publishes ``/clock`` = (k+1)·T
+then. The values are simple deterministic functions of the road and of the controller's
+``gain`` (the "preference" of a what-if), so a replayed road reproduces every payload byte
+for byte with the same gain and changes the energy with another.
 
-``python -m regen_suspension.synthetic_graph --blocks 1500`` prints the real-time factor;
+``python tests/support/synthetic_graph.py --blocks 1500`` prints the real-time factor;
 ``--record DIR`` adds the recorder in this process, ``--recorder-process DIR`` runs
 ``record`` as a separate process, for the recorder's cost on the lockstep.
 """
@@ -34,11 +34,12 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.task import Future
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import BatteryState, Imu, JointState, PointCloud2
 from std_msgs.msg import String
 
-from road_profile_node import graph, stop
+from regen_graph import graph
+from regen_graph.lockstep import BlockGrid, Join, SendWindow
+from regen_graph.node_support import publisher, subscription
+from support.spin import spin_until_done
 
 PHYSICS_RATE_HZ = 1000.0
 EXCHANGE_RATE_HZ = 50.0
@@ -46,6 +47,7 @@ DT_NS = round(1e9 / PHYSICS_RATE_HZ)
 SAMPLES = round(PHYSICS_RATE_HZ / EXCHANGE_RATE_HZ)
 BLOCK_NS = DT_NS * SAMPLES
 LOOKAHEAD = 2
+GRID = BlockGrid(BLOCK_NS)
 
 
 def road_samples(k: int) -> np.ndarray:
@@ -74,7 +76,7 @@ def _diag(node: Node, stamp_ns: int, counters: dict[str, int]) -> DiagnosticArra
 
 
 class SyntheticRoad(Node):
-    """The road: lockstep blocks ``W`` ahead of the car's state, and ``/clock``.
+    """The road: lockstep blocks ``W`` ahead of the loop (acks: the laws), and ``/clock``.
 
     Args:
         n_blocks: Blocks of the run.
@@ -85,42 +87,37 @@ class SyntheticRoad(Node):
     def __init__(self, n_blocks: int, lookahead: int = LOOKAHEAD, **kwargs: object) -> None:
         super().__init__("synthetic_road", **kwargs)  # type: ignore[arg-type]
         self.n_blocks = n_blocks
-        self.lookahead = lookahead
+        self.window = SendWindow(lookahead, n_blocks)
         self.done: Future = Future()
-        self._pub = self.create_publisher(PointCloud2, graph.ROAD_PROFILE.name, graph.LOOP_QOS)
-        self._clock_pub = self.create_publisher(Clock, graph.CLOCK.name, graph.CLOCK_QOS)
-        self._diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, graph.LOOP_QOS)
-        self.create_subscription(
-            PointCloud2, graph.SUSPENSION_STATE.name, self._on_state, graph.LOOP_QOS
-        )
-        self._next = 0
-        self._acked = -1
+        self._pub = publisher(self, graph.ROAD_PROFILE)
+        self._clock_pub = publisher(self, graph.CLOCK)
+        self._diag = publisher(self, graph.DIAGNOSTICS)
+        subscription(self, graph.ACTUATOR_LAW, self._on_law, raw=True)
         self.started = False
 
     def start(self) -> None:
         """Send the first W blocks and /clock = 0."""
         self.started = True
-        self._clock_pub.publish(Clock(clock=graph.to_time_msg(0)))
+        self._clock_pub.publish(graph.encode_clock(0))
         self._pump()
 
     def _pump(self) -> None:
-        limit = min(self._acked + 1 + self.lookahead, self.n_blocks)
-        while self._next < limit:
-            k = self._next
+        for k in self.window.due():
             self._pub.publish(
-                graph.pack_block(k * BLOCK_NS, DT_NS, graph.ROAD_CHANNELS, road_samples(k))
+                graph.encode_block(k * BLOCK_NS, DT_NS, graph.ROAD_CHANNELS, road_samples(k))
             )
-            self._next += 1
+            self.window.mark_sent(k)
 
-    def _on_state(self, msg: PointCloud2) -> None:
-        k = graph.from_time_msg(msg.header.stamp) // BLOCK_NS
-        if k <= self._acked:
+    def _on_law(self, raw: bytes) -> None:
+        stamp, _ = graph.decode_record(raw, graph.LAW_CHANNELS)
+        j = GRID.index(graph.ACTUATOR_LAW.name, stamp)
+        if j == 0:
             return
-        self._acked = int(k)
-        self._clock_pub.publish(Clock(clock=graph.to_time_msg((k + 1) * BLOCK_NS)))
-        if (k + 1) % round(EXCHANGE_RATE_HZ) == 0:
-            self._diag.publish(_diag(self, (k + 1) * BLOCK_NS, {"blocks": int(k + 1)}))
-        if self._acked + 1 >= self.n_blocks:
+        self.window.ack(graph.ACTUATOR_LAW.name, stamp, j - 1)
+        self._clock_pub.publish(graph.encode_clock(stamp))
+        if j % round(EXCHANGE_RATE_HZ) == 0:
+            self._diag.publish(_diag(self, stamp, {"blocks": j}))
+        if self.window.done:
             if not self.done.done():
                 self.done.set_result(True)
             return
@@ -128,39 +125,36 @@ class SyntheticRoad(Node):
 
 
 class SyntheticCar(Node):
-    """The car: state k from road k and law k−1; body and wheel IMUs."""
+    """The car: state k from road k and law k; body and wheel IMUs; its vehicle."""
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__("synthetic_car", **kwargs)  # type: ignore[arg-type]
-        q = graph.LOOP_QOS
-        self._state = self.create_publisher(PointCloud2, graph.SUSPENSION_STATE.name, q)
-        self._body = self.create_publisher(Imu, graph.BODY_IMU.name, q)
-        self._wheel = self.create_publisher(Imu, graph.WHEEL_IMU.name, q)
-        self.create_subscription(PointCloud2, graph.ROAD_PROFILE.name, self._on_road, q)
-        self.create_subscription(JointState, graph.ACTUATOR_LAW.name, self._on_law, q)
-        self._roads: dict[int, np.ndarray] = {}
-        self._law_k = -1
-        self._damping = 0.0
-        self._next = 0
+        self._state = publisher(self, graph.SUSPENSION_STATE)
+        self._body = publisher(self, graph.BODY_IMU)
+        self._wheel = publisher(self, graph.WHEEL_IMU)
+        publisher(self, graph.VEHICLE).publish(
+            graph.pack_parameters(0, self.get_fully_qualified_name(), {"m1": 300.0, "m2": 40.0})
+        )
+        subscription(self, graph.ROAD_PROFILE, self._on_road, raw=True)
+        subscription(self, graph.ACTUATOR_LAW, self._on_law, raw=True)
+        self._join = Join({"road": LOOKAHEAD - 1, "law": 0}, grid=GRID)
         self.blocks_computed = 0
 
-    def _on_road(self, msg: PointCloud2) -> None:
-        block = graph.unpack_block(msg, graph.ROAD_CHANNELS)
-        self._roads[block.start_ns // BLOCK_NS] = block.data
+    def _on_road(self, raw: bytes) -> None:
+        block = graph.decode_block(raw, graph.ROAD_CHANNELS)
+        self._join.put_stamped("road", block.start_ns, block.data.copy())
         self._step()
 
-    def _on_law(self, msg: JointState) -> None:
-        stamp, values = graph.unpack_record(msg, graph.LAW_CHANNELS)
-        self._law_k = max(self._law_k, stamp // BLOCK_NS)
-        self._damping = values["damping_ns_per_m"]
+    def _on_law(self, raw: bytes) -> None:
+        stamp, values = graph.decode_record(raw, graph.LAW_CHANNELS)
+        self._join.put_stamped("law", stamp, values[graph.LAW_CHANNELS.index("damping_ns_per_m")])
         self._step()
 
     def _step(self) -> None:
-        while self._next in self._roads and self._law_k >= self._next - 1:
-            k = self._next
-            road = self._roads.pop(k)
+        for k, inputs in self._join.ready():
+            road, damping = inputs["road"], inputs["law"]
             elev = road[:, 0]
-            c = 1000.0 + self._damping
+            c = 1000.0 + damping
             body = elev * 0.5 * 1000.0 / c
             wheel = elev * 0.9
             v_d = np.gradient(wheel - body, DT_NS * 1e-9)
@@ -171,23 +165,21 @@ class SyntheticCar(Node):
             cols["suspension_travel_m"] = body - wheel
             cols["damper_velocity_mps"] = v_d
             cols["damper_power_w"] = c * v_d * v_d
-            cols["actuator_power_w"] = self._damping * v_d * v_d
-            if "speed_mps" in cols:
-                cols["speed_mps"] = road[:, 4]
+            cols["actuator_power_w"] = damping * v_d * v_d
+            cols["speed_mps"] = road[:, 4]
             data = np.column_stack([cols[n] for n in graph.STATE_CHANNELS])
-            self._state.publish(graph.pack_block(k * BLOCK_NS, DT_NS, graph.STATE_CHANNELS, data))
-            stamp = graph.to_time_msg((k + 1) * BLOCK_NS)
-            for pub, a in ((self._body, body[-1]), (self._wheel, wheel[-1])):
-                imu = Imu()
-                imu.header.stamp = stamp
-                imu.linear_acceleration.z = 9.81 + 100.0 * float(a)
-                pub.publish(imu)
-            self._next += 1
+            self._state.publish(
+                graph.encode_block(k * BLOCK_NS, DT_NS, graph.STATE_CHANNELS, data)
+            )
+            end = (k + 1) * BLOCK_NS
+            self._body.publish(graph.encode_imu(end, "body", 9.81 + 100.0 * float(body[-1])))
+            self._wheel.publish(graph.encode_imu(end, "wheel", 9.81 + 100.0 * float(wheel[-1])))
             self.blocks_computed += 1
 
 
 class SyntheticController(Node):
-    """The controller: command k from state k; mode on change; roughness every 10 blocks.
+    """The controller: command k+1 from state k (command 0 at start); mode on change;
+    roughness every 10 blocks.
 
     Args:
         gain: Scales the commanded damping (the what-if knob).
@@ -197,65 +189,88 @@ class SyntheticController(Node):
     def __init__(self, gain: float = 1.0, **kwargs: object) -> None:
         super().__init__("synthetic_controller", **kwargs)  # type: ignore[arg-type]
         self.gain = gain
-        q = graph.LOOP_QOS
-        self._cmd = self.create_publisher(JointState, graph.HARVEST_COMMAND.name, q)
-        self._mode = self.create_publisher(String, graph.HARVEST_MODE.name, q)
-        self._rough = self.create_publisher(JointState, graph.ROUGHNESS.name, q)
-        self.create_subscription(PointCloud2, graph.SUSPENSION_STATE.name, self._on_state, q)
+        self._cmd = publisher(self, graph.HARVEST_COMMAND)
+        self._mode = publisher(self, graph.HARVEST_MODE)
+        self._rough = publisher(self, graph.ROUGHNESS)
+        subscription(self, graph.SUSPENSION_STATE, self._on_state, raw=True)
+        self._join = Join({"state": 0}, grid=GRID)
         self._last_mode = ""
+        self._command(0, 0.0)
 
-    def _on_state(self, msg: PointCloud2) -> None:
-        block = graph.unpack_block(msg, graph.STATE_CHANNELS)
-        k = block.start_ns // BLOCK_NS
-        travel = float(np.sqrt(np.mean(block.column("suspension_travel_m") ** 2)))
+    def _command(self, stamp_ns: int, travel: float) -> None:
         mode = graph.Mode.REGENERATIVE if travel < 0.004 else graph.Mode.ACTIVE
         damping = self.gain * (1500.0 + 1e5 * travel)
         values = [float(mode), damping, 0.0, 0.0, 0.0, 0.0, 0.0]
-        self._cmd.publish(graph.pack_record(block.start_ns, graph.COMMAND_CHANNELS, values))
+        self._cmd.publish(graph.encode_record(stamp_ns, graph.COMMAND_CHANNELS, values))
         if mode.label != self._last_mode:
             self._last_mode = mode.label
             self._mode.publish(String(data=mode.label))
-        if k % 10 == 9:
-            self._rough.publish(
-                graph.pack_record(
-                    block.start_ns, graph.ROUGHNESS_CHANNELS, [16e-6 * (1 + travel), 2.0, 1.0]
+
+    def _on_state(self, raw: bytes) -> None:
+        block = graph.decode_block(raw, graph.STATE_CHANNELS)
+        self._join.put_stamped("state", block.start_ns, block)
+        for k, inputs in self._join.ready():
+            travel = float(np.sqrt(np.mean(inputs["state"].column("suspension_travel_m") ** 2)))
+            self._command(block.end_ns, travel)
+            if k % 10 == 9:
+                self._rough.publish(
+                    graph.encode_record(
+                        block.start_ns, graph.ROUGHNESS_CHANNELS, [16e-6 * (1 + travel), 2.0, 1.0]
+                    )
                 )
-            )
 
 
 class SyntheticConverter(Node):
-    """The converter: law k, converter state k and battery from command k."""
+    """The converter: law j from command j; converter state j−1 and the battery at t_j."""
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__("synthetic_converter", **kwargs)  # type: ignore[arg-type]
-        q = graph.LOOP_QOS
-        self._law = self.create_publisher(JointState, graph.ACTUATOR_LAW.name, q)
-        self._conv = self.create_publisher(JointState, graph.CONVERTER_STATE.name, q)
-        self._batt = self.create_publisher(BatteryState, graph.BATTERY_STATE.name, q)
-        self.create_subscription(JointState, graph.HARVEST_COMMAND.name, self._on_cmd, q)
+        self._law = publisher(self, graph.ACTUATOR_LAW)
+        self._conv = publisher(self, graph.CONVERTER_STATE)
+        self._batt = publisher(self, graph.BATTERY_STATE)
+        publisher(self, graph.CHAIN).publish(
+            graph.pack_parameters(
+                0, self.get_fully_qualified_name(), {"converter_enabled": True, "max_duty": 0.9}
+            )
+        )
+        subscription(self, graph.HARVEST_COMMAND, self._on_cmd, raw=True)
+        self._join = Join({"command": 0}, grid=GRID)
         self._charge_ah = 30.0
+        self._last_damping = 0.0
+        self._last_mode = 0.0
         self.harvested_j = 0.0
+        self._battery(0)
 
-    def _on_cmd(self, msg: JointState) -> None:
-        stamp, v = graph.unpack_record(msg, graph.COMMAND_CHANNELS)
-        damping = v["target_damping_ns_per_m"]
-        law = [0.0, 0.0, 0.0, 0.0, damping, 0.05, 0.0]
-        self._law.publish(graph.pack_record(stamp, graph.LAW_CHANNELS, law))
-        power = 1e-3 * damping * (1.0 + math.sin(stamp * 1e-9))
-        current = power / 12.6
-        self.harvested_j += power * BLOCK_NS * 1e-9
-        self._charge_ah += current * BLOCK_NS * 1e-9 / 3600.0
-        conv = [v["mode"], 0.3 + 1e-5 * damping, damping, 1.0, 10.0, power * 1.2]
-        conv += [0.01, 0.02, 0.01, 0.03, 0.001, power, current]
-        self._conv.publish(graph.pack_record(stamp, graph.CONVERTER_CHANNELS, conv))
-        batt = BatteryState()
-        batt.header.stamp = graph.to_time_msg(stamp)
-        batt.voltage = 12.6
-        batt.current = current
-        batt.charge = self._charge_ah
-        batt.capacity = 60.0
-        batt.percentage = self._charge_ah / 60.0
-        self._batt.publish(batt)
+    def _battery(self, stamp_ns: int) -> None:
+        current = 1e-3 * self._last_damping / 12.6
+        self._batt.publish(
+            graph.encode_battery(
+                stamp_ns,
+                graph.BatteryReading(
+                    12.6, current, self._charge_ah, 60.0, self._charge_ah / 60.0, 1, 0
+                ),
+            )
+        )
+
+    def _on_cmd(self, raw: bytes) -> None:
+        stamp, values = graph.decode_record(raw, graph.COMMAND_CHANNELS)
+        self._join.put_stamped("command", stamp, values)
+        for j, inputs in self._join.ready():
+            mode, damping = inputs["command"][0], inputs["command"][1]
+            if j > 0:  # block j-1 ran under the last law
+                power = 1e-3 * self._last_damping * (1.0 + math.sin((j - 1) * BLOCK_NS * 1e-9))
+                current = power / 12.6
+                self.harvested_j += power * BLOCK_NS * 1e-9
+                self._charge_ah += current * BLOCK_NS * 1e-9 / 3600.0
+                conv = [self._last_mode, 0.3 + 1e-5 * self._last_damping, self._last_damping]
+                conv += [1.0, 10.0, power * 1.2, 0.01, 0.02, 0.01, 0.03, 0.001, power, current]
+                self._conv.publish(
+                    graph.encode_record((j - 1) * BLOCK_NS, graph.CONVERTER_CHANNELS, conv)
+                )
+                self._battery(stamp)
+            self._last_damping, self._last_mode = damping, mode
+            law = [0.0, 0.0, 0.0, 0.0, damping, 0.05, 0.0]
+            self._law.publish(graph.encode_record(stamp, graph.LAW_CHANNELS, law))
 
 
 def graph_nodes(gain: float = 1.0, **kwargs: object) -> list[Node]:
@@ -328,7 +343,7 @@ def run(
         t0 = time.monotonic()
         c0 = time.process_time()
         road.start()
-        stop.spin_until_done(executor, road, road.done, timeout_s)
+        spin_until_done(executor, road, road.done, timeout_s)
         wall = time.monotonic() - t0
         cpu = time.process_time() - c0
         end = time.monotonic() + settle_s
@@ -350,7 +365,7 @@ def run(
 def main(argv: Sequence[str] | None = None) -> int:
     """Measure the synthetic lockstep, alone or with a recorder."""
     p = argparse.ArgumentParser(
-        prog="python -m regen_suspension.synthetic_graph",
+        prog="python tests/support/synthetic_graph.py",
         description="Run the synthetic lockstep graph and print its real-time factor.",
     )
     p.add_argument("--blocks", type=int, default=1500, help="blocks of 20 ms (default 1500)")

@@ -1,16 +1,15 @@
-"""The graph contract: every topic name, message type, channel layout and QoS, defined once.
+"""The graph contract: every topic name, message type, channel layout, QoS and codec.
 
-Every package of the simulator depends on ``road_profile_node`` (the root of the
-dependency chain), so the contract lives here and is imported everywhere else.
+Every package of the simulator stands on ``regen_graph``, so the contract lives here and
+is imported everywhere else; the rclpy-free part (modes, channels, blocks) is
+:mod:`regen_graph.contract`, re-exported here.
 
 Conventions
 -----------
 *Signal blocks.* Time series that cross the physical loop travel as several samples per
-message, so that the message budget per simulated second stays small (rclpy receives
-about 5k messages/s on the SingleThreadedExecutor). A block is a standard
-``sensor_msgs/PointCloud2``: one "point" per sample, one FLOAT64 field per channel. It is
-the standard stamped type for a table of N samples × C named values, and it packs and
-unpacks as one buffer (about 10× cheaper in rclpy than a JointTrajectory of N points):
+message, so that the message budget per simulated second stays small. A block is a
+standard ``sensor_msgs/PointCloud2``: one "point" per sample, one FLOAT64 field per
+channel. It is the standard stamped type for a table of N samples × C named values:
 
 * ``header.stamp`` is the sim time t_k at the *start* of the block;
 * the first field is ``time_offset_ns``: sample i is taken at t_k + time_offset_ns[i]
@@ -22,6 +21,17 @@ unpacks as one buffer (about 10× cheaper in rclpy than a JointTrajectory of N p
 converter state) are ``sensor_msgs/JointState`` with ``name`` the channel names and
 ``position`` the values, stamped at the sim time they apply from.
 
+*Configuration.* The car publishes the vehicle it runs and the converter the power chain
+(``/suspension/vehicle``, ``/converter/chain``: ``rcl_interfaces/ParameterEvent``, the
+parameters with their types, latched); the controller designs its laws for those, so
+the car and the converter are the one source of both.
+
+*Codecs.* The loop's nodes publish and take serialised bytes: :func:`encode_block` and
+:func:`decode_block` (records: :func:`encode_record`, :func:`decode_record`) write and
+read the CDR directly (:mod:`regen_graph.cdr`), and fall back to rclpy's deserialisation
+for a message of another layout. :func:`pack_block` and :func:`unpack_block` are the same
+codec on message objects, for tools that hold those.
+
 *Mode codes.* The operating mode travels as a float code in the command record
 (:class:`Mode`) and as its name on ``/harvest/mode`` (``std_msgs/String``).
 """
@@ -29,7 +39,7 @@ converter state) are ``sensor_msgs/JointState`` with ``name`` the channel names 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,6 +47,8 @@ import numpy as np
 import numpy.typing as npt
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterEvent
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -44,19 +56,26 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import BatteryState, Imu, JointState, PointCloud2, PointField
 from std_msgs.msg import String
 
+from regen_graph import cdr, contract
+from regen_graph.cdr import BatteryReading as BatteryReading
+from regen_graph.contract import COMMAND_CHANNELS as COMMAND_CHANNELS
+from regen_graph.contract import CONVERTER_CHANNELS as CONVERTER_CHANNELS
+from regen_graph.contract import LAW_CHANNELS as LAW_CHANNELS
+from regen_graph.contract import NODE_NAMES as NODE_NAMES
+from regen_graph.contract import ROAD_CHANNELS as ROAD_CHANNELS
+from regen_graph.contract import ROUGHNESS_CHANNELS as ROUGHNESS_CHANNELS
+from regen_graph.contract import STATE_CHANNELS as STATE_CHANNELS
+from regen_graph.contract import TIME_OFFSET_FIELD as TIME_OFFSET_FIELD
+
 # The pure facts live in contract.py (importable without rclpy); re-exported here.
-from road_profile_node.contract import COMMAND_CHANNELS as COMMAND_CHANNELS
-from road_profile_node.contract import CONVERTER_CHANNELS as CONVERTER_CHANNELS
-from road_profile_node.contract import LAW_CHANNELS as LAW_CHANNELS
-from road_profile_node.contract import NODE_NAMES as NODE_NAMES
-from road_profile_node.contract import ROAD_CHANNELS as ROAD_CHANNELS
-from road_profile_node.contract import ROUGHNESS_CHANNELS as ROUGHNESS_CHANNELS
-from road_profile_node.contract import STATE_CHANNELS as STATE_CHANNELS
-from road_profile_node.contract import Mode as Mode
+from regen_graph.contract import Block as Block
+from regen_graph.contract import MessageContentError as MessageContentError
+from regen_graph.contract import Mode as Mode
 
 # --------------------------------------------------------------------------- QoS
 
@@ -77,6 +96,14 @@ CLOCK_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 """``/clock``: reliable so that sim-time timers see every step."""
+
+CONFIG_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""Configuration a node runs with: the last one, latched for whoever starts later."""
 
 VIEW_QOS = qos_profile_sensor_data
 """Only for what only feeds a viewer."""
@@ -102,7 +129,7 @@ class Topic:
 
 CLOCK = Topic("/clock", Clock, CLOCK_QOS, "road_profile_node", "Sim time; one owner.")
 ROAD_PROFILE = Topic(
-    "/road/profile",
+    contract.ROAD_TOPIC,
     PointCloud2,
     LOOP_QOS,
     "road_profile_node",
@@ -110,7 +137,7 @@ ROAD_PROFILE = Topic(
     ROAD_CHANNELS,
 )
 SUSPENSION_STATE = Topic(
-    "/suspension/state",
+    contract.STATE_TOPIC,
     PointCloud2,
     LOOP_QOS,
     "quarter_car_node",
@@ -133,7 +160,7 @@ WHEEL_IMU = Topic(
     "Wheel accelerometer (last sample of each block; specific force, gravity included).",
 )
 ACTUATOR_LAW = Topic(
-    "/actuator/law",
+    contract.LAW_TOPIC,
     JointState,
     LOOP_QOS,
     "boost_converter_node",
@@ -149,14 +176,14 @@ CONVERTER_STATE = Topic(
     CONVERTER_CHANNELS,
 )
 BATTERY_STATE = Topic(
-    "/battery/state",
+    contract.BATTERY_TOPIC,
     BatteryState,
     LOOP_QOS,
     "boost_converter_node",
     "Battery voltage, current, charge and state of charge.",
 )
 HARVEST_COMMAND = Topic(
-    "/harvest/command",
+    contract.COMMAND_TOPIC,
     JointState,
     LOOP_QOS,
     "harvest_controller",
@@ -174,7 +201,28 @@ ROUGHNESS = Topic(
     "Online estimate of the road's Φ0 and ISO 8608 class.",
     ROUGHNESS_CHANNELS,
 )
-DIAGNOSTICS = Topic("/diagnostics", DiagnosticArray, LOOP_QOS, EVERY_NODE, "Health and counters.")
+DIAGNOSTICS = Topic(
+    "/diagnostics",
+    DiagnosticArray,
+    LOOP_QOS,
+    EVERY_NODE,
+    "Health and counters; an ERROR status names a block the lockstep refused (the run ends).",
+)
+VEHICLE = Topic(
+    "/suspension/vehicle",
+    ParameterEvent,
+    CONFIG_QOS,
+    "quarter_car_node",
+    "The vehicle the car runs (its parameters m1 ... mechanical_damping); the controller "
+    "designs its laws for it.",
+)
+CHAIN = Topic(
+    "/converter/chain",
+    ParameterEvent,
+    CONFIG_QOS,
+    "boost_converter_node",
+    "The power chain the converter runs (its parameters); the controller respects its limits.",
+)
 
 ALL_TOPICS: tuple[Topic, ...] = (
     CLOCK,
@@ -189,6 +237,8 @@ ALL_TOPICS: tuple[Topic, ...] = (
     HARVEST_MODE,
     ROUGHNESS,
     DIAGNOSTICS,
+    VEHICLE,
+    CHAIN,
 )
 TOPICS_BY_NAME: dict[str, Topic] = {t.name: t for t in ALL_TOPICS}
 
@@ -219,70 +269,39 @@ def from_duration_msg(d: Duration) -> int:
 # --------------------------------------------------------------------------- codecs
 
 
-class MessageContentError(ValueError):
-    """A message that does not follow the contract (channels, sizes, non-finite values)."""
+def _samples(channels: Sequence[str], samples: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    data = np.asarray(samples, dtype=np.float64)
+    if data.ndim != 2 or data.shape[1] != len(channels) or data.shape[0] == 0:
+        raise MessageContentError(
+            f"block samples must have shape (N >= 1, {len(channels)}), got {data.shape}"
+        )
+    return data
 
 
-TIME_OFFSET_FIELD = "time_offset_ns"
+def encode_block(
+    start_ns: int, dt_ns: int, channels: Sequence[str], samples: npt.ArrayLike
+) -> bytes:
+    """A signal block (samples N × channels taken at start + (i+1)·dt), serialised."""
+    return cdr.write_block(start_ns, dt_ns, tuple(channels), _samples(channels, samples))
 
-_FIELDS_CACHE: dict[tuple[str, ...], list[PointField]] = {}
 
-
-def _fields(channels: tuple[str, ...]) -> list[PointField]:
-    fields = _FIELDS_CACHE.get(channels)
-    if fields is None:
-        names = (TIME_OFFSET_FIELD, *channels)
-        fields = [
-            PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
-            for i, n in enumerate(names)
-        ]
-        _FIELDS_CACHE[channels] = fields
-    return fields
+def decode_block(raw: bytes, expected: Sequence[str]) -> Block:
+    """Decode a serialised signal block; reject a wrong layout, channels and non-finite values."""
+    channels = tuple(expected)
+    fast = cdr.read_block(raw, channels)
+    if fast is None:
+        return unpack_block(deserialize_message(raw, PointCloud2), channels)
+    return Block.from_table(fast[0], channels, fast[1])
 
 
 def pack_block(
     start_ns: int, dt_ns: int, channels: Sequence[str], samples: npt.ArrayLike
 ) -> PointCloud2:
     """Pack samples (shape N × channels) taken at start + (i+1)·dt into a signal block."""
-    data = np.asarray(samples, dtype=np.float64)
-    if data.ndim != 2 or data.shape[1] != len(channels):
-        raise MessageContentError(
-            f"block samples must have shape (N, {len(channels)}), got {data.shape}"
-        )
-    n, c = data.shape
-    table = np.empty((n, c + 1), dtype="<f8")
-    table[:, 0] = np.arange(1, n + 1, dtype=np.float64) * dt_ns
-    table[:, 1:] = data
-    msg = PointCloud2()
-    msg.header.stamp = to_time_msg(start_ns)
-    msg.height = 1
-    msg.width = n
-    msg.fields = _fields(tuple(channels))
-    msg.is_bigendian = False
-    msg.point_step = 8 * (c + 1)
-    msg.row_step = msg.point_step * n
-    msg.is_dense = True
-    msg.data = table.tobytes()
+    msg: PointCloud2 = deserialize_message(
+        encode_block(start_ns, dt_ns, channels, samples), PointCloud2
+    )
     return msg
-
-
-@dataclass(frozen=True)
-class Block:
-    """A decoded signal block."""
-
-    start_ns: int
-    times_ns: npt.NDArray[np.int64]  # absolute sample times
-    channels: tuple[str, ...]
-    data: npt.NDArray[np.float64]  # shape (N, len(channels))
-
-    def column(self, name: str) -> npt.NDArray[np.float64]:
-        """One channel's samples."""
-        try:
-            return self.data[:, self.channels.index(name)]
-        except ValueError:
-            raise MessageContentError(
-                f"block has no channel {name!r}; it has {', '.join(self.channels)}"
-            ) from None
 
 
 def unpack_block(msg: PointCloud2, expected: Sequence[str] | None = None) -> Block:
@@ -304,15 +323,35 @@ def unpack_block(msg: PointCloud2, expected: Sequence[str] | None = None) -> Blo
         or msg.point_step != 8 * c
         or msg.is_bigendian
         or len(msg.data) != 8 * c * n
+        or n == 0
     ):
         raise MessageContentError("block layout is not dense little-endian FLOAT64 fields")
     table = np.frombuffer(bytes(msg.data), dtype="<f8").reshape(n, c)
-    if not np.all(np.isfinite(table)):
-        bad = sorted({names[j] for j in np.argwhere(~np.isfinite(table))[:, 1]})
+    return Block.from_table(from_time_msg(msg.header.stamp), channels, table)
+
+
+def _finite(channels: Sequence[str], values: Sequence[float]) -> None:
+    bad = [n for n, v in zip(channels, values, strict=True) if not math.isfinite(v)]
+    if bad:
         raise MessageContentError(f"non-finite values in channels {', '.join(bad)}")
-    start = from_time_msg(msg.header.stamp)
-    times = start + table[:, 0].astype(np.int64)
-    return Block(start, times, channels, table[:, 1:].astype(np.float64))
+
+
+def encode_record(stamp_ns: int, channels: Sequence[str], values: Sequence[float]) -> bytes:
+    """Named values at a stamp, serialised as a record."""
+    if len(values) != len(channels):
+        raise MessageContentError(f"{len(values)} values for {len(channels)} channels")
+    return cdr.write_record(stamp_ns, tuple(channels), values)
+
+
+def decode_record(raw: bytes, expected: Sequence[str]) -> tuple[int, tuple[float, ...]]:
+    """Decode a serialised record into (stamp ns, values in the order of ``expected``)."""
+    channels = tuple(expected)
+    fast = cdr.read_record(raw, channels)
+    if fast is None:
+        stamp, by_name = unpack_record(deserialize_message(raw, JointState), channels)
+        return stamp, tuple(by_name.values())
+    _finite(channels, fast[1])
+    return fast
 
 
 def pack_record(stamp_ns: int, channels: Sequence[str], values: Sequence[float]) -> JointState:
@@ -337,8 +376,55 @@ def unpack_record(
         )
     if len(msg.position) != len(names):
         raise MessageContentError(f"{len(msg.position)} values for {len(names)} channels")
-    values = {n: float(v) for n, v in zip(names, msg.position, strict=True)}
-    bad = [n for n, v in values.items() if not math.isfinite(v)]
-    if bad:
-        raise MessageContentError(f"non-finite values in channels {', '.join(bad)}")
-    return from_time_msg(msg.header.stamp), values
+    values = [float(v) for v in msg.position]
+    _finite(names, values)
+    return from_time_msg(msg.header.stamp), dict(zip(names, values, strict=True))
+
+
+def encode_clock(t_ns: int) -> bytes:
+    """``/clock`` at a sim time (ns), serialised."""
+    return cdr.write_clock(t_ns)
+
+
+def encode_imu(stamp_ns: int, frame_id: str, acceleration_z_mps2: float) -> bytes:
+    """A vertical accelerometer reading (specific force, m/s²) as a serialised Imu."""
+    return cdr.write_imu(stamp_ns, frame_id, acceleration_z_mps2)
+
+
+def encode_battery(stamp_ns: int, reading: BatteryReading) -> bytes:
+    """The battery's state as a serialised ``sensor_msgs/BatteryState``."""
+    return cdr.write_battery(stamp_ns, reading)
+
+
+def decode_battery(raw: bytes) -> tuple[int, float]:
+    """(stamp ns, state of charge) of a serialised battery state; refuses a non-finite SOC."""
+    fast = cdr.read_battery_percentage(raw)
+    if fast is None:
+        msg = deserialize_message(raw, BatteryState)
+        fast = from_time_msg(msg.header.stamp), float(msg.percentage)
+    if not math.isfinite(fast[1]):
+        raise MessageContentError(f"non-finite state of charge {fast[1]!r}")
+    return fast
+
+
+ParameterValue = bool | int | float | str | list[float] | list[str] | list[int]
+
+
+def pack_parameters(
+    stamp_ns: int, node: str, values: Mapping[str, ParameterValue]
+) -> ParameterEvent:
+    """A node's parameters (their typed values) as the message of a configuration topic."""
+    msg = ParameterEvent()
+    msg.stamp = to_time_msg(stamp_ns)
+    msg.node = node
+    msg.new_parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    return msg
+
+
+def unpack_parameters(msg: ParameterEvent) -> dict[str, ParameterValue]:
+    """The parameters of a configuration message, by name."""
+    out: dict[str, ParameterValue] = {}
+    for p in msg.new_parameters:
+        value = Parameter.from_parameter_msg(p).value
+        out[p.name] = list(value) if isinstance(value, (list, tuple)) else value
+    return out

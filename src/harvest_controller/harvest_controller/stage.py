@@ -1,0 +1,157 @@
+"""The controller's step of the lockstep, no rclpy: state k and the SOC at t_k in, command k+1 out.
+
+The node (:mod:`harvest_controller.node`) and the reference loop
+(:mod:`regen_suspension.closed_loop`) both run the controller through
+:class:`ControllerStage`. The controller is designed for the car's vehicle and the
+converter's chain (:meth:`ControllerStage.set_car`, :meth:`ControllerStage.set_chain`);
+the command for block 0 goes out once both are known (:meth:`ControllerStage.start`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from boost_converter_node.params import PowerChainParams
+from harvest_controller.config import for_plant
+from harvest_controller.controller import ControllerParams, HarvestController
+from harvest_controller.roughness import RoughnessEstimate
+from quarter_car_node.config import CarConfig
+from regen_graph.contract import BATTERY_TOPIC, STATE_TOPIC, Block
+from regen_graph.lockstep import BlockGrid, BlockRefused, Join
+from regen_graph.wire import Command
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A command and what it was decided on.
+
+    Attributes:
+        k: The state block decided on (−1: the command for block 0, before any).
+        stamp_ns: Where the command applies from: the end of block k (ns).
+        command: The command for the next block.
+        estimate: The roughness estimate after block k (None before any block).
+    """
+
+    k: int
+    stamp_ns: int
+    command: Command
+    estimate: RoughnessEstimate | None
+
+
+class ControllerStage:
+    """Joins the car's state and the battery's SOC by block and runs the controller on each.
+
+    Args:
+        params: The controller's own configuration (:func:`harvest_controller.config.from_params`).
+        car: The car it controls (or later, :meth:`set_car`).
+        chain: The converter's chain (or later, :meth:`set_chain`).
+    """
+
+    def __init__(
+        self,
+        params: ControllerParams,
+        car: CarConfig | None = None,
+        chain: PowerChainParams | None = None,
+    ) -> None:
+        self.params = params
+        self.car = car
+        self.chain = chain
+        self.controller: HarvestController | None = None
+        self._dt_s = params.dt_s
+        self._rebuild = False
+        self._shape: tuple[int, int] | None = None  # samples per block, sample spacing (ns)
+        self._join = Join({STATE_TOPIC: 0, BATTERY_TOPIC: 0})
+
+    @property
+    def next_block(self) -> int:
+        """The state block the controller decides on next."""
+        return self._join.next
+
+    @property
+    def grid(self) -> BlockGrid | None:
+        """The block grid, once the first state block told it."""
+        return self._join.grid
+
+    def set_car(self, car: CarConfig) -> None:
+        """Design for this car (from the next block on, the estimator restarting)."""
+        self.car = car
+        self._rebuild = True
+
+    def set_chain(self, chain: PowerChainParams) -> None:
+        """Respect this chain (from the next block on)."""
+        self.chain = chain
+        self._rebuild = True
+
+    def reconfigure(self, params: ControllerParams) -> None:
+        """Take another configuration: a new preference at once, anything else between blocks."""
+        only_preference = dataclasses.replace(params, preference=self.params.preference)
+        if self.controller is not None and only_preference == self.params:
+            self.controller.set_preference(params.preference)
+        else:
+            self._rebuild = True
+        self.params = params
+
+    def start(self) -> Decision | None:
+        """The command for block 0, once the car and the chain are known (else None)."""
+        if self.controller is not None or self.car is None or self.chain is None:
+            return None
+        self.controller = self._build(self._dt_s, self.params.speed_mps)
+        self._rebuild = False
+        return Decision(-1, 0, self.controller.initial_command(), None)
+
+    def put_state(self, block: Block) -> list[Decision]:
+        """Take state block k (channels ``STATE_CHANNELS``); returns the decisions now made.
+
+        Raises:
+            BlockRefused: a block of another size than the first, off the grid, a repeat,
+                or ahead of the block the controller waits for.
+        """
+        shape = (len(block.times_ns), block.sample_ns)
+        if self._shape is None:
+            self._shape = shape
+            self._join.set_grid(BlockGrid(block.end_ns - block.start_ns))
+        elif shape != self._shape:
+            raise BlockRefused(
+                STATE_TOPIC,
+                block.start_ns,
+                None,
+                f"{shape[0]} samples of {shape[1]} ns, the run's state blocks have "
+                f"{self._shape[0]} of {self._shape[1]} ns",
+            )
+        assert self._join.grid is not None
+        k = self._join.grid.check_block(STATE_TOPIC, block.start_ns, block.end_ns)
+        self._join.put(STATE_TOPIC, block.start_ns, k, block)
+        return self._advance()
+
+    def put_soc(self, stamp_ns: int, soc: float) -> list[Decision]:
+        """Take the state of charge the battery reported at ``stamp_ns``."""
+        self._join.put_stamped(BATTERY_TOPIC, stamp_ns, min(max(soc, 0.0), 1.0))
+        return self._advance()
+
+    def _build(self, dt_s: float, speed_mps: float) -> HarvestController:
+        assert self.car is not None and self.chain is not None
+        params = for_plant(self.params, self.car, self.chain)
+        return HarvestController(dataclasses.replace(params, dt_s=dt_s, speed_mps=speed_mps))
+
+    def _advance(self) -> list[Decision]:
+        out: list[Decision] = []
+        if self.controller is None:
+            return out  # nothing can be decided before the command for block 0
+        for k, inputs in self._join.ready():
+            block: Block = inputs[STATE_TOPIC]
+            dt_s = block.sample_ns * 1e-9
+            speed = block.column("speed_mps")
+            if self._rebuild or abs(dt_s - self._dt_s) > 1e-12:
+                self.controller = self._build(dt_s, float(speed[0]))
+                self._dt_s = dt_s
+                self._rebuild = False
+            command = self.controller.update(
+                block.times_ns * 1e-9,
+                block.column("body_acceleration_mps2"),
+                block.column("wheel_acceleration_mps2"),
+                speed,
+                inputs[BATTERY_TOPIC],
+            )
+            out.append(Decision(k, block.end_ns, command, self.controller.roughness))
+        return out
