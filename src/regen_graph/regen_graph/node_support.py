@@ -288,11 +288,16 @@ class GraphNode(Node, Generic[C]):
 
 
 def make_executor(kind: str | None = None) -> rclpy.executors.Executor:
-    """The executor to spin on: ``events`` or ``single`` (default: $REGEN_EXECUTOR or single)."""
+    """The executor to spin on: ``events`` or ``single`` (default: $REGEN_EXECUTOR or events).
+
+    The EventsExecutor takes about six times the messages per second of the
+    SingleThreadedExecutor here; with one process per node it took the graph from 12× to
+    21× real time (60 s runs, ``simulate --processes multi``, this 2-core machine).
+    """
     if kind is None:
         import os
 
-        kind = os.environ.get("REGEN_EXECUTOR", "single")
+        kind = os.environ.get("REGEN_EXECUTOR", "events")
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
@@ -322,6 +327,7 @@ def run_node(
     """
     stop.init(args if args is not None else sys.argv)
     node: Node | None = None
+    executor: rclpy.executors.Executor | None = None
     code = 0
     try:
         node = factory()
@@ -338,6 +344,8 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if executor is not None:
+            executor.shutdown()  # before the node: it holds the node's entities
         if node is not None:
             node.destroy_node()
         stop.shutdown()
