@@ -35,8 +35,33 @@ from boost_converter_node.params import PowerChainParams
 from regen_graph.contract import CONVERTER_CHANNELS, Mode
 
 DATA = Path(__file__).parent / "data" / "power_chain_golden.npz"
-RTOL = 1e-12
-ATOL = 1e-15  # values that are zero up to rounding (balances near 0)
+
+TOL = 1e-11
+"""How far a golden number may move on another CPU, as a fraction of its column's scale.
+
+The golden numbers were computed on one machine; another x86-64 CPU takes other SIMD
+paths in numpy (AVX-512, AVX2 or SSE kernels: FMA or not, ≤ 4 ULP instead of ≤ 1 in the
+vectorised exp/log/power, another order in the reductions), so each rounding may differ.
+A block value is a mean over ≤ 50 samples of flows that each take ~10² operations (the
+averaged model's duty solve is a fixed number of fixed-point steps, so no iteration count
+can change): ≤ 10² × 4 ULP ≈ 1e-13 of the magnitudes involved. Those are the powers the
+flows are taken from; the losses and the balance are their differences, ~40× smaller at
+the most here, so an error of 1e-13 of the power is up to ~4e-12 of the loss column's own
+scale. TOL = 1e-11 of the column's largest magnitude over the series keeps a margin of ~3
+over that, and stays ten thousand times below any change of the physics (a formula or a
+constant changes these numbers by 1e-6 or more). Measured with numpy's AVX-512 paths
+disabled (NPY_DISABLE_CPU_FEATURES=X86_V4, the paths of an AVX2-only CPU): the largest
+difference was 2.4e-13 of its column's scale (converter_loss_w; 1.5e-12 of that value
+itself, which failed the former 1e-12 relative test on an AMD EPYC). A sample's path (idle,
+passive, synchronous) is decided by comparisons; a rounding difference could flip one only
+within ~1e-13 of a threshold, which none of the ~18 000 samples is near in practice (it
+would change a count and fail this test: regenerate then, from trusted code)."""
+
+
+def _tolerance(table: np.ndarray) -> np.ndarray:
+    """TOL of each column's scale (its largest magnitude), for a table of rows × COLUMNS."""
+    return TOL * np.max(np.abs(table), axis=0)
+
 
 _DEFAULT = PowerChainParams()
 VARIANTS: dict[str, PowerChainParams] = {
@@ -246,7 +271,7 @@ def test_power_chain_reproduces_the_golden_numbers() -> None:
     assert columns == COLUMNS
     got = run(inputs)
     assert got.shape == golden.shape
-    bad = ~np.isclose(got, golden, rtol=RTOL, atol=ATOL)
+    bad = np.abs(got - golden) > _tolerance(golden)
     if bad.any():
         b, c = np.argwhere(bad)[0]
         raise AssertionError(
@@ -290,7 +315,9 @@ def test_long_runs_reproduce_the_battery_state_and_totals() -> None:
         digest, got = long_run(variant, blocks)
         if digest != digests[k]:
             pytest.skip("the random generator's stream changed: regenerate the long runs")
-        bad = ~np.isclose(got, golden[k], rtol=RTOL, atol=ATOL)
+        # Final values and sums over the blocks: the sums' errors add up over the blocks
+        # as the sums themselves do, so TOL of the larger of the two stays the bound.
+        bad = np.abs(got - golden[k]) > _tolerance(golden[k])
         if bad.any():
             r, c = np.argwhere(bad)[0]
             what = "final" if r == 0 else "sum over blocks of"
