@@ -106,6 +106,9 @@ def test_quadrature_equals_adaptive_quad_for_any_waviness_and_light_damping():
     ref, _err = scipy.integrate.quad(
         f, lo, hi, points=points, limit=1000, epsrel=1e-11, epsabs=0.0
     )
+    # quad's error is within its requested 1e-11; the oracle's fixed Gauss-Legendre rule
+    # (16 points on panels refined at the modes) is a discretisation error of the same
+    # integral, independent of the CPU; rounding adds ~1e-14. 1e-8 bounds the rule's error.
     assert got == pytest.approx(ref, rel=1e-8)
 
 

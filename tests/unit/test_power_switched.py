@@ -30,6 +30,9 @@ def test_matrix_exponential_matches_scipy_also_when_stiff() -> None:
         skew = rng.normal(size=(7, 7))
         a = -(m @ m.T + np.eye(7) + (skew - skew.T)) * scale  # stable, like the circuits
         ref = scipy.linalg.expm(a)
+        # Two Padé-and-squaring implementations: each within ~1e-13 of exp(a) relative to
+        # its norm (scaled to the stiffest case, 1e4 × a unit-size matrix) on any BLAS
+        # kernel (OPENBLAS_CORETYPE changes the matrix products' rounding, not the bound).
         assert np.allclose(_expm(a), ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
 
 

@@ -84,6 +84,9 @@ def test_linear_steps_are_exact():
         got = car.step_block(road, law).states
         ref = reference_per_step(V, road, dt, car.mechanical_damping_ns_per_m, law)
         scale = np.max(np.abs(ref), axis=0)
+        # DOP853 keeps each interval's error within rtol = 1e-13 of the state, 200 intervals
+        # add at most 2e-11 of the scale; its steps (and so its rounding) may differ from
+        # CPU to CPU, the bound does not. 1e-10 is five times that.
         assert np.max(np.abs(got - ref) / scale) < 1e-10
 
 
@@ -255,6 +258,8 @@ def test_a_long_step_is_still_exact():
     car = QuarterCar(V, dt)
     r = car.step_block(road, ActuatorLaw.open_circuit())
     ref = reference(V, road, dt, V.c1, ActuatorLaw.open_circuit(), max_step=1e-3)
+    # DOP853 at rtol 1e-11, atol 1e-13 over 1000 steps of 1 ms: at most ~1e-10 of the
+    # 0.1 m states whatever steps it takes on a given CPU; 1e-9 m is ten times that.
     np.testing.assert_allclose(r.states, ref, atol=1e-9)
 
 

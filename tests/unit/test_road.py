@@ -97,6 +97,8 @@ def test_psd_is_the_power_law_inside_the_band_and_zero_outside() -> None:
     om = np.array([0.05, 0.1, 1.0, 2.0, 20.0, 20.1, -1.0])
     phi = spec.psd(om)
     expected = [0.0, 3e-6 * 0.1**-2.3, 3e-6, 3e-6 * 2.0**-2.3, 3e-6 * 20.0**-2.3, 0.0, 0.0]
+    # numpy's vectorised power is within 4 ULP of the correctly rounded value on any x86-64
+    # CPU (SVML on AVX-512, libm below), the scalar ** within 1: 1e-14 is ~45 ULP.
     np.testing.assert_allclose(phi, expected, rtol=1e-14)
 
 
@@ -140,6 +142,7 @@ def test_midpoint_amplitudes_are_the_literal_spec_formula() -> None:
     spec = RoadSpec(phi0=2e-5, amplitude_rule="midpoint")
     om = spec.wavenumbers()
     literal = np.sqrt(2.0 * 2e-5 * om**-2.0 * spec.step)
+    # The same few operations in another order, power within 4 ULP (see above): 1e-13.
     np.testing.assert_allclose(spec.amplitudes(), literal, rtol=1e-13)
     cell = RoadSpec(phi0=2e-5).amplitudes()
     # They differ in the lowest cells only: by w(w+1)/24·(ΔΩ/Ω)² in power.

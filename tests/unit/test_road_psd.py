@@ -180,6 +180,8 @@ def test_temporal_psd_is_the_spatial_psd_seen_at_speed() -> None:
     # w = 2: the road velocity is white, ω²·S(ω) = Φ0·Ω0²·v inside the band.
     inside = (omega_t / v >= spec.omega_min) & (omega_t / v <= spec.omega_max)
     white = omega_t[inside] ** 2 * temporal_psd(spec, omega_t[inside], v)
+    # ω²·Φ0·(ω/v)^−2/v in floating point: a vectorised power (≤ 4 ULP on any x86-64 CPU)
+    # and four roundings, against Φ0·v: 1e-13 is ~450 ULP.
     np.testing.assert_allclose(white, spec.phi0 * v, rtol=1e-13)
     assert temporal_psd(spec, 2000.0, v) == 0.0  # above v·Ω_max
 
