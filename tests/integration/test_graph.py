@@ -161,7 +161,7 @@ def test_composed_and_multiprocess_give_identical_streams(tmp_path: Path) -> Non
 
 
 def test_the_multiprocess_start_waits_for_each_topics_publishers() -> None:
-    # What run_multiprocess waits for before it starts the road (which starts the loop):
+    # What the multi-process start waits for before it starts the road (which starts the loop):
     # every subscription in its own process matched to the nodes already started.
     from regen_suspension.simulate import expected_publishers
 

@@ -21,19 +21,17 @@ from boost_converter_node import config
 from boost_converter_node.params import PowerChainParams
 from boost_converter_node.stage import ConverterStage, ConverterStep
 from regen_graph import graph
-from regen_graph.lockstep import BlockGrid
 from regen_graph.node_support import GraphNode, publisher, run_node
 from regen_graph.wire import Command
 
 NODE_NAME = "boost_converter_node"
 
 
-class BoostConverterNode(GraphNode[PowerChainParams]):
+class BoostConverterNode(GraphNode[PowerChainParams, ConverterStage]):
     """Thin node over :class:`~boost_converter_node.stage.ConverterStage`."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, config.PARAMS, config.from_params, **kwargs)
-        self.stage = ConverterStage(self.config)
+        super().__init__(NODE_NAME, config.PARAMS, config.from_params, ConverterStage, **kwargs)
         self._law_pub = publisher(self, graph.ACTUATOR_LAW)
         self._conv_pub = publisher(self, graph.CONVERTER_STATE)
         self._bat_pub = publisher(self, graph.BATTERY_STATE)
@@ -49,15 +47,9 @@ class BoostConverterNode(GraphNode[PowerChainParams]):
         """The power chain core."""
         return self.stage.chain
 
-    @property
-    def grid(self) -> BlockGrid | None:
-        """The block grid (once the first block told it)."""
-        return self.stage.grid
-
     def on_config(self, config: PowerChainParams) -> None:
         """Take a configuration accepted at run time."""
-        # Applied between blocks, keeping the battery's state of charge.
-        self.stage.reconfigure(config)
+        super().on_config(config)  # between blocks, keeping the battery's state of charge
         self._publish_chain(self.progress_ns)
 
     def _publish_chain(self, stamp_ns: int) -> None:

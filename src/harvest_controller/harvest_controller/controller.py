@@ -52,7 +52,7 @@ from quarter_car_node.vehicle import (
     DEFAULT_VEHICLE,
     VehicleParams,
 )
-from regen_graph.contract import Mode
+from regen_graph.contract import Mode, parse_label
 from regen_graph.wire import Command
 
 FloatArray = npt.NDArray[np.float64]
@@ -78,16 +78,8 @@ class Strategy(enum.Enum):
         Raises:
             ControllerError: if it is not passive, regen, active or adaptive.
         """
-        if isinstance(label, Strategy):
-            return label
-        key = str(label).strip().lower()
-        if key == "regenerative":
-            key = "regen"
-        for s in cls:
-            if s.value == key:
-                return s
-        raise ControllerError(
-            f"unknown strategy {label!r}: allowed are passive, regen, active, adaptive"
+        return parse_label(
+            cls, label, "strategy", ControllerError, aliases={"regenerative": "regen"}
         )
 
     @property

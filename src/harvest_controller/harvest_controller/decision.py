@@ -43,7 +43,7 @@ import enum
 import math
 from dataclasses import dataclass
 
-from regen_graph.contract import Mode
+from regen_graph.contract import Mode, parse_label
 
 
 class DecisionError(ValueError):
@@ -64,15 +64,7 @@ class Preference(enum.Enum):
         Raises:
             DecisionError: if the name is not one of them.
         """
-        if isinstance(label, Preference):
-            return label
-        key = str(label).strip().lower().replace("-", "_").replace(" ", "_")
-        for pref in cls:
-            if pref.value == key:
-                return pref
-        raise DecisionError(
-            f"unknown preference {label!r}: allowed are battery_saving, comfort, handling"
-        )
+        return parse_label(cls, label, "preference", DecisionError)
 
 
 class BatteryBand(enum.Enum):

@@ -25,18 +25,17 @@ from harvest_controller.stage import ControllerStage, Decision
 from quarter_car_node import config as car_config
 from regen_graph import graph
 from regen_graph.contract import Mode
-from regen_graph.lockstep import BlockGrid, BlockRefused
+from regen_graph.lockstep import BlockRefused
 from regen_graph.node_support import GraphNode, publisher, run_node, subscription
 
 NODE_NAME = "harvest_controller"
 
 
-class HarvestControllerNode(GraphNode[ControllerParams]):
+class HarvestControllerNode(GraphNode[ControllerParams, ControllerStage]):
     """Thin node over :class:`~harvest_controller.stage.ControllerStage`."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, config.PARAMS, config.from_params, **kwargs)
-        self.stage = ControllerStage(self.config)
+        super().__init__(NODE_NAME, config.PARAMS, config.from_params, ControllerStage, **kwargs)
         self._mode: Mode | None = None
         self._cmd_pub = publisher(self, graph.HARVEST_COMMAND)
         self._mode_pub = publisher(self, graph.HARVEST_MODE)
@@ -54,15 +53,6 @@ class HarvestControllerNode(GraphNode[ControllerParams]):
     def controller(self) -> Any:
         """The controller core (None until the vehicle and the chain are known)."""
         return self.stage.controller
-
-    @property
-    def grid(self) -> BlockGrid | None:
-        """The block grid (once the first block told it)."""
-        return self.stage.grid
-
-    def on_config(self, config: ControllerParams) -> None:
-        """Take a configuration accepted at run time."""
-        self.stage.reconfigure(config)
 
     def _on_vehicle(self, msg: ParameterEvent) -> None:
         self._configure(

@@ -19,7 +19,6 @@ from quarter_car_node import config
 from quarter_car_node.stage import CarBlock, CarStage
 from quarter_car_node.vehicle import GRAVITY_MPS2
 from regen_graph import graph
-from regen_graph.lockstep import BlockGrid
 from regen_graph.node_support import GraphNode, publisher, run_node
 from regen_graph.wire import ActuatorLaw
 
@@ -29,12 +28,11 @@ _BODY_ACC = graph.STATE_CHANNELS.index("body_acceleration_mps2")
 _WHEEL_ACC = graph.STATE_CHANNELS.index("wheel_acceleration_mps2")
 
 
-class QuarterCarNode(GraphNode[config.CarConfig]):
+class QuarterCarNode(GraphNode[config.CarConfig, CarStage]):
     """Thin node over :class:`~quarter_car_node.stage.CarStage`."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, config.PARAMS, config.from_params, **kwargs)
-        self.stage = CarStage(self.config)
+        super().__init__(NODE_NAME, config.PARAMS, config.from_params, CarStage, **kwargs)
         self._state_pub = publisher(self, graph.SUSPENSION_STATE)
         self._body_pub = publisher(self, graph.BODY_IMU)
         self._wheel_pub = publisher(self, graph.WHEEL_IMU)
@@ -43,15 +41,9 @@ class QuarterCarNode(GraphNode[config.CarConfig]):
         self.subscribe(graph.ACTUATOR_LAW, self._on_law)
         self._publish_vehicle()
 
-    @property
-    def grid(self) -> BlockGrid | None:
-        """The block grid (once the first block told it)."""
-        return self.stage.grid
-
     def on_config(self, config: config.CarConfig) -> None:
         """Take a configuration accepted at run time."""
-        # Applied from the next block on, keeping the car's state.
-        self.stage.reconfigure(config)
+        super().on_config(config)  # from the next block on, keeping the car's state
         self._publish_vehicle()
 
     def _publish_vehicle(self) -> None:

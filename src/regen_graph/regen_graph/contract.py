@@ -11,10 +11,50 @@ covers the half-open (t_k, t_k + N·dt]); :class:`Block` is a decoded one.
 from __future__ import annotations
 
 import enum
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
+
+# --------------------------------------------------------------------------- labels
+
+E = TypeVar("E", bound=enum.Enum)
+
+
+def parse_label(
+    cls: type[E],
+    label: str | E,
+    what: str,
+    error: type[ValueError] = ValueError,
+    aliases: Mapping[str, str] | None = None,
+) -> E:
+    """The member of an enum that a label names: its value, or its name for a non-text one.
+
+    Case, surrounding blanks, dashes and inner spaces (as underscores) do not matter.
+
+    Args:
+        cls: The enum.
+        label: The label (or already a member).
+        what: What the enum is, for the error ("mode", "strategy").
+        error: The error to raise.
+        aliases: Other labels → the label they stand for (``regen`` → ``regenerative``).
+
+    Raises:
+        ValueError: (``error``) no member has that label; the message lists the allowed ones.
+    """
+    if isinstance(label, cls):
+        return label
+    key = str(label).strip().lower().replace("-", "_").replace(" ", "_")
+    key = (aliases or {}).get(key, key)
+    names = {str(m.value) if isinstance(m.value, str) else m.name.lower(): m for m in cls}
+    if key in names:
+        return names[key]
+    others = {v: k for k, v in (aliases or {}).items()}
+    allowed = ", ".join(f"{n} ({others[n]})" if n in others else n for n in names)
+    raise error(f"unknown {what} {label!r}: allowed are {allowed}")
+
 
 # --------------------------------------------------------------------------- modes
 
@@ -37,15 +77,7 @@ class Mode(enum.IntEnum):
     @classmethod
     def from_label(cls, label: str) -> Mode:
         """Parse a mode name (``passive``, ``regenerative``/``regen``, ``active``)."""
-        key = label.strip().lower()
-        if key == "regen":
-            key = "regenerative"
-        for mode in cls:
-            if mode.label == key:
-                return mode
-        raise ValueError(
-            f"unknown mode {label!r}: allowed are passive, regenerative (regen), active"
-        )
+        return parse_label(cls, label, "mode", aliases={"regen": "regenerative"})
 
 
 # --------------------------------------------------------------------------- loop topics

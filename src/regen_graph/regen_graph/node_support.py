@@ -19,9 +19,9 @@ The physics stays in the pure cores; this module only wires ROS 2 to them:
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, Protocol, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -234,13 +234,28 @@ def subscription(
     return node.create_subscription(topic.msg_type, topic.name, callback, topic.qos, raw=raw)
 
 
-class GraphNode(Node, Generic[C]):
-    """The base of the loop's nodes: typed parameters, health, refusals.
+class Stage(Protocol):
+    """What a node's pure stage offers its node."""
+
+    @property
+    def grid(self) -> BlockGrid | None:
+        """The block grid, once the stage's first block told it."""
+
+    def reconfigure(self, config: Any) -> None:
+        """Take a configuration accepted at run time."""
+
+
+S = TypeVar("S", bound=Stage)
+
+
+class GraphNode(Node, Generic[C, S]):
+    """The base of the loop's nodes: typed parameters, their stage, health, refusals.
 
     Args:
         name: Node name.
         specs: The node's parameters.
         build: Their typed configuration (the package's ``from_params``).
+        make_stage: The node's pure stage, from its configuration.
         **kwargs: Passed to :class:`rclpy.node.Node`.
     """
 
@@ -249,12 +264,14 @@ class GraphNode(Node, Generic[C]):
         name: str,
         specs: Sequence[ParamSpec],
         build: Callable[[dict[str, Any]], C],
+        make_stage: Callable[[C], S],
         **kwargs: Any,
     ) -> None:
         super().__init__(name, **kwargs)
         self.progress_ns = 0  # the sim time the node has computed through
         self.health = Health(self, lambda: self.progress_ns)
         self.config: C = declare_parameters(self, specs, build, self._reconfigure)
+        self.stage: S = make_stage(self.config)
         # Wall time: the counters' rate does not follow the simulation's speed.
         self.create_timer(1.0, self.health.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -263,12 +280,13 @@ class GraphNode(Node, Generic[C]):
         self.on_config(config)
 
     def on_config(self, config: C) -> None:
-        """Take a new configuration accepted at run time (default: nothing more to do)."""
+        """Take a new configuration accepted at run time (default: the stage takes it)."""
+        self.stage.reconfigure(config)
 
     @property
     def grid(self) -> BlockGrid | None:
         """The node's block grid once it knows it (names the block of a refused message)."""
-        return None
+        return self.stage.grid
 
     def on_refused(self, exc: BlockRefused) -> None:
         """Called after the node refused a message (default: nothing more to do)."""
@@ -311,6 +329,8 @@ def run_node(
     factory: Callable[[], Node],
     args: Sequence[str] | None = None,
     until: Callable[[Any], Any] | None = None,
+    errors: Mapping[type[Exception], int] | None = None,
+    finish: Callable[[Any], int | None] | None = None,
 ) -> int:
     """The Jazzy ``main()`` of one node: returns the process exit code.
 
@@ -320,11 +340,15 @@ def run_node(
         until: Given the node, a future to spin until (the node then exits by itself when
             it completes), or None to spin until SIGINT. Its result is None when the run
             succeeded, else the error that ended it.
+        errors: Further errors that end the node with their message and an exit code.
+        finish: Given the node, its last words before it is destroyed (also after an
+            error); returns an exit code, or None to keep the one there is.
 
     A :class:`StartupParameterError` ends the node with the reason on stderr and exit
     code 2, a failed run with its error and exit code 1; SIGINT or SIGTERM ends it
     cleanly with 0 (see :mod:`regen_graph.stop`).
     """
+    codes: dict[type[Exception], int] = {StartupParameterError: 2, **(errors or {})}
     stop.init(args if args is not None else sys.argv)
     node: Node | None = None
     executor: rclpy.executors.Executor | None = None
@@ -338,15 +362,17 @@ def run_node(
         if not stopped and future is not None and future.done() and future.result() is not None:
             print(f"error: {future.result()}", file=sys.stderr)
             code = 1
-    except StartupParameterError as exc:
+    except tuple(codes) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        code = 2
+        code = next(c for kind, c in codes.items() if isinstance(exc, kind))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if executor is not None:
             executor.shutdown()  # before the node: it holds the node's entities
         if node is not None:
+            if finish is not None:
+                code = finish(node) or code
             node.destroy_node()
         stop.shutdown()
     return code

@@ -33,6 +33,26 @@ import numpy.typing as npt
 from regen_graph.contract import COMMAND_CHANNELS, LAW_CHANNELS, Mode
 
 
+def _to_wire(values: list[float]) -> list[float]:
+    """Record values with the last one, the force limit, as it travels: none (inf) is 0."""
+    if math.isinf(values[-1]):
+        values[-1] = 0.0
+    return values
+
+
+def _from_wire(
+    values: Sequence[float], channels: tuple[str, ...], what: str, error: type[ValueError]
+) -> list[float]:
+    """Record values as floats, their count checked, the force limit's 0 back to none (inf)."""
+    if len(values) != len(channels):
+        names = ", ".join(channels)
+        raise error(f"{what} has {len(channels)} values ({names}), got {len(values)}")
+    v = [float(x) for x in values]
+    if v[-1] == 0.0:
+        v[-1] = math.inf
+    return v
+
+
 class ActuatorLawError(ValueError):
     """An actuator law with a non-physical value."""
 
@@ -87,22 +107,14 @@ class ActuatorLaw:
 
         Messages carry finite numbers only: no force limit travels as 0.
         """
-        limit = 0.0 if math.isinf(self.force_limit_n) else self.force_limit_n
-        return [*self.gains, self.damping_ns_per_m, self.dead_band_mps, limit]
+        law = [*self.gains, self.damping_ns_per_m, self.dead_band_mps, self.force_limit_n]
+        return _to_wire(law)
 
     @classmethod
     def from_values(cls, values: Sequence[float]) -> ActuatorLaw:
         """Inverse of :meth:`as_values`."""
-        if len(values) != len(LAW_CHANNELS):
-            raise ActuatorLawError(
-                f"an actuator law has {len(LAW_CHANNELS)} values ({', '.join(LAW_CHANNELS)}), "
-                f"got {len(values)}"
-            )
-        g = (float(values[0]), float(values[1]), float(values[2]), float(values[3]))
-        limit = float(values[6])
-        if limit == 0.0:
-            limit = math.inf
-        return cls(g, float(values[4]), float(values[5]), limit)
+        v = _from_wire(values, LAW_CHANNELS, "an actuator law", ActuatorLawError)
+        return cls((v[0], v[1], v[2], v[3]), v[4], v[5], v[6])
 
     def force(self, state: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Actuator force (N) for states [..., 4] = [y1, y2, ẏ1, ẏ2]."""
@@ -177,17 +189,11 @@ class Command:
 
     def as_values(self) -> list[float]:
         """Values in the order of ``contract.COMMAND_CHANNELS`` (the mode as its code)."""
-        limit = 0.0 if math.isinf(self.force_limit_n) else self.force_limit_n
-        return [float(int(self.mode)), self.target_damping_ns_per_m, *self.gains, limit]
+        mode = float(int(self.mode))
+        return _to_wire([mode, self.target_damping_ns_per_m, *self.gains, self.force_limit_n])
 
     @classmethod
     def from_values(cls, values: Sequence[float]) -> Command:
         """Inverse of :meth:`as_values`."""
-        if len(values) != len(COMMAND_CHANNELS):
-            raise CommandError(
-                f"a command has {len(COMMAND_CHANNELS)} values ({', '.join(COMMAND_CHANNELS)}), "
-                f"got {len(values)}"
-            )
-        v = [float(x) for x in values]
-        limit = math.inf if v[6] == 0.0 else v[6]
-        return cls(mode_from_code(v[0]), v[1], v[2], v[3], v[4], v[5], limit)
+        v = _from_wire(values, COMMAND_CHANNELS, "a command", CommandError)
+        return cls(mode_from_code(v[0]), *v[1:])

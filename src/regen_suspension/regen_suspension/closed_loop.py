@@ -53,19 +53,19 @@ from regen_graph.contract import (
     COMMAND_CHANNELS,
     CONVERTER_CHANNELS,
     LAW_CHANNELS,
-    LAW_TOPIC,
     ROAD_CHANNELS,
     STATE_CHANNELS,
     Block,
     Mode,
 )
-from regen_graph.lockstep import SendWindow, Timing
+from regen_graph.lockstep import Timing
 from regen_graph.totals import RunTotals
 from regen_graph.wire import ActuatorLaw, Command
 from road_profile_node import config as road_config
 from road_profile_node.drive import RoadBlockSource, RoughnessSchedule, SpeedProfile
 from road_profile_node.iso8608 import resolve_phi0
 from road_profile_node.road import RoadSpec
+from road_profile_node.stage import RoadStage
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -258,6 +258,19 @@ def scenario_from_params(params: Mapping[str, Mapping[str, Any]]) -> ClosedLoopS
     )
 
 
+class _Channel:
+    """A result's view of one channel of its per-sample state (or per-block converter) table."""
+
+    def __init__(self, channel: str, doc: str, table: str = "state") -> None:
+        self.table = table
+        self.index = (STATE_CHANNELS if table == "state" else CONVERTER_CHANNELS).index(channel)
+        self.__doc__ = doc
+
+    def __get__(self, result: Any, owner: type | None = None) -> FloatArray:
+        column: FloatArray = getattr(result, self.table)[:, self.index]
+        return column
+
+
 @dataclass(frozen=True)
 class ClosedLoopResult:
     """Per-sample signals, per-block records and totals of a closed-loop run.
@@ -292,58 +305,20 @@ class ClosedLoopResult:
     energy_balance_error_j: float
     totals: RunTotals
 
-    def _state(self, channel: str) -> FloatArray:
-        return self.state[:, STATE_CHANNELS.index(channel)]
-
-    @property
-    def road_m(self) -> FloatArray:
-        """Road elevation under the wheel (m)."""
-        return self._state("road_elevation_m")
-
-    @property
-    def body_acceleration_mps2(self) -> FloatArray:
-        """Body acceleration (m/s², gravity not included)."""
-        return self._state("body_acceleration_mps2")
-
-    @property
-    def wheel_acceleration_mps2(self) -> FloatArray:
-        """Wheel acceleration (m/s²)."""
-        return self._state("wheel_acceleration_mps2")
-
-    @property
-    def suspension_travel_m(self) -> FloatArray:
-        """y1 − y2 (m)."""
-        return self._state("suspension_travel_m")
-
-    @property
-    def dynamic_tyre_load_n(self) -> FloatArray:
-        """k2·(y2 − y0) + c2·(ẏ2 − ẏ0) (N)."""
-        return self._state("dynamic_tyre_load_n")
-
-    @property
-    def damper_velocity_mps(self) -> FloatArray:
-        """ẏ2 − ẏ1 (m/s)."""
-        return self._state("damper_velocity_mps")
-
-    @property
-    def actuator_force_n(self) -> FloatArray:
-        """F_act (N)."""
-        return self._state("actuator_force_n")
-
-    @property
-    def damper_power_w(self) -> FloatArray:
-        """Power absorbed by the mechanical damper and the machine (W)."""
-        return self._state("damper_power_w")
-
-    @property
-    def actuator_power_w(self) -> FloatArray:
-        """F_act·v_d (W)."""
-        return self._state("actuator_power_w")
-
-    @property
-    def harvested_power_w(self) -> FloatArray:
-        """Block means of the power into the battery's OCV (W)."""
-        return self.converter[:, CONVERTER_CHANNELS.index("harvested_power_w")]
+    road_m = _Channel("road_elevation_m", "Road elevation under the wheel (m).")
+    body_acceleration_mps2 = _Channel("body_acceleration_mps2", "Body acceleration (m/s²).")
+    wheel_acceleration_mps2 = _Channel("wheel_acceleration_mps2", "Wheel acceleration (m/s²).")
+    suspension_travel_m = _Channel("suspension_travel_m", "y1 − y2 (m).")
+    dynamic_tyre_load_n = _Channel("dynamic_tyre_load_n", "k2·(y2 − y0) + c2·(ẏ2 − ẏ0) (N).")
+    damper_velocity_mps = _Channel("damper_velocity_mps", "ẏ2 − ẏ1 (m/s).")
+    actuator_force_n = _Channel("actuator_force_n", "F_act (N).")
+    damper_power_w = _Channel(
+        "damper_power_w", "Absorbed by the mechanical damper and machine (W)."
+    )
+    actuator_power_w = _Channel("actuator_power_w", "F_act·v_d (W).")
+    harvested_power_w = _Channel(
+        "harvested_power_w", "Block means of the power into the battery's OCV (W).", "converter"
+    )
 
     # ---------------------------------------------------------------- totals
 
@@ -432,18 +407,12 @@ class ClosedLoopResult:
         """Peak |suspension travel| (m), after ``settle_s``."""
         return float(np.max(np.abs(self.suspension_travel_m[self._skip(settle_s)])))
 
-    def summary(self) -> dict[str, float]:
-        """The totals of a run (the keys of the graph's summary where they exist)."""
+    def summary(self) -> dict[str, Any]:
+        """The totals of a run under the graph's summary keys, and the distance driven."""
         return {
-            "mean_damper_power_w": self.mean_damper_power_w,
-            "rms_damper_power_w": self.rms_damper_power_w,
-            "mean_harvested_power_w": self.mean_harvested_power_w,
-            "battery_energy_j": self.battery_energy_j,
-            "final_soc": self.final_soc,
-            "sim_time_s": self.duration_s,
+            **self.totals.as_dict(),
             "distance_m": self.distance_m,
             "net_energy_j_per_km": self.net_energy_j_per_km,
-            "mode_switches": float(self.mode_switches),
         }
 
 
@@ -457,11 +426,10 @@ def run_closed_loop(scenario: ClosedLoopScenario) -> ClosedLoopResult:
     sc = scenario
     timing = sc.timing
     n, blocks = timing.samples, sc.blocks
-    source = sc.road_source()
+    road = RoadStage(sc.road_source(), timing, sc.lookahead_blocks, blocks)
     car = CarStage(sc.car_config())
     controller = ControllerStage(sc.controller_params(), sc.car_config(), sc.chain_params())
     converter = ConverterStage(sc.chain_params())
-    window = SendWindow(sc.lookahead_blocks, blocks)
     totals = RunTotals(timing.block_ns * 1e-9)
     rec = _Record(blocks, n)
     queue: deque[Callable[[], None]] = deque()
@@ -473,12 +441,11 @@ def run_closed_loop(scenario: ClosedLoopScenario) -> ClosedLoopResult:
         queue.append(lambda: then(put(*args)))
 
     def pump() -> None:
-        for k in window.due():
+        for k in road.due():
             start = timing.grid.start_ns(k)
-            road = _wire_block(start, timing.dt_ns, ROAD_CHANNELS, source.block(k))
-            rec.distance_m = float(road.column("distance_m")[-1])
-            window.mark_sent(k)
-            later(on_state, car.put_road, road)
+            block = _wire_block(start, timing.dt_ns, ROAD_CHANNELS, road.send(k))
+            rec.distance_m = float(block.column("distance_m")[-1])
+            later(on_state, car.put_road, block)
 
     def on_state(computed: list[CarBlock]) -> None:
         for b in computed:
@@ -511,8 +478,7 @@ def run_closed_loop(scenario: ClosedLoopScenario) -> ClosedLoopResult:
             law = ActuatorLaw.from_values(values)
             if s.j < blocks:
                 rec.force_limit_n[s.j] = law.force_limit_n
-            if s.j > 0:
-                window.ack(LAW_TOPIC, stamp, s.j - 1)
+            if road.take_law(stamp) is not None:
                 pump()
             later(on_state, car.put_law, stamp, law)
 
@@ -522,9 +488,9 @@ def run_closed_loop(scenario: ClosedLoopScenario) -> ClosedLoopResult:
     on_decisions([start])
     later(on_decisions, controller.put_soc, 0, _wire_soc(0, converter.battery()))
     pump()
-    while not window.done:
+    while not road.done:
         if not queue:
-            raise ClosedLoopError(f"the loop stalled at block {window.acked + 1}")
+            raise ClosedLoopError(f"the loop stalled at block {road.window.acked + 1}")
         queue.popleft()()
     totals_energy = converter.chain.totals
     return ClosedLoopResult(

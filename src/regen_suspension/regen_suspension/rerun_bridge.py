@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
-from regen_graph import graph, stop
+from regen_graph import graph
+from regen_graph.node_support import run_node
 
 NODE_NAME = "rerun_bridge"
 TIMELINE = "sim_time"
@@ -540,27 +540,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (BagError, RerunBridgeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    stop.init(full)
-    node: RerunBridge | None = None
-    code = 0
-    try:
-        node = RerunBridge(sink, topics)
-        from regen_suspension.record import spin_until_shutdown
 
-        spin_until_shutdown(node)
-    except RerunBridgeError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            n = sum(node.sample_counts.values())
-            print(f"logged {n} samples on {len(node.sample_counts)} entities")
-            node.destroy_node()
-        stop.shutdown()
-    return code
+    def finish(node: RerunBridge) -> None:
+        node.close()
+        n = sum(node.sample_counts.values())
+        print(f"logged {n} samples on {len(node.sample_counts)} entities")
+
+    return run_node(
+        lambda: RerunBridge(sink, topics), full, errors={RerunBridgeError: 1}, finish=finish
+    )
 
 
 if __name__ == "__main__":

@@ -270,31 +270,21 @@ def _spin_until_done(
 
 
 NodeFactory = Callable[[], Node]
+Children = list[subprocess.Popen[bytes]]
+GraphStart = Callable[[rclpy.executors.Executor, list[Node], Children], None]
+"""Starts the four nodes: adds those it makes to the nodes and the executor, or starts
+processes (into the children)."""
 
 
-def run_composed(
-    files: Sequence[Path],
-    n_blocks: int,
-    block_ns: int,
-    args: argparse.Namespace,
-    extra: Sequence[NodeFactory] = (),
-) -> Summary:
+def _composed(args: argparse.Namespace) -> GraphStart:
     """All four nodes in this process on one executor."""
-    from boost_converter_node.node import BoostConverterNode
-    from harvest_controller.node import HarvestControllerNode
-    from quarter_car_node.node import QuarterCarNode
-    from regen_graph.node_support import make_executor
-    from road_profile_node.node import RoadProfileNode
 
-    stop.init(["simulate", *_ros_args(files)])
-    nodes: list[Node] = []
-    executor = make_executor(args.executor)
-    try:
-        collector = _local_nodes(nodes, n_blocks, block_ns, args, extra)
-        nodes.extend([BoostConverterNode(), HarvestControllerNode(), QuarterCarNode()])
-        for n in nodes:
-            executor.add_node(n)
-        collector.start_clock()
+    def start(executor: rclpy.executors.Executor, nodes: list[Node], children: Children) -> None:
+        from boost_converter_node.node import BoostConverterNode
+        from harvest_controller.node import HarvestControllerNode
+        from quarter_car_node.node import QuarterCarNode
+        from road_profile_node.node import RoadProfileNode
+
         road: Node
         if args.replay_road is not None:
             from regen_suspension.replay import Replayer
@@ -302,21 +292,11 @@ def run_composed(
             road = Replayer(args.replay_road, [graph.ROAD_PROFILE.name], lockstep=True)
         else:
             road = RoadProfileNode()
-        nodes.append(road)
-        executor.add_node(road)
-        timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
-        _spin_until_done(executor, collector, timeout, args.quiet)
-        # Let the last diagnostics and battery messages arrive.
-        for n in nodes:
-            health = getattr(n, "health", None)
-            if health is not None:
-                health.publish()
-        end = time.monotonic() + 0.3
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        return collector.summary()
-    finally:
-        _teardown(executor, nodes)
+        for n in (BoostConverterNode(), HarvestControllerNode(), QuarterCarNode(), road):
+            nodes.append(n)
+            executor.add_node(n)
+
+    return start
 
 
 def _ros_args(files: Sequence[Path]) -> list[str]:
@@ -412,26 +392,11 @@ def _wait_until_matched(
         executor.spin_once(timeout_sec=0.05)
 
 
-def run_multiprocess(
-    files: Sequence[Path],
-    n_blocks: int,
-    block_ns: int,
-    args: argparse.Namespace,
-    extra: Sequence[NodeFactory] = (),
-) -> Summary:
+def _multiprocess(files: Sequence[Path]) -> GraphStart:
     """One process per node, started from the installed executables."""
-    from regen_graph.node_support import make_executor
-
     env = ensure_local_discovery(dict(os.environ))
-    ros_args = _ros_args(files)
-    stop.init(["simulate", *ros_args])
-    nodes: list[Node] = []
-    children: list[subprocess.Popen[bytes]] = []
-    executor = make_executor(args.executor)
-    try:
-        collector = _local_nodes(nodes, n_blocks, block_ns, args, extra)
-        for n in nodes:
-            executor.add_node(n)
+
+    def start(executor: rclpy.executors.Executor, nodes: list[Node], children: Children) -> None:
         # The road starts the loop, so it starts last: every subscription in this process
         # (the summary, a recorder, a bridge) is matched to the other nodes first. Their
         # history is transient-local, but only while the publisher lives, and discovery
@@ -442,17 +407,54 @@ def run_multiprocess(
             ("road_profile_node",),
         ):
             for pkg in group:
-                cmd = [str(executable(pkg, pkg)), *ros_args]
+                cmd = [str(executable(pkg, pkg)), *_ros_args(files)]
                 # A process group of their own: a Ctrl-C in the terminal reaches only this
                 # process, which then signals each node once (a second SIGINT would force
                 # a node out in the middle of its shutdown).
                 children.append(subprocess.Popen(cmd, env=env, process_group=0))
                 started.append(pkg)
             _wait_until_matched(executor, nodes, started, children)
+
+    return start
+
+
+def run_graph(
+    files: Sequence[Path],
+    n_blocks: int,
+    block_ns: int,
+    args: argparse.Namespace,
+    extra: Sequence[NodeFactory] = (),
+) -> Summary:
+    """Run the graph composed or one process per node (``args.processes``), and tear down.
+
+    This process holds the summary, a recorder or bridge when asked, the ``extra`` nodes
+    and, composed, the four nodes too.
+    """
+    from regen_graph.node_support import make_executor
+
+    composed = args.processes == "composed"
+    start = _composed(args) if composed else _multiprocess(files)
+    # After the end: the last diagnostics and battery messages; across processes a
+    # diagnostics period, so that the nodes' counters arrive.
+    linger_s = 0.3 if composed else 1.5
+
+    stop.init(["simulate", *_ros_args(files)])
+    nodes: list[Node] = []
+    children: Children = []
+    executor = make_executor(args.executor)
+    try:
+        collector = _local_nodes(nodes, n_blocks, block_ns, args, extra)
+        for n in nodes:
+            executor.add_node(n)
+        start(executor, nodes, children)
         collector.start_clock()
         timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
         _spin_until_done(executor, collector, timeout, args.quiet, children)
-        end = time.monotonic() + 1.5  # a diagnostics period, so the counters arrive
+        for n in nodes:
+            health = getattr(n, "health", None)
+            if health is not None:
+                health.publish()
+        end = time.monotonic() + linger_s
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         return collector.summary()
@@ -501,8 +503,7 @@ def simulate(
         n_blocks, block_ns = road_timing(args.replay_road)
     else:
         n_blocks, block_ns = _road_timing(files)
-    run = run_composed if args.processes == "composed" else run_multiprocess
-    return run(files, n_blocks, block_ns, args, extra), args
+    return run_graph(files, n_blocks, block_ns, args, extra), args
 
 
 def main(argv: Sequence[str] | None = None) -> int:

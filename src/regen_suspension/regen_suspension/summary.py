@@ -187,20 +187,10 @@ class SummaryCollector(Node):
         else:
             wall = ((self._wall_end or time.monotonic()) - self._wall0) * blocks / measured
         return Summary(
-            mean_damper_power_w=t.mean_damper_power_w,
-            rms_damper_power_w=t.rms_damper_power_w,
-            mean_actuator_power_w=t.mean_actuator_power_w,
-            mean_harvested_power_w=t.mean_harvested_power_w,
-            battery_energy_j=t.battery_energy_j,
-            final_soc=t.final_soc,
-            sim_time_s=sim_s,
+            **t.as_dict(),
             wall_time_s=wall,
             real_time_factor=sim_s / wall if wall > 0 else math.inf,
             messages_dropped=self._gaps,
             messages_refused=sum(self._node_refused.values()),
             messages_published=sum(self._node_published.values()),
-            blocks=t.state_blocks,
-            state_samples=t.samples,
-            mode_changes=t.mode_changes,
-            final_mode=t.final_mode,
         )

@@ -1,6 +1,6 @@
 """``road_profile_node``: the road under the wheel, block by block; owns ``/clock`` and the run.
 
-Lockstep (:class:`~regen_graph.lockstep.SendWindow`): blocks 0..W−1 go out at start;
+Lockstep (:class:`~road_profile_node.stage.RoadStage`): blocks 0..W−1 go out at start;
 block k+W goes out once the loop has taken block k, which the converter's law for block
 k+1 on ``/actuator/law`` says (it exists only once the controller and the converter have
 accepted state k). Paced: the same, and no block before its start time on the wall clock
@@ -23,24 +23,20 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.task import Future
 
 from regen_graph import graph
-from regen_graph.lockstep import BlockGrid, BlockRefused, SendWindow
+from regen_graph.lockstep import BlockRefused
 from regen_graph.node_support import GraphNode, error_of, publisher, run_node, subscription
 from road_profile_node import config
+from road_profile_node.stage import RoadStage
 
 NODE_NAME = "road_profile_node"
 
 
-class RoadProfileNode(GraphNode[config.RoadConfig]):
+class RoadProfileNode(GraphNode[config.RoadConfig, RoadStage]):
     """Publishes ``/road/profile`` blocks in lockstep with the loop, and ``/clock``."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, config.PARAMS, config.from_params, **kwargs)
+        super().__init__(NODE_NAME, config.PARAMS, config.from_params, RoadStage.of, **kwargs)
         c = self.config
-        self.source = c.source()
-        self.timing = c.timing
-        self._grid = self.timing.grid
-        self.n_blocks = c.n_blocks
-        self.window = SendWindow(c.lookahead_blocks, self.n_blocks)
         self.done: Future = Future()
         """Completes when the run ends: its result is None, or the error that ended it."""
         self.finished: Future = Future()
@@ -51,14 +47,14 @@ class RoadProfileNode(GraphNode[config.RoadConfig]):
         self.subscribe(graph.ACTUATOR_LAW, self._on_law)
         subscription(self, graph.DIAGNOSTICS, self._on_diagnostics)
         self._wall0: float | None = None
-        self._started = False
         self._publish_clock(0)
         period = 0.5 / c.exchange_rate_hz if c.time_mode == "paced" else 0.05
         self.create_timer(period, self._pump)
+        n = self.stage.window.n_blocks
         self.get_logger().info(
-            f"road Φ0 = {self.source.spec.phi0:.3g} m³/rad, {self.timing.samples} samples "
-            f"per block at {c.physics_rate_hz:g} Hz, {c.time_mode}, "
-            f"{'endless' if self.n_blocks is None else f'{self.n_blocks} blocks'}"
+            f"road Φ0 = {self.stage.source.spec.phi0:.3g} m³/rad, {self.stage.timing.samples} "
+            f"samples per block at {c.physics_rate_hz:g} Hz, {c.time_mode}, "
+            f"{'endless' if n is None else f'{n} blocks'}"
         )
 
     # ------------------------------------------------------------------ lockstep
@@ -69,46 +65,33 @@ class RoadProfileNode(GraphNode[config.RoadConfig]):
             return
         if self._wall0 is None:
             self._wall0 = time.monotonic()
-        for k in self.window.due():
+        grid, dt_ns = self.stage.grid, self.stage.timing.dt_ns
+        for k in self.stage.due():
             if self.config.time_mode == "paced":
-                due = self._grid.start_ns(k) * 1e-9 / self.config.rate_factor
+                due = grid.start_ns(k) * 1e-9 / self.config.rate_factor
                 if time.monotonic() - self._wall0 < due:
                     return
+            samples = self.stage.send(k)
             self._road_pub.publish(
-                graph.encode_block(
-                    self._grid.start_ns(k),
-                    self.timing.dt_ns,
-                    graph.ROAD_CHANNELS,
-                    self.source.block(k),
-                )
+                graph.encode_block(grid.start_ns(k), dt_ns, graph.ROAD_CHANNELS, samples)
             )
-            self.window.mark_sent(k)
             self.health.count("blocks_published")
             self.health.published()
 
     def _on_law(self, raw: bytes) -> None:
         stamp, _ = graph.decode_record(raw, graph.LAW_CHANNELS)
-        j = self._grid.index(graph.ACTUATOR_LAW.name, stamp)
-        if j == 0:  # the law for block 0: the loop starts, no block is done yet
-            if self._started:
-                raise BlockRefused(graph.ACTUATOR_LAW.name, stamp, 0, "a second law for block 0")
-            self._started = True
+        acked = self.stage.take_law(stamp)
+        if acked is None:
             return
-        self.window.ack(graph.ACTUATOR_LAW.name, stamp, j - 1)
         self.progress_ns = stamp
-        if j % self.config.clock_every == 0 or self.window.done:
+        if (acked + 1) % self.config.clock_every == 0 or self.stage.done:
             self._publish_clock(stamp)
-        if self.window.done:
-            self.get_logger().info(f"done: {self.window.acked + 1} blocks computed")
+        if self.stage.done:
+            self.get_logger().info(f"done: {acked + 1} blocks computed")
             self.health.publish()
             self._end(None)
         elif self.config.time_mode == "lockstep":
             self._pump()
-
-    @property
-    def grid(self) -> BlockGrid | None:
-        """The block grid (once the first block told it)."""
-        return self._grid
 
     def on_refused(self, exc: BlockRefused) -> None:
         """The road refused an ack: the run ends."""
