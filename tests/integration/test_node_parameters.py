@@ -47,3 +47,32 @@ def test_read_only_parameter_cannot_change_while_running(ros_context) -> None:
         assert node.get_parameter("physics_rate_hz").value == 1000.0
     finally:
         node.destroy_node()
+
+
+def test_an_accepted_change_reaches_the_typed_configuration_and_the_stage(ros_context) -> None:
+    """Validated on-set, applied post-set: the typed configuration and the stage change
+    only for a set the on-set callback accepted."""
+    from boost_converter_node.node import BoostConverterNode
+    from harvest_controller.decision import Preference
+    from harvest_controller.node import HarvestControllerNode
+
+    converter = BoostConverterNode(context=ros_context)
+    controller = HarvestControllerNode(context=ros_context)
+    try:
+        assert converter.config.battery.capacity_ah == 60.0
+        ok = converter.set_parameters([Parameter("battery_capacity_ah", value=40.0)])[0]
+        assert ok.successful
+        assert converter.config.battery.capacity_ah == 40.0
+        assert converter.stage.params.battery.capacity_ah == 40.0  # from the next block on
+        bad = converter.set_parameters([Parameter("max_duty", value=1.5)])[0]
+        assert not bad.successful and converter.config.boost.max_duty == 0.95
+        ok = controller.set_parameters([Parameter("preference", value="handling")])[0]
+        assert ok.successful and controller.config.preference is Preference.HANDLING
+        assert controller.stage.params.preference is Preference.HANDLING
+        # the SOC floor above the ceiling: the whole set is refused with the core's reason
+        bad = controller.set_parameters([Parameter("soc_floor", value=0.99)])[0]
+        assert not bad.successful and "soc" in bad.reason
+        assert controller.config.decision.soc_floor == 0.20
+    finally:
+        converter.destroy_node()
+        controller.destroy_node()

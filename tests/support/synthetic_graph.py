@@ -13,7 +13,7 @@ then. The values are simple deterministic functions of the road and of the contr
 ``gain`` (the "preference" of a what-if), so a replayed road reproduces every payload byte
 for byte with the same gain and changes the energy with another.
 
-``python tests/support/synthetic_graph.py --blocks 1500`` prints the real-time factor;
+``cd tests && python -m support.synthetic_graph --blocks 1500`` prints the real-time factor;
 ``--record DIR`` adds the recorder in this process, ``--recorder-process DIR`` runs
 ``record`` as a separate process, for the recorder's cost on the lockstep.
 """
@@ -365,7 +365,7 @@ def run(
 def main(argv: Sequence[str] | None = None) -> int:
     """Measure the synthetic lockstep, alone or with a recorder."""
     p = argparse.ArgumentParser(
-        prog="python tests/support/synthetic_graph.py",
+        prog="python -m support.synthetic_graph",
         description="Run the synthetic lockstep graph and print its real-time factor.",
     )
     p.add_argument("--blocks", type=int, default=1500, help="blocks of 20 ms (default 1500)")
