@@ -250,8 +250,9 @@ def _spin_until_done(
         )
     except SimulationError:
         # A node process ended: when it ended the run on a refused block, the collector
-        # hears the ERROR status that says which (wait a moment for it).
-        end = time.monotonic() + 1.0
+        # hears the ERROR status that says which (published at once; wait a moment for
+        # it). Else the error is the process's (which printed its own reason above).
+        end = time.monotonic() + 2.0
         while not collector.done.done() and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         if not collector.done.done() or collector.done.result() is None:
