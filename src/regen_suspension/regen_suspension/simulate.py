@@ -23,17 +23,10 @@ from typing import Any
 import rclpy
 from rclpy.node import Node
 
+from regen_graph import graph, stop
 from regen_suspension.bag import BagError
-from regen_suspension.params import (
-    ParamsFileError,
-    effective_params,
-    installed_config,
-    write_params_file,
-)
+from regen_suspension.params import ParamsFileError, effective_params, write_params_file
 from regen_suspension.summary import Summary, SummaryCollector
-from road_profile_node import graph, stop
-
-DEFAULT_PARAMS_FILES = ("vehicle_default.yaml", "scenario_default.yaml")
 
 
 class SimulationError(RuntimeError):
@@ -52,20 +45,6 @@ class RecordingFailed(Exception):  # noqa: N818 (the run completed; its recordin
         super().__init__("; ".join(reasons))
         self.summary = summary
         self.run_args = run_args
-
-
-def _close_nodes(nodes: Sequence[Node]) -> list[str]:
-    """Close and destroy ``nodes``, last first; returns what a recorder could not write."""
-    errors: list[str] = []
-    for n in reversed(nodes):
-        close = getattr(n, "close", None)
-        try:
-            if callable(close):
-                close()
-        except BagError as exc:  # the recorder closed the bag as far as it got
-            errors.append(str(exc))
-        n.destroy_node()
-    return errors
 
 
 class SimulationInterrupted(Exception):  # noqa: N818 (a stop, like KeyboardInterrupt, not an error)
@@ -95,8 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=None,
         metavar="FILE",
-        help="ROS 2 params file (repeatable; later files win). Default: the "
-        "installed vehicle_default.yaml and scenario_default.yaml.",
+        help="ROS 2 params file of overrides (repeatable; later files win). Without one, "
+        "the nodes' own defaults: the default scenario.",
     )
     road = p.add_mutually_exclusive_group()
     road.add_argument("--road-class", metavar="A-H", help="ISO 8608 road class")
@@ -213,23 +192,21 @@ def _node_specs(node: str) -> dict[str, Any]:
     """The declared parameters of one of the graph's nodes (graph.NODE_NAMES), by name."""
     import importlib
 
-    module = importlib.import_module(f"{node}.node")  # each node package's node module
+    module = importlib.import_module(f"{node}.config")  # each node package's pure config
     return {s.name: s for s in module.PARAMS}
 
 
 def _road_timing(files: Sequence[Path]) -> tuple[int, int]:
     """(number of blocks, block duration ns) of the run described by ``files``."""
-    from road_profile_node.node import PARAMS
+    from road_profile_node import config
 
-    p: dict[str, Any] = {s.name: s.default for s in PARAMS}
-    p.update(effective_params(files, "road_profile_node"))
-    dt_ns = round(1e9 / float(p["physics_rate_hz"]))
-    n = round(float(p["physics_rate_hz"]) / float(p["exchange_rate_hz"]))
-    block_ns = n * dt_ns
-    duration_ns = round(float(p["duration"]) * 1e9)
-    if duration_ns <= 0:
+    try:
+        road = config.from_params(effective_params(files, "road_profile_node"))
+    except ValueError as exc:
+        raise SimulationError(f"road_profile_node: {exc}") from exc
+    if road.n_blocks is None:
         raise SimulationError("simulate needs a finite duration (road_profile_node.duration > 0)")
-    return -(-duration_ns // block_ns), block_ns
+    return road.n_blocks, road.timing.block_ns
 
 
 def _extra_nodes(args: argparse.Namespace) -> list[Node]:
@@ -282,46 +259,48 @@ def _spin_until_done(
             )
         return None
 
-    if stop.spin_until_stopped(executor, collector, collector.done, step_s=1.0, on_step=step):
+    try:
+        stopped = stop.spin_until_stopped(
+            executor, collector, collector.done, step_s=1.0, on_step=step
+        )
+    except SimulationError:
+        # A node process ended: when it ended the run on a refused block, the collector
+        # hears the ERROR status that says which (published at once; wait a moment for
+        # it). Else the error is the process's (which printed its own reason above).
+        end = time.monotonic() + 2.0
+        while not collector.done.done() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        if not collector.done.done() or collector.done.result() is None:
+            raise
+    else:
+        if stopped:
+            if not quiet:
+                print(file=sys.stderr)
+            raise SimulationInterrupted(collector.summary())
+    if collector.done.result() is not None:
         if not quiet:
             print(file=sys.stderr)
-        raise SimulationInterrupted(collector.summary())
+        raise SimulationError(f"the run ended: {collector.done.result()}")
     if not quiet:
         print("\r[simulate] 100.0 %", file=sys.stderr)
 
 
 NodeFactory = Callable[[], Node]
+Children = list[subprocess.Popen[bytes]]
+GraphStart = Callable[[rclpy.executors.Executor, list[Node], Children], None]
+"""Starts the four nodes: adds those it makes to the nodes and the executor, or starts
+processes (into the children)."""
 
 
-def run_composed(
-    files: Sequence[Path],
-    n_blocks: int,
-    block_ns: int,
-    args: argparse.Namespace,
-    extra: Sequence[NodeFactory] = (),
-) -> Summary:
+def _composed(args: argparse.Namespace) -> GraphStart:
     """All four nodes in this process on one executor."""
-    from boost_converter_node.node import BoostConverterNode
-    from harvest_controller.node import HarvestControllerNode
-    from quarter_car_node.node import QuarterCarNode
-    from road_profile_node.node import RoadProfileNode
-    from road_profile_node.node_support import make_executor
 
-    ros_args = ["simulate", "--ros-args"]
-    for f in files:
-        ros_args += ["--params-file", str(f)]
-    stop.init(ros_args)
-    nodes: list[Node] = []
-    try:
-        collector = SummaryCollector(n_blocks, block_ns)
-        nodes.append(collector)
-        nodes.extend(_extra_nodes(args))
-        nodes.extend(f() for f in extra)
-        nodes.extend([BoostConverterNode(), HarvestControllerNode(), QuarterCarNode()])
-        executor = make_executor(args.executor)
-        for n in nodes:
-            executor.add_node(n)
-        collector.start_clock()
+    def start(executor: rclpy.executors.Executor, nodes: list[Node], children: Children) -> None:
+        from boost_converter_node.node import BoostConverterNode
+        from harvest_controller.node import HarvestControllerNode
+        from quarter_car_node.node import QuarterCarNode
+        from road_profile_node.node import RoadProfileNode
+
         road: Node
         if args.replay_road is not None:
             from regen_suspension.replay import Replayer
@@ -329,25 +308,60 @@ def run_composed(
             road = Replayer(args.replay_road, [graph.ROAD_PROFILE.name], lockstep=True)
         else:
             road = RoadProfileNode()
-        nodes.append(road)
-        executor.add_node(road)
-        timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
-        _spin_until_done(executor, collector, timeout, args.quiet)
-        # Let the last diagnostics and battery messages arrive.
-        for n in nodes:
-            health = getattr(n, "health", None)
-            if health is not None:
-                health.publish()
-        end = time.monotonic() + 0.3
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        summary = collector.summary()
-    finally:
-        errors = _close_nodes(nodes)
-        stop.shutdown()
-    if errors:
-        raise RecordingFailed(summary, args, errors)
-    return summary
+        for n in (BoostConverterNode(), HarvestControllerNode(), QuarterCarNode(), road):
+            nodes.append(n)
+            executor.add_node(n)
+
+    return start
+
+
+def _ros_args(files: Sequence[Path]) -> list[str]:
+    args = ["--ros-args"]
+    for f in files:
+        args += ["--params-file", str(f)]
+    return args
+
+
+def _local_nodes(
+    nodes: list[Node],
+    n_blocks: int,
+    block_ns: int,
+    args: argparse.Namespace,
+    extra: Sequence[NodeFactory],
+) -> SummaryCollector:
+    """The nodes of this process beside the graph: the summary, a recorder, a bridge, extras.
+
+    They go into ``nodes`` as they are made, so that a failure still tears them down.
+    """
+    collector = SummaryCollector(n_blocks, block_ns)
+    nodes.append(collector)
+    nodes.extend(_extra_nodes(args))
+    nodes.extend(f() for f in extra)
+    return collector
+
+
+def _teardown(executor: rclpy.executors.Executor, nodes: Sequence[Node]) -> list[str]:
+    """Shut the executor down, then close and destroy the nodes and the context.
+
+    The executor first: an EventsExecutor that is not shut down keeps the publishers of
+    destroyed nodes alive, and with them their transient-local history, which a later run
+    in the same process then receives (seen here: a run refused the last one's blocks).
+
+    Returns:
+        What a recorder could not write (it closed its bag as far as it got).
+    """
+    executor.shutdown()
+    errors: list[str] = []
+    for n in reversed(nodes):
+        close = getattr(n, "close", None)
+        try:
+            if callable(close):
+                close()
+        except BagError as exc:
+            errors.append(str(exc))
+        n.destroy_node()
+    stop.shutdown()
+    return errors
 
 
 def executable(package: str, name: str) -> Path:
@@ -402,31 +416,11 @@ def _wait_until_matched(
         executor.spin_once(timeout_sec=0.05)
 
 
-def run_multiprocess(
-    files: Sequence[Path],
-    n_blocks: int,
-    block_ns: int,
-    args: argparse.Namespace,
-    extra: Sequence[NodeFactory] = (),
-) -> Summary:
+def _multiprocess(files: Sequence[Path]) -> GraphStart:
     """One process per node, started from the installed executables."""
     env = ensure_local_discovery(dict(os.environ))
-    ros_args = ["--ros-args"]
-    for f in files:
-        ros_args += ["--params-file", str(f)]
-    stop.init(["simulate", *ros_args])
-    nodes: list[Node] = []
-    children: list[subprocess.Popen[bytes]] = []
-    try:
-        collector = SummaryCollector(n_blocks, block_ns)
-        nodes.append(collector)
-        nodes.extend(_extra_nodes(args))
-        nodes.extend(f() for f in extra)
-        from road_profile_node.node_support import make_executor
 
-        executor = make_executor(args.executor)
-        for n in nodes:
-            executor.add_node(n)
+    def start(executor: rclpy.executors.Executor, nodes: list[Node], children: Children) -> None:
         # The road starts the loop, so it starts last: every subscription in this process
         # (the summary, a recorder, a bridge) is matched to the other nodes first. Their
         # history is transient-local, but only while the publisher lives, and discovery
@@ -437,24 +431,60 @@ def run_multiprocess(
             ("road_profile_node",),
         ):
             for pkg in group:
-                cmd = [str(executable(pkg, pkg)), *ros_args]
+                cmd = [str(executable(pkg, pkg)), *_ros_args(files)]
                 # A process group of their own: a Ctrl-C in the terminal reaches only this
                 # process, which then signals each node once (a second SIGINT would force
                 # a node out in the middle of its shutdown).
                 children.append(subprocess.Popen(cmd, env=env, process_group=0))
                 started.append(pkg)
             _wait_until_matched(executor, nodes, started, children)
+
+    return start
+
+
+def run_graph(
+    files: Sequence[Path],
+    n_blocks: int,
+    block_ns: int,
+    args: argparse.Namespace,
+    extra: Sequence[NodeFactory] = (),
+) -> Summary:
+    """Run the graph composed or one process per node (``args.processes``), and tear down.
+
+    This process holds the summary, a recorder or bridge when asked, the ``extra`` nodes
+    and, composed, the four nodes too.
+    """
+    from regen_graph.node_support import make_executor
+
+    composed = args.processes == "composed"
+    start = _composed(args) if composed else _multiprocess(files)
+    # After the end: the last diagnostics and battery messages; across processes a
+    # diagnostics period, so that the nodes' counters arrive.
+    linger_s = 0.3 if composed else 1.5
+
+    stop.init(["simulate", *_ros_args(files)])
+    nodes: list[Node] = []
+    children: Children = []
+    executor = make_executor(args.executor)
+    try:
+        collector = _local_nodes(nodes, n_blocks, block_ns, args, extra)
+        for n in nodes:
+            executor.add_node(n)
+        start(executor, nodes, children)
         collector.start_clock()
         timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
         _spin_until_done(executor, collector, timeout, args.quiet, children)
-        end = time.monotonic() + 1.5  # a diagnostics period, so the counters arrive
+        for n in nodes:
+            health = getattr(n, "health", None)
+            if health is not None:
+                health.publish()
+        end = time.monotonic() + linger_s
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         summary = collector.summary()
     finally:
         _stop_children(children)
-        errors = _close_nodes(nodes)
-        stop.shutdown()
+        errors = _teardown(executor, nodes)
     if errors:
         raise RecordingFailed(summary, args, errors)
     return summary
@@ -487,9 +517,7 @@ def simulate(
     """
     args = build_parser().parse_args(list(argv))
     ensure_local_discovery()
-    files = [
-        Path(f) for f in (args.params_file or [installed_config(n) for n in DEFAULT_PARAMS_FILES])
-    ]
+    files = [Path(f) for f in args.params_file or []]
     for f in files:
         effective_params([f], "road_profile_node")  # reads and checks the layout
     out_dir = args.out or Path(tempfile.mkdtemp(prefix="regen_simulate_"))
@@ -504,13 +532,12 @@ def simulate(
         n_blocks, block_ns = road_timing(args.replay_road)
     else:
         n_blocks, block_ns = _road_timing(files)
-    run = run_composed if args.processes == "composed" else run_multiprocess
-    return run(files, n_blocks, block_ns, args, extra), args
+    return run_graph(files, n_blocks, block_ns, args, extra), args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one scenario; returns the exit code."""
-    from road_profile_node.node_support import StartupParameterError
+    from regen_graph.node_support import StartupParameterError
 
     recording_error: str | None = None
     try:
