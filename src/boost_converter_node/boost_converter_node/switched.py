@@ -7,6 +7,13 @@ straight across C_f or a boost stage (inductor L with R_L, switch with R_sw, dio
 output capacitor C_o) and the load across C_o. Loads: a resistor or a battery (OCV in
 series with R_b).
 
+The bridge conducts forward (one diagonal), backward (the other), blocks, or
+*freewheels*: when the boost inductor pulls the filter capacitor below −2·V_f, all four
+diodes conduct and carry the inductor's current from ground past the source, which then
+only drives a circulating current through the two diode legs in parallel,
+e = (R_s + R_on)·i_s (+ L_s·di_s/dt). A small filter capacitor in front of a large boost
+inductance does this every half period of the source.
+
 Method. Between transitions the circuit is linear time-invariant, ẋ = A_σ·x + B_σ·u with
 u = (e, 1), for a topology σ = (bridge state, boost state): bridge conducting forward,
 backward or blocking; switch on, diode conducting, or both off (DCM idle). Each step is
@@ -53,8 +60,8 @@ Array = npt.NDArray[np.float64]
 EmfFunction = Callable[[Array], Array]
 DutyFunction = Callable[[float, Array], float]
 
-# Bridge states
-FORWARD, BLOCKED, BACKWARD = 1, 0, -1
+# Bridge states (FREEWHEEL: all four diodes conduct, the bridge output below −2·V_f)
+FORWARD, BLOCKED, BACKWARD, FREEWHEEL = 1, 0, -1, 2
 # Boost states
 NO_BOOST, SWITCH_ON, DIODE_ON, IDLE = -1, 0, 1, 2
 
@@ -173,7 +180,7 @@ class SwitchedRun:
         time_s: Sample times (s), including every PWM edge and transition.
         states: State samples, shape (N, n_states), columns as ``circuit.state_names``.
         emf_v: EMF at the sample times (V).
-        bridge: Bridge state of each interval (time_s[k], time_s[k+1]) (+1, 0, −1).
+        bridge: Bridge state of each interval (time_s[k], time_s[k+1]) (+1, 0, −1, or 2 freewheeling).
         boost_state: Boost state of each interval (SWITCH_ON, DIODE_ON, IDLE, or NO_BOOST).
         duty: Duty cycle of each PWM period started in the run.
     """
@@ -208,13 +215,34 @@ class SwitchedRun:
         if c.source_inductance_h > 0.0:
             i = self.state("source_current_a")
             return i[:-1], i[1:]
-        s = self.bridge.astype(np.float64)
+        fw = self.bridge == FREEWHEEL
+        s = np.where(fw, 0.0, self.bridge.astype(np.float64))
         v = self.state("rectified_voltage_v")
-        r = c.source_resistance_ohm + 2.0 * c.bridge_diode.on_resistance_ohm
+        r_d = c.bridge_diode.on_resistance_ohm
+        r = c.source_resistance_ohm + 2.0 * r_d
+        r_circ = c.source_resistance_ohm + r_d
         drop = 2.0 * c.bridge_diode.forward_voltage_v
         e = self.emf_v
-        a = (e[:-1] - s * (v[:-1] + drop)) / r * np.abs(s)
-        b = (e[1:] - s * (v[1:] + drop)) / r * np.abs(s)
+        a = np.where(fw, e[:-1] / r_circ, (e[:-1] - s * (v[:-1] + drop)) / r * np.abs(s))
+        b = np.where(fw, e[1:] / r_circ, (e[1:] - s * (v[1:] + drop)) / r * np.abs(s))
+        return a, b
+
+    def _interval_bridge_current(self, i0: Array, i1: Array) -> tuple[Array, Array]:
+        """Bridge output current (into the filter node) at the start and end of each interval.
+
+        Args:
+            i0: Source current at the interval starts.
+            i1: Source current at the interval ends.
+        """
+        c = self.circuit
+        fw = self.bridge == FREEWHEEL
+        if not np.any(fw):
+            return np.abs(i0), np.abs(i1)
+        v = self.state("rectified_voltage_v")
+        r_d = c.bridge_diode.on_resistance_ohm
+        drop = 2.0 * c.bridge_diode.forward_voltage_v
+        a = np.where(fw, (-v[:-1] - drop) / r_d, np.abs(i0))
+        b = np.where(fw, (-v[1:] - drop) / r_d, np.abs(i1))
         return a, b
 
     def source_current_a(self) -> Array:
@@ -253,9 +281,11 @@ class SwitchedRun:
         diode = c.bridge_diode
         source = integral(e[:-1] * i0, e[1:] * i1)
         r_s = integral(c.source_resistance_ohm * i0**2, c.source_resistance_ohm * i1**2)
+        # Four diodes: 2·V_f·i_b + R_on·(i_b² + i_s²) (= 2·V_f·|i| + 2·R_on·i² on a diagonal).
+        b0, b1 = self._interval_bridge_current(i0, i1)
+        vf, rd = diode.forward_voltage_v, diode.on_resistance_ohm
         rect = integral(
-            2.0 * (diode.forward_voltage_v * np.abs(i0) + diode.on_resistance_ohm * i0**2),
-            2.0 * (diode.forward_voltage_v * np.abs(i1) + diode.on_resistance_ohm * i1**2),
+            2.0 * vf * b0 + rd * (b0**2 + i0**2), 2.0 * vf * b1 + rd * (b1**2 + i1**2)
         )
         ind = sw = dio = 0.0
         stored = 0.5 * c.filter_capacitance_f * self.state("rectified_voltage_v") ** 2
@@ -381,7 +411,9 @@ class SwitchedSimulator:
         b = np.zeros((n, 2))
         rows: list[tuple[Array, float, float, tuple[int, int, int | None]]] = []
         drop = 2.0 * c.bridge_diode.forward_voltage_v
-        r_src = c.source_resistance_ohm + 2.0 * c.bridge_diode.on_resistance_ohm
+        r_d = c.bridge_diode.on_resistance_ohm
+        r_src = c.source_resistance_ohm + 2.0 * r_d
+        r_circ = c.source_resistance_ohm + r_d  # the source across two parallel diode legs
         cf = c.filter_capacitance_f
         vr, i_s = self._v_r, self._i_s
 
@@ -390,7 +422,25 @@ class SwitchedSimulator:
             v[k] = sign
             return v
 
-        if self._has_l:
+        if s == FREEWHEEL:
+            # Bridge output current (−v_r − 2·V_f)/R_on into the filter node; the source
+            # current circulates; a diagonal stops when |i_s| reaches the output current.
+            a[vr, vr] += -1.0 / (r_d * cf)
+            b[vr, 1] += -drop / (r_d * cf)
+            if self._has_l:
+                ls = c.source_inductance_h
+                a[i_s, i_s] = -r_circ / ls
+                b[i_s, 0] = 1.0 / ls
+                for sign, after in ((-1.0, FORWARD), (1.0, BACKWARD)):
+                    g = unit(vr, -1.0 / r_d)
+                    g[i_s] = sign
+                    rows.append((g, 0.0, -drop / r_d, (after, bst, None)))
+            else:
+                for sign, after in ((-1.0, FORWARD), (1.0, BACKWARD)):
+                    rows.append(
+                        (unit(vr, -1.0 / r_d), sign / r_circ, -drop / r_d, (after, bst, None))
+                    )
+        elif self._has_l:
             ls = c.source_inductance_h
             if s != BLOCKED:
                 a[i_s, i_s] = -r_src / ls
@@ -399,11 +449,18 @@ class SwitchedSimulator:
                 b[i_s, 1] = -s * drop / ls
                 a[vr, i_s] += s / cf
                 rows.append((unit(i_s, float(s)), 0.0, 0.0, (BLOCKED, bst, i_s)))
+                # The other two diodes turn on when v_r + 2·V_f + R_on·|i_s| falls below 0.
+                g = unit(vr, 1.0)
+                g[i_s] = s * r_d
+                rows.append((g, 0.0, drop, (FREEWHEEL, bst, None)))
         elif s != BLOCKED:
             a[vr, vr] += -1.0 / (r_src * cf)
             b[vr, 0] += s / (r_src * cf)
             b[vr, 1] += -drop / (r_src * cf)
             rows.append((unit(vr, -1.0), float(s), -drop, (BLOCKED, bst, None)))
+            # v_r + 2·V_f + R_on·i_b >= 0 with i_b = (s·e − v_r − 2·V_f)/r_src.
+            k = r_d / r_src
+            rows.append((unit(vr, 1.0 - k), s * k, drop * (1.0 - k), (FREEWHEEL, bst, None)))
         if s == BLOCKED:
             # Blocked while |e| <= v_r + 2·V_f: both turn-on conditions as constraints.
             rows.append((unit(vr, 1.0), -1.0, drop, (FORWARD, bst, None)))
@@ -483,15 +540,20 @@ class SwitchedSimulator:
     def _classify_bridge(self, x: Array, e: float) -> tuple[int, Array]:
         c = self.circuit
         drop = 2.0 * c.bridge_diode.forward_voltage_v
+        r_d = c.bridge_diode.on_resistance_ohm
+        v = x[self._v_r]
         if self._has_l:
             i = x[self._i_s]
+            if -v - drop - r_d * abs(i) > 0.0:
+                return FREEWHEEL, x
             if i > _EVENT_TOL:
                 return FORWARD, x
             if i < -_EVENT_TOL:
                 return BACKWARD, x
             x = x.copy()
             x[self._i_s] = 0.0
-        v = x[self._v_r]
+        elif (-v - drop) / r_d > abs(e) / (c.source_resistance_ohm + r_d):
+            return FREEWHEEL, x
         if e - v - drop > 0.0:
             return FORWARD, x
         if -e - v - drop > 0.0:
