@@ -8,10 +8,12 @@ from pathlib import Path
 
 import pytest
 
+from boost_converter_node.reference import value_set
 from regen_suspension.study.circuits import (
     CIRCUIT_COLUMNS,
     add_circuit_arguments,
     main_circuits,
+    study_chain,
 )
 
 
@@ -51,10 +53,18 @@ def test_circuits_csv_has_the_four_circuits_and_exactly_the_columns(study_dir: P
 
 
 def test_dead_zone_sweep_shows_harvesting_only_with_the_converter(study_dir: Path) -> None:
+    # The study's chain takes the calibrated diode knee: nothing flows without the
+    # converter below (OCV + 2·V_f)/K, the converter harvests above 2·V_f/K.
+    chain = study_chain(value_set("calibrated"))
+    knee = chain.rectifier.diode.forward_voltage_v
+    k = chain.machine.machine_constant_n_per_a
+    upper = (chain.battery.open_circuit_voltage_v + 2.0 * knee) / k
+    lower = 2.0 * knee / k
+    assert 0.3 < upper < 0.34 and lower < 0.04
     _, rows = read(study_dir / "dead_zone.csv")
     for r in rows:
         v = float(r["velocity_mps"])
-        if 0.05 < v < 0.33:  # EMF below 12 V + 2·0.7 V, above the diode drops
+        if lower + 0.01 < v < upper - 1e-9:  # EMF below 12 V + 2·V_f, above the diode drops
             assert float(r["without_harvested_w"]) == 0.0
             assert float(r["without_force_n"]) == 0.0
             assert float(r["with_harvested_w"]) > 0.0

@@ -3,23 +3,43 @@
 SPEC 3 gives: a 100 Hz sine source of 7 V amplitude with an internal resistance, a full
 bridge, a filter capacitor, and a 1 kΩ load (A); the same with a boost stage switched at
 1 kHz, D = 0.8, and 1 mF across the load (B); both again on a 12 V battery of 0.2 Ω (A-battery,
-B-battery). It leaves open the source resistance, the inductance, the filter capacitance
-and the diode model. The values chosen here (:class:`ReferenceValues`), and why:
+B-battery), and the reference thesis's PSpice results for them (:data:`THESIS_FIGURES`).
+It leaves open the source resistance, the inductance, the filter capacitance and the
+diode model. Two sets of values for them (:data:`VALUE_SETS`):
 
-* **source resistance 1 Ω**: a small permanent-magnet generator whose EMF peaks at 12 V
-  (SPEC: 7 V is below the machine maximum) has a winding of the order of an ohm; the
-  damper machine of the chain has 0.5 Ω;
-* **boost inductance 10 mH with 0.1 Ω**: at 1 kHz the on-time is 0.8 ms; 10 mH keeps the
-  current ripple on the battery (V_in·D·T/L ≈ 0.2 A) well below the mean current, i.e. the
-  stage is in continuous conduction there (where its input sits at (1 − D)·(12 V + V_D)),
-  while the light 1 kΩ load leaves it in discontinuous conduction (the critical
-  inductance for CCM at 1 kΩ is D·(1 − D)²·R·T/2 = 16 mH); 0.1 Ω is a typical winding
-  resistance for a 10 mH, few-ampere choke;
-* **filter capacitance 1 mF**: the same as the output capacitor SPEC gives; with the
-  1 kΩ load the 200 Hz ripple is then 2.5 %;
-* **diodes**: silicon (SPEC: about 0.7 V), modelled piecewise-linear, 0.7 V knee and
-  0.05 Ω slope (a 1N540x-class rectifier at a few amperes); the switch is ideal with
-  0.05 Ω on-resistance.
+* ``calibrated`` (the defaults of :class:`ReferenceValues`): the four unknowns that the
+  thesis's figures pin, fitted to all of them at once with the switched model and
+  confirmed in ngspice (``study circuits --calibrate``; the fit is
+  :mod:`regen_suspension.study.calibration`, its report ``docs/results/circuits/``):
+
+  - **source resistance 0.04190 Ω**: pinned by B-battery's 8.1 W; only the loop
+    R_s + 2·R_on ≈ 0.142 Ω is identified (R_s and the bridge diodes' slope are in series);
+  - **diode knee 0.4657 V** (Schottky class): pinned by A's 5.58 V;
+  - **boost inductance 12.22 mH**: pinned by B's 24.41 V (B runs discontinuous in part of
+    each source period, so its gain depends on L);
+  - **filter capacitance 22.24 µF**: pinned by A's power/voltage pair, 31.23 mW against
+    5.58²/1 kΩ = 31.14 mW: the 0.3 % excess is the load's ripple;
+
+  fixed (not separately identified, each is in series with R_s in B-battery and hardly
+  matters elsewhere), at the choices below: the diodes' slope 0.05 Ω, the inductor's
+  0.1 Ω, the switch's 0.05 Ω; the boost diode is the bridge's part.
+
+* ``uncalibrated`` (:data:`UNCALIBRATED_VALUES`), the values chosen before the fit, and why:
+
+  - **source resistance 1 Ω**: a small permanent-magnet generator whose EMF peaks at 12 V
+    (SPEC: 7 V is below the machine maximum) has a winding of the order of an ohm; the
+    damper machine of the chain has 0.5 Ω;
+  - **boost inductance 10 mH with 0.1 Ω**: at 1 kHz the on-time is 0.8 ms; 10 mH keeps the
+    current ripple on the battery (V_in·D·T/L ≈ 0.2 A) well below the mean current, i.e.
+    the stage is in continuous conduction there (where its input sits at
+    (1 − D)·(12 V + V_D)), while the light 1 kΩ load leaves it in discontinuous conduction
+    (the critical inductance for CCM at 1 kΩ is D·(1 − D)²·R·T/2 = 16 mH); 0.1 Ω is a
+    typical winding resistance for a 10 mH, few-ampere choke;
+  - **filter capacitance 1 mF**: the same as the output capacitor SPEC gives; with the
+    1 kΩ load the 200 Hz ripple is then 2.5 %;
+  - **diodes**: silicon (SPEC: about 0.7 V), modelled piecewise-linear, 0.7 V knee and
+    0.05 Ω slope (a 1N540x-class rectifier at a few amperes); the switch is ideal with
+    0.05 Ω on-resistance.
 
 :func:`simulate_reference` runs one circuit to its periodic steady state with the switched
 model; :func:`ngspice_reference` runs the same netlist in ngspice. Both report the window
@@ -29,6 +49,7 @@ averages in the circuit study's columns.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -45,21 +66,27 @@ from boost_converter_node.switched import ChainCircuit, SwitchedRun, SwitchedSim
 CIRCUIT_NAMES: tuple[str, ...] = ("A", "B", "A-battery", "B-battery")
 """The reference circuits of SPEC 3, in order."""
 
+MAX_RECORD_SUBSTEPS = 16
+"""Most sub-steps per step of the recorded period (:func:`simulate_reference`)."""
+
 
 @dataclass(frozen=True)
 class ReferenceValues:
-    """Component values of the reference circuits (SPEC's and the chosen ones).
+    """Component values of the reference circuits (SPEC's, and the calibrated unknowns).
+
+    The defaults are the ``calibrated`` set (see the module docstring for where each
+    value comes from); :data:`UNCALIBRATED_VALUES` is the set chosen before the fit.
 
     Attributes:
         source_amplitude_v: Source amplitude (V) (SPEC: 7 V).
         source_frequency_hz: Source frequency (Hz) (SPEC: 100 Hz).
-        source_resistance_ohm: Source internal resistance (Ω) (chosen: 1 Ω).
-        source_inductance_h: Source inductance (H) (chosen: none).
-        filter_capacitance_f: Filter capacitor (F) (chosen: 1 mF).
-        diode: Rectifier and boost diodes (chosen: silicon, 0.7 V, 0.05 Ω).
-        boost_inductance_h: Boost inductance (H) (chosen: 10 mH).
-        boost_inductor_resistance_ohm: Its resistance (Ω) (chosen: 0.1 Ω).
-        switch_resistance_ohm: Switch on-resistance (Ω) (chosen: 0.05 Ω).
+        source_resistance_ohm: Source internal resistance (Ω) (fitted: 0.04190 Ω).
+        source_inductance_h: Source inductance (H) (SPEC: a source with a resistance; none).
+        filter_capacitance_f: Filter capacitor (F) (fitted: 22.24 µF).
+        diode: Rectifier and boost diodes (knee fitted: 0.4657 V; slope fixed: 0.05 Ω).
+        boost_inductance_h: Boost inductance (H) (fitted: 12.22 mH).
+        boost_inductor_resistance_ohm: Its resistance (Ω) (fixed: 0.1 Ω).
+        switch_resistance_ohm: Switch on-resistance (Ω) (fixed: 0.05 Ω).
         switching_frequency_hz: PWM frequency (Hz) (SPEC: 1 kHz).
         duty: Duty cycle (SPEC: t_on 0.8 ms of 1 ms).
         output_capacitance_f: Capacitor across the load in B (F) (SPEC: 1 mF).
@@ -69,11 +96,11 @@ class ReferenceValues:
 
     source_amplitude_v: float = 7.0
     source_frequency_hz: float = 100.0
-    source_resistance_ohm: float = 1.0
+    source_resistance_ohm: float = 0.04190
     source_inductance_h: float = 0.0
-    filter_capacitance_f: float = 1.0e-3
-    diode: DiodeParams = field(default_factory=lambda: DiodeParams(0.7, 0.05))
-    boost_inductance_h: float = 10.0e-3
+    filter_capacitance_f: float = 22.24e-6
+    diode: DiodeParams = field(default_factory=lambda: DiodeParams(0.4657, 0.05))
+    boost_inductance_h: float = 12.22e-3
     boost_inductor_resistance_ohm: float = 0.1
     switch_resistance_ohm: float = 0.05
     switching_frequency_hz: float = 1000.0
@@ -135,6 +162,103 @@ class ReferenceValues:
         return 1.0 / self.source_frequency_hz
 
 
+UNCALIBRATED_VALUES = ReferenceValues(
+    source_resistance_ohm=1.0,
+    filter_capacitance_f=1.0e-3,
+    diode=DiodeParams(0.7, 0.05),
+    boost_inductance_h=10.0e-3,
+)
+"""The values chosen before the calibration (module docstring: why each)."""
+
+VALUE_SETS: dict[str, ReferenceValues] = {
+    "calibrated": ReferenceValues(),
+    "uncalibrated": UNCALIBRATED_VALUES,
+}
+"""The named value sets of the reference circuits; ``calibrated`` is the default."""
+
+
+def value_set(name: str) -> ReferenceValues:
+    """One named value set (``calibrated`` or ``uncalibrated``).
+
+    Raises:
+        PowerChainError: If there is no set of that name.
+    """
+    try:
+        return VALUE_SETS[name]
+    except KeyError:
+        raise PowerChainError(
+            f"unknown value set {name!r}: allowed are {', '.join(VALUE_SETS)}"
+        ) from None
+
+
+CHARGING_POWER_READINGS: dict[str, str] = {
+    "stored": "mean power into the battery's OCV (what charges it, ∫OCV·i dt over time)",
+    "terminal": "mean power into the battery's terminals (OCV and its 0.2 Ω)",
+    "source": "mean power the source EMF delivers while B charges the battery",
+}
+"""Readings of the thesis's "B charges the battery at 8.1 W"; ``stored`` is the literal one."""
+
+
+@dataclass(frozen=True)
+class ThesisFigure:
+    """One PSpice result of the reference thesis for a reference circuit.
+
+    Attributes:
+        circuit: A, B, A-battery or B-battery.
+        quantity: ``v_out_v`` (mean load voltage), ``load_power_w`` (mean load power) or
+            ``charging_power_w`` (the battery's charging power, read as one of
+            :data:`CHARGING_POWER_READINGS`).
+        value: The thesis's value (V or W).
+        printed: The value as the thesis prints it (its digits).
+    """
+
+    circuit: str
+    quantity: str
+    value: float
+    printed: str
+
+    @property
+    def label(self) -> str:
+        """Short name, e.g. ``A v_out_v``."""
+        return f"{self.circuit} {self.quantity}"
+
+    @property
+    def rounding(self) -> float:
+        """Half a unit of the last printed digit, relative to the value (the printed precision)."""
+        number = self.printed.split()[0]
+        decimals = len(number.split(".")[1]) if "." in number else 0
+        return 0.5 * 10.0**-decimals / abs(float(number))
+
+    def model_value(self, result: CircuitResult, reading: str = "stored") -> float:
+        """The model's value of this figure in a circuit result.
+
+        Args:
+            result: The circuit's result (the same circuit).
+            reading: How a charging power is read (:data:`CHARGING_POWER_READINGS`).
+        """
+        if result.circuit != self.circuit:
+            raise PowerChainError(f"figure {self.label} needs circuit {self.circuit}")
+        if self.quantity == "charging_power_w":
+            return result.charging_power_w(reading)
+        return float(getattr(result, self.quantity))
+
+
+THESIS_FIGURES: tuple[ThesisFigure, ...] = (
+    ThesisFigure("A", "v_out_v", 5.58, "5.58 V"),
+    ThesisFigure("A", "load_power_w", 31.23e-3, "31.23 mW"),
+    ThesisFigure("B", "v_out_v", 24.41, "24.41 V"),
+    ThesisFigure("B", "load_power_w", 595.99e-3, "595.99 mW"),
+    ThesisFigure("B-battery", "charging_power_w", 8.1, "8.1 W"),
+)
+"""The thesis's PSpice results (SPEC 3): A and B on 1 kΩ, B on the 12 V / 0.2 Ω battery.
+
+The fourth result, "A on the battery does not charge it", is :data:`THESIS_NO_CHARGE`.
+"""
+
+THESIS_NO_CHARGE = "A-battery"
+"""The circuit the thesis finds cannot charge the battery (charging power 0)."""
+
+
 @dataclass
 class CircuitResult:
     """Steady-state averages of one reference circuit (the circuit study's row).
@@ -158,6 +282,25 @@ class CircuitResult:
     battery_power_w: float
     source_power_w: float
     run: SwitchedRun | None = None
+
+    def charging_power_w(self, reading: str = "stored") -> float:
+        """The battery's charging power read one of the ways of :data:`CHARGING_POWER_READINGS`.
+
+        Raises:
+            PowerChainError: If the reading is unknown or the load is not a battery.
+        """
+        if self.load != "battery":
+            raise PowerChainError(f"circuit {self.circuit} has no battery to charge")
+        if reading == "stored":
+            return self.battery_power_w
+        if reading == "terminal":
+            return self.load_power_w
+        if reading == "source":
+            return self.source_power_w
+        raise PowerChainError(
+            f"unknown charging-power reading {reading!r}: allowed are "
+            f"{', '.join(CHARGING_POWER_READINGS)}"
+        )
 
     @property
     def efficiency(self) -> float:
@@ -200,6 +343,12 @@ def simulate_reference(
     vals = values if values is not None else ReferenceValues()
     circuit = vals.circuit(name)
     step = 1.0 / (vals.switching_frequency_hz * steps_per_period)
+    # The bridge charges the filter capacitor with the time constant C_f·(R_s + 2·R_on):
+    # record at a third of it so that the energies (trapezoidal) are right too.
+    tau = vals.filter_capacitance_f * (
+        vals.source_resistance_ohm + 2.0 * vals.diode.on_resistance_ohm
+    )
+    substeps = min(MAX_RECORD_SUBSTEPS, max(1, math.ceil(3.0 * step / tau)))
     sim = SwitchedSimulator(
         circuit,
         sine_emf(vals.source_amplitude_v, vals.source_frequency_hz),
@@ -208,7 +357,10 @@ def simulate_reference(
         step_s=step,
     )
     run = sim.periodic_steady_state(
-        vals.source_period_s, warmup_periods=3, record_periods=record_periods
+        vals.source_period_s,
+        warmup_periods=3,
+        record_periods=record_periods,
+        record_substeps=substeps,
     )
     energy = run.energies()
     duration = energy.duration_s

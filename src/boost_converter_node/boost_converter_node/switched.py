@@ -180,7 +180,8 @@ class SwitchedRun:
         time_s: Sample times (s), including every PWM edge and transition.
         states: State samples, shape (N, n_states), columns as ``circuit.state_names``.
         emf_v: EMF at the sample times (V).
-        bridge: Bridge state of each interval (time_s[k], time_s[k+1]) (+1, 0, −1, or 2 freewheeling).
+        bridge: Bridge state of each interval (time_s[k], time_s[k+1]): FORWARD (+1),
+            BLOCKED (0), BACKWARD (−1) or FREEWHEEL (2).
         boost_state: Boost state of each interval (SWITCH_ON, DIODE_ON, IDLE, or NO_BOOST).
         duty: Duty cycle of each PWM period started in the run.
     """
@@ -284,9 +285,7 @@ class SwitchedRun:
         # Four diodes: 2·V_f·i_b + R_on·(i_b² + i_s²) (= 2·V_f·|i| + 2·R_on·i² on a diagonal).
         b0, b1 = self._interval_bridge_current(i0, i1)
         vf, rd = diode.forward_voltage_v, diode.on_resistance_ohm
-        rect = integral(
-            2.0 * vf * b0 + rd * (b0**2 + i0**2), 2.0 * vf * b1 + rd * (b1**2 + i1**2)
-        )
+        rect = integral(2.0 * vf * b0 + rd * (b0**2 + i0**2), 2.0 * vf * b1 + rd * (b1**2 + i1**2))
         ind = sw = dio = 0.0
         stored = 0.5 * c.filter_capacitance_f * self.state("rectified_voltage_v") ** 2
         if c.source_inductance_h > 0.0:
@@ -680,6 +679,7 @@ class SwitchedSimulator:
         x0: npt.ArrayLike | None = None,
         t0_s: float = 0.0,
         record: bool = True,
+        record_substeps: int = 1,
     ) -> SwitchedRun:
         """Integrate for duration_s (whole PWM periods with a boost stage).
 
@@ -688,6 +688,10 @@ class SwitchedSimulator:
             x0: Start state (default :meth:`initial_state`).
             t0_s: Start time (s).
             record: Keep every sample (False keeps only the start and end).
+            record_substeps: When recording, split every step into this many (the PWM
+                edges stay where they are): the states are exact at any step, but the
+                energies are integrated by the trapezoidal rule between the samples, which
+                needs samples closer than the circuit's fastest time constant.
 
         Returns:
             The run.
@@ -702,6 +706,9 @@ class SwitchedSimulator:
         rec = _Recorder(self._n)
         rec.add(t0_s, x, e0, 0, 0)
         inner = rec if record else None
+        sub = int(record_substeps) if record else 1
+        if sub < 1:
+            raise PowerChainError(f"record_substeps must be >= 1, got {record_substeps!r}")
         bridge, x = self._classify_bridge(x, e0)
         duties: list[float] = []
         c = self.circuit
@@ -719,15 +726,15 @@ class SwitchedSimulator:
                 if d > 0.0:
                     n_on = max(1, min(n - 1, n_on))
                     x, bridge, _ = self._segment(
-                        x, bridge, SWITCH_ON, t, t + d * period, n_on, inner
+                        x, bridge, SWITCH_ON, t, t + d * period, n_on * sub, inner
                     )
                 boost, x = self._classify_off(x)
                 x, bridge, _ = self._segment(
-                    x, bridge, boost, t + d * period, t + period, n - n_on, inner
+                    x, bridge, boost, t + d * period, t + period, (n - n_on) * sub, inner
                 )
             t_end = t0_s + n_periods * period
         else:
-            n_steps = max(1, math.ceil(duration_s / self.step_s - 1e-9))
+            n_steps = max(1, math.ceil(duration_s / self.step_s - 1e-9)) * sub
             chunk = 2000
             done = 0
             h = duration_s / n_steps
@@ -750,6 +757,7 @@ class SwitchedSimulator:
         record_periods: int = 1,
         tol: float = 1e-9,
         max_iterations: int = 12,
+        record_substeps: int = 1,
     ) -> SwitchedRun:
         """Find the periodic steady state by Newton shooting, then record it.
 
@@ -763,6 +771,7 @@ class SwitchedSimulator:
             record_periods: Periods recorded in the steady state.
             tol: Relative tolerance on x(T) − x(0).
             max_iterations: Newton iterations before falling back to plain integration.
+            record_substeps: Sub-steps of every step in the recorded run (:meth:`run`).
 
         Returns:
             The recorded steady-state run.
@@ -812,7 +821,7 @@ class SwitchedSimulator:
                 f"no periodic steady state found for period_s={period_s:g}: the circuit does "
                 "not settle to a state that repeats every period"
             )
-        return self.run(record_periods * period_s, x, record=True)
+        return self.run(record_periods * period_s, x, record=True, record_substeps=record_substeps)
 
 
 class _Recorder:

@@ -4,62 +4,96 @@
 
 * ``circuits.csv`` — one row per reference circuit (A, B, A-battery, B-battery) with the
   columns of :data:`CIRCUIT_COLUMNS`, from the switched model in periodic steady state;
+* ``thesis.csv`` — the thesis's PSpice figures against both value sets (calibrated and
+  uncalibrated), each figure's error;
 * ``waveforms_<circuit>.png`` — two source periods of EMF, voltages and currents;
 * ``dead_zone.csv`` and ``dead_zone.png`` — damping force, harvested power and duty cycle
   over the damper velocity, with and without the boost converter (the chain of the
-  simulator: K = 40 N/A machine, 12 V battery), the converter emulating c1 = 1388 N·s/m,
-  with switched-model spot checks;
+  simulator: K = 40 N/A machine, 12 V battery, with the value set's diodes), the converter
+  emulating c1 = 1388 N·s/m, with switched-model spot checks;
 * ``sensitivity.csv`` and ``sensitivity.png`` — the results as the values SPEC 3 does not
   give (source resistance, boost inductance, filter capacitance, diode model) move,
   one at a time;
 * ``energy.csv`` — where the mechanical energy of a quarter-car run goes (class C road at
   60 km/h), with and without the converter;
+* ``changes.csv`` — every result of the study with the other value set and the change;
 * ``netlists/<circuit>.cir`` — the same circuits as ngspice netlists;
-* ``circuits.md`` — the values chosen and why, and every table above; with ``--ngspice``
-  also the comparison with ngspice.
+* ``circuits.md`` — the values and where they come from, and every table above; with
+  ``--ngspice`` also the comparison with ngspice; with ``--calibrate`` the calibration
+  (:mod:`regen_suspension.study.calibration_report`: its files, the fit, the profiles).
 
-Values chosen for what SPEC 3 leaves open (see :mod:`boost_converter_node.reference`):
-source resistance 1 Ω (a small generator's winding), boost inductor 10 mH with 0.1 Ω
-(continuous conduction on the battery, discontinuous on 1 kΩ, whose critical inductance
-is 16 mH), filter capacitor 1 mF (as the output capacitor), silicon diodes modelled
-piecewise-linear with a 0.7 V knee and 0.05 Ω, switch on-resistance 0.05 Ω.
+The values (``--values``): ``calibrated`` (the default) are the unknowns fitted to the
+thesis's figures (:data:`boost_converter_node.reference.VALUE_SETS`); ``uncalibrated``
+are the values chosen before the fit (source resistance 1 Ω, boost inductor 10 mH,
+filter capacitor 1 mF, silicon diodes 0.7 V / 0.05 Ω). The simulator's chain of the dead
+zone and the energy account takes the calibrated diode (knee and slope, bridge and
+boost) with the calibrated set, and keeps its own defaults (0.7 V / 0.02 Ω) with the
+uncalibrated one; nothing else of the thesis's bench circuit describes the damper (its
+machine, its 20 kHz converter and its filter are the damper's design).
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
+import dataclasses
 import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
 from boost_converter_node.chain import Command
 from boost_converter_node.components import DiodeParams
-from boost_converter_node.emulation import SATURATED_LOW, DeadZoneSweep, dead_zone_sweep
+from boost_converter_node.emulation import (
+    SATURATED_LOW,
+    DeadZoneSweep,
+    EmulationRange,
+    dead_zone_sweep,
+)
 from boost_converter_node.energy import EnergyAccount, account_energy
 from boost_converter_node.errors import PowerChainError
 from boost_converter_node.ngspice import NgspiceError
 from boost_converter_node.params import PowerChainParams
 from boost_converter_node.reference import (
+    CHARGING_POWER_READINGS,
     CIRCUIT_NAMES,
+    THESIS_FIGURES,
+    THESIS_NO_CHARGE,
+    VALUE_SETS,
     CircuitResult,
     ReferenceValues,
     ngspice_reference,
     reference_netlist,
     simulate_reference,
+    value_set,
 )
 from boost_converter_node.switched import SwitchedSimulator, constant_emf
+from regen_suspension.study.calibration import (
+    UNKNOWNS,
+    CalibrationError,
+    ConductionMode,
+    Evaluation,
+    conduction_mode,
+    evaluate,
+)
+from regen_suspension.study.calibration_report import (
+    MODE_COLUMNS,
+    CalibrationStudy,
+    calibration_markdown,
+    engineering,
+    mode_rows,
+    run_calibration,
+    write_calibration_files,
+)
+from regen_suspension.study.report import md_table, save_figure, write_csv
 from road_profile_node.graph import Mode
 
 FloatArray = npt.NDArray[np.float64]
@@ -84,10 +118,25 @@ DEFAULT_DAMPING_NS_PER_M = 1388.0
 
 DIODE_MODELS: dict[str, DiodeParams] = {
     "schottky": DiodeParams(0.35, 0.03),
+    "calibrated": ReferenceValues().diode,
     "silicon": DiodeParams(0.7, 0.05),
     "silicon-slow": DiodeParams(0.9, 0.15),
 }
 """Diode models of the sensitivity: knee (V) and slope resistance (Ω)."""
+
+CHANGES_COLUMNS: tuple[str, ...] = ("section", "quantity", "unit", "other", "this", "change")
+"""Columns of ``changes.csv``: a result with the other value set, with this one, the change."""
+
+THESIS_COLUMNS: tuple[str, ...] = (
+    "figure",
+    "thesis",
+    "value",
+    "calibrated",
+    "calibrated_error",
+    "uncalibrated",
+    "uncalibrated_error",
+)
+"""Columns of ``thesis.csv``."""
 
 
 class CircuitStudyError(ValueError):
@@ -110,24 +159,41 @@ class Variation:
         return base.replace(**{self.parameter: value})
 
 
-def variations(quick: bool = False) -> tuple[Variation, ...]:
-    """The one-at-a-time variations of the sensitivity study."""
+def _with(values: Sequence[float], base: float) -> tuple[float, ...]:
+    """A grid with the base value in it, sorted."""
+    return tuple(sorted({*values, float(base)}))
+
+
+def variations(quick: bool = False, base: ReferenceValues | None = None) -> tuple[Variation, ...]:
+    """The one-at-a-time variations of the sensitivity study, each through the base value."""
+    b = base if base is not None else ReferenceValues()
+    boost_only = ("B", "B-battery")
     if quick:
         return (
-            Variation("source_resistance_ohm", "ohm", (0.5, 1.0, 2.0)),
-            Variation("boost_inductance_h", "H", (4.7e-3, 10e-3, 22e-3), ("B", "B-battery")),
-            Variation("filter_capacitance_f", "F", (3.3e-4, 1e-3, 3.3e-3)),
-            Variation("diode", "", ("schottky", "silicon")),
+            Variation("source_resistance_ohm", "ohm", _with((0.1, 1.0), b.source_resistance_ohm)),
+            Variation(
+                "boost_inductance_h", "H", _with((4.7e-3, 22e-3), b.boost_inductance_h), boost_only
+            ),
+            Variation("filter_capacitance_f", "F", _with((1e-4, 1e-3), b.filter_capacitance_f)),
+            Variation("diode", "", ("calibrated", "silicon")),
         )
     return (
-        Variation("source_resistance_ohm", "ohm", (0.2, 0.5, 1.0, 2.0, 5.0)),
+        Variation(
+            "source_resistance_ohm",
+            "ohm",
+            _with((0.01, 0.1, 0.2, 0.5, 1.0, 2.0), b.source_resistance_ohm),
+        ),
         Variation(
             "boost_inductance_h",
             "H",
-            (1e-3, 2.2e-3, 4.7e-3, 10e-3, 22e-3, 47e-3),
-            ("B", "B-battery"),
+            _with((1e-3, 4.7e-3, 10e-3, 22e-3, 47e-3), b.boost_inductance_h),
+            boost_only,
         ),
-        Variation("filter_capacitance_f", "F", (1e-4, 3.3e-4, 1e-3, 3.3e-3, 1e-2)),
+        Variation(
+            "filter_capacitance_f",
+            "F",
+            _with((1e-5, 4.7e-5, 1e-4, 1e-3, 1e-2), b.filter_capacitance_f),
+        ),
         Variation("diode", "", tuple(DIODE_MODELS)),
     )
 
@@ -152,22 +218,108 @@ class SensitivityRow:
 
 
 @dataclass
+class SetResults:
+    """The study's results with one value set (what ``changes.csv`` compares).
+
+    Attributes:
+        name: The value set's name (``calibrated``, ``uncalibrated``).
+        values: Its reference values.
+        chain: The simulator's chain of the dead zone and the energy account.
+        circuits: The four reference circuits (switched model, two periods recorded).
+        thesis: The circuits against the thesis's figures.
+        modes: The conduction mode of each circuit.
+        sweep: The dead-zone sweep of the chain.
+        energy: The energy accounts of the quarter-car run, with and without the converter.
+    """
+
+    name: str
+    values: ReferenceValues
+    chain: PowerChainParams
+    circuits: list[CircuitResult]
+    thesis: Evaluation
+    modes: list[ConductionMode]
+    sweep: DeadZoneSweep
+    energy: dict[str, EnergyAccount]
+
+
+@dataclass
 class CircuitStudyResult:
-    """Everything the circuit study computed and wrote."""
+    """Everything the circuit study computed and wrote.
+
+    Attributes:
+        out_dir: The study directory.
+        this: The results with the study's value set.
+        other: The same results with the other value set (for ``changes.csv``).
+        sensitivity: The one-at-a-time sensitivity around the study's values.
+        spot_checks: Switched-model checks of the dead-zone sweep.
+        ngspice: The four circuits by ngspice (with ``--ngspice``).
+        calibration: The calibration (with ``--calibrate``).
+        files: The files written.
+        wall_time_s: Time taken (s).
+    """
 
     out_dir: Path
-    values: ReferenceValues
-    circuits: list[CircuitResult]
+    this: SetResults
+    other: SetResults
     sensitivity: list[SensitivityRow]
-    sweep: DeadZoneSweep
     spot_checks: list[dict[str, float]]
-    energy: dict[str, EnergyAccount]
     ngspice: list[CircuitResult] | None
+    calibration: Any = None
     files: list[Path] = field(default_factory=list)
     wall_time_s: float = 0.0
 
+    @property
+    def values(self) -> ReferenceValues:
+        """The study's reference values."""
+        return self.this.values
+
+    @property
+    def circuits(self) -> list[CircuitResult]:
+        """The four reference circuits with the study's values."""
+        return self.this.circuits
+
+    @property
+    def sweep(self) -> DeadZoneSweep:
+        """The dead-zone sweep with the study's chain."""
+        return self.this.sweep
+
+    @property
+    def energy(self) -> dict[str, EnergyAccount]:
+        """The energy accounts with the study's chain."""
+        return self.this.energy
+
 
 # ---------------------------------------------------------------------------- computing
+
+
+def other_set_name(name: str) -> str:
+    """The value set compared with ``name`` (calibrated ↔ uncalibrated)."""
+    value_set(name)
+    return next(n for n in VALUE_SETS if n != name)
+
+
+def study_chain(values: ReferenceValues, base: PowerChainParams | None = None) -> PowerChainParams:
+    """The simulator's chain for the dead zone and the energy account with a value set.
+
+    The set's diode knee becomes the chain's bridge and boost diode knee: the thesis's
+    figures identify the knee (A's voltage, at currents where the slope hardly matters);
+    the slope is not identified (fixed in the fit), so the chain keeps its own. With the
+    uncalibrated set (a 0.7 V knee) this is the simulator's default chain.
+
+    Args:
+        values: The reference values.
+        base: The chain (default: the simulator's default :class:`PowerChainParams`).
+    """
+    chain = base if base is not None else PowerChainParams()
+    knee = values.diode.forward_voltage_v
+
+    def with_knee(d: DiodeParams) -> DiodeParams:
+        return DiodeParams(knee, d.on_resistance_ohm)
+
+    return chain.replace(
+        rectifier=dataclasses.replace(chain.rectifier, diode=with_knee(chain.rectifier.diode)),
+        boost=dataclasses.replace(chain.boost, diode=with_knee(chain.boost.diode)),
+    )
 
 
 def run_circuits(values: ReferenceValues | None = None) -> list[CircuitResult]:
@@ -176,19 +328,103 @@ def run_circuits(values: ReferenceValues | None = None) -> list[CircuitResult]:
     return [simulate_reference(name, vals, record_periods=2) for name in CIRCUIT_NAMES]
 
 
+def run_set(
+    name: str,
+    values: ReferenceValues,
+    chain: PowerChainParams,
+    quick: bool,
+    damping_ns_per_m: float,
+    reading: str = "stored",
+) -> SetResults:
+    """The circuits, the thesis check, the dead zone and the energy account of one set."""
+    circuits = run_circuits(values)
+    return SetResults(
+        name=name,
+        values=values,
+        chain=chain,
+        circuits=circuits,
+        thesis=evaluate(values, reading, steps_per_period=100),
+        modes=[conduction_mode(r, values) for r in circuits],
+        sweep=dead_zone_sweep(np.linspace(0.0, 1.5, 151), chain, damping_ns_per_m),
+        energy=run_energy_accounts(chain, 100.0 if quick else 500.0, damping_ns_per_m),
+    )
+
+
 def run_sensitivity(
     values: ReferenceValues | None = None, quick: bool = False
 ) -> list[SensitivityRow]:
     """The reference circuits as each unknown value moves, one at a time."""
     base = values if values is not None else ReferenceValues()
     rows: list[SensitivityRow] = []
-    for var in variations(quick):
+    for var in variations(quick, base):
         for value in var.values:
             vals = var.apply(base, value)
             for name in var.circuits:
                 rows.append(
                     SensitivityRow(var.parameter, value, var.unit, simulate_reference(name, vals))
                 )
+    return rows
+
+
+def _range_rows(rng: EmulationRange, converter: bool | None) -> list[tuple[str, str, float]]:
+    if not converter:
+        return [
+            ("without converter: dead band", "m/s", rng.dead_band_mps),
+            ("without converter: damping", "N·s/m", rng.damping_ns_per_m),
+        ]
+    return [
+        ("with converter: dead band", "m/s", rng.dead_band_mps),
+        ("with converter: c_max", "N·s/m", rng.max_damping_ns_per_m),
+        ("with converter: emulated R_in", "ohm", rng.input_resistance_ohm),
+        ("with converter: duty above the dead band", "", rng.low_velocity_duty),
+        ("with converter: v_max", "m/s", rng.max_velocity_mps),
+    ]
+
+
+def _set_quantities(r: SetResults) -> list[tuple[str, str, str, float]]:
+    """(section, quantity, unit, value) of everything ``changes.csv`` compares."""
+    out: list[tuple[str, str, str, float]] = []
+    for c in r.circuits:
+        for key, unit in (
+            ("v_rect_v", "V"),
+            ("v_out_v", "V"),
+            ("load_power_w", "W"),
+            ("battery_power_w", "W"),
+            ("source_power_w", "W"),
+        ):
+            out.append(("reference circuits", f"{c.circuit} {key}", unit, float(getattr(c, key))))
+        out.append(("reference circuits", f"{c.circuit} efficiency", "", c.efficiency))
+    for f, res in zip(THESIS_FIGURES, r.thesis.residuals, strict=True):
+        out.append(("thesis figures", f"{f.label} error", "%", 100.0 * float(res)))
+    out += [("dead zone", q, u, v) for q, u, v in _range_rows(r.sweep.without_range, None)]
+    out += [("dead zone", q, u, v) for q, u, v in _range_rows(r.sweep.with_range, True)]
+    for name, acc in r.energy.items():
+        for q, v in acc.as_rows():
+            out.append((f"energy ({name})", q, "J", v))
+        out.append((f"energy ({name})", "efficiency (stored/mechanical)", "", acc.efficiency))
+    return out
+
+
+def changes(this: SetResults, other: SetResults) -> list[dict[str, Any]]:
+    """Every compared result with the other set, with this one, and the relative change.
+
+    The change is (this − other)/|other|, or empty where the other is 0 or not finite;
+    for a quantity in % (a figure's error) it is the difference in percentage points.
+    """
+    rows = []
+    for (sec, q, unit, b), (_, _, _, a) in zip(
+        _set_quantities(other), _set_quantities(this), strict=True
+    ):
+        finite = math.isfinite(a) and math.isfinite(b)
+        if unit == "%":
+            change = f"{a - b:+.2f} points"
+        elif finite and abs(b) > 1e-9:
+            change = f"{100 * (a - b) / abs(b):+.2f} %"
+        else:
+            change = ""
+        rows.append(
+            {"section": sec, "quantity": q, "unit": unit, "other": b, "this": a, "change": change}
+        )
     return rows
 
 
@@ -267,12 +503,6 @@ def run_energy_accounts(
 # ---------------------------------------------------------------------------- figures
 
 
-def _save(fig: Figure, path: Path) -> Path:
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=110)
-    return path
-
-
 def plot_waveforms(result: CircuitResult, path: Path) -> Path:
     """EMF, rectified and load voltage, source and inductor current over two periods."""
     run = result.run
@@ -301,7 +531,7 @@ def plot_waveforms(result: CircuitResult, path: Path) -> Path:
     ax2.legend(loc="best", fontsize=8)
     ax2.grid(True, alpha=0.3)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_dead_zone(
@@ -357,7 +587,7 @@ def plot_dead_zone(
     ax3.grid(True, alpha=0.3)
     ax3.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_sensitivity(rows: list[SensitivityRow], path: Path) -> Path:
@@ -399,81 +629,120 @@ def plot_sensitivity(rows: list[SensitivityRow], path: Path) -> Path:
         "A-battery carries nothing"
     )
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # ---------------------------------------------------------------------------- writing
 
 
-def _fmt(x: Any) -> str:
-    if isinstance(x, float):
-        # Rounding noise of a circuit that carries nothing (A-battery) prints as 0.
-        return "0" if abs(x) < 1e-9 else f"{x:.6g}"
-    return str(x)
+UNCALIBRATED_WHY: dict[str, str] = {
+    "source_resistance_ohm": "a small PM generator's winding",
+    "diode_forward_voltage_v": "silicon (SPEC: about 0.7 V)",
+    "diode_on_resistance_ohm": "a 1N540x-class rectifier at a few amperes",
+    "boost_inductance_h": "CCM on the battery, DCM on 1 kΩ (critical L = 16 mH)",
+    "filter_capacitance_f": "as the output capacitor; 2.5 % ripple at 1 kΩ",
+    "boost_inductor_resistance_ohm": "a 10 mH, few-ampere choke",
+    "switch_resistance_ohm": "ideal otherwise",
+}
+"""Why each uncalibrated value was chosen (the module docstring of the reference circuits)."""
 
 
-def _write_csv(path: Path, columns: Sequence[str], rows: list[dict[str, Any]]) -> Path:
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(columns)
-        for r in rows:
-            w.writerow([_fmt(r[c]) for c in columns])
-    return path
+def _value_rows() -> list[tuple[Any, ...]]:
+    cal, unc = VALUE_SETS["calibrated"], VALUE_SETS["uncalibrated"]
+    return [
+        (
+            f"{u.symbol} ({u.name})",
+            engineering(u.get(cal), u.unit),
+            engineering(u.get(unc), u.unit),
+            f"{'fitted' if u.fitted else 'fixed'}: {u.why}",
+            UNCALIBRATED_WHY[u.name],
+        )
+        for u in UNKNOWNS
+    ]
 
 
-def _md_table(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    for r in rows:
-        lines.append("| " + " | ".join(_fmt(x) for x in r) + " |")
-    return "\n".join(lines)
+def thesis_rows(this: SetResults, other: SetResults) -> list[dict[str, Any]]:
+    """Rows of ``thesis.csv``: each figure, the thesis's value, both sets' values and errors."""
+    sets = {this.name: this, other.name: other}
+    cal, unc = sets["calibrated"], sets["uncalibrated"]
+    rows: list[dict[str, Any]] = []
+    for k, f in enumerate(THESIS_FIGURES):
+        rows.append(
+            {
+                "figure": f.label,
+                "thesis": f.printed,
+                "value": f.value,
+                "calibrated": float(cal.thesis.model[k]),
+                "calibrated_error": f"{100 * cal.thesis.residuals[k]:+.3f} %",
+                "uncalibrated": float(unc.thesis.model[k]),
+                "uncalibrated_error": f"{100 * unc.thesis.residuals[k]:+.3f} %",
+            }
+        )
+
+    def no_charge(r: SetResults) -> str:
+        return "charges" if r.thesis.charges_where_the_thesis_does_not else "met"
+
+    rows.append(
+        {
+            "figure": f"{THESIS_NO_CHARGE} charging_power_w",
+            "thesis": "does not charge",
+            "value": 0.0,
+            "calibrated": cal.thesis.no_charge_w,
+            "calibrated_error": no_charge(cal),
+            "uncalibrated": unc.thesis.no_charge_w,
+            "uncalibrated_error": no_charge(unc),
+        }
+    )
+    return rows
 
 
-def markdown_report(result: CircuitStudyResult, params: PowerChainParams) -> str:
-    """The study as markdown: values and why, results, dead zone, sensitivity, energy."""
-    vals = result.values
+def markdown_report(result: CircuitStudyResult, params: PowerChainParams | None = None) -> str:
+    """The study as markdown: values, thesis, results, dead zone, energy, changes, sensitivity."""
+    this, other = result.this, result.other
+    chain = params if params is not None else this.chain
     out = [
         "# Power chain: reference circuits, dead zone, sensitivity",
+        "",
+        f"Value set of this study: **{this.name}** (``study circuits --values {this.name}``); "
+        f"every result with the **{other.name}** set is in ``changes.csv`` and the last "
+        "sections.",
         "",
         "## Values",
         "",
         "SPEC 3 gives the source (100 Hz, 7 V amplitude), the 1 kΩ load, the boost stage's "
         "timing (t_on 0.8 ms of 1 ms) and its 1 mF output capacitor, and the 12 V / 0.2 Ω "
-        "battery. The values it leaves open were chosen as follows.",
+        "battery. The values it leaves open, in the two sets:",
         "",
-        _md_table(
-            ("value", "chosen", "why"),
-            [
-                (
-                    "source resistance",
-                    f"{vals.source_resistance_ohm:g} Ω",
-                    "winding of a small PM generator whose EMF peaks at 12 V",
-                ),
-                (
-                    "boost inductance",
-                    f"{vals.boost_inductance_h * 1e3:g} mH, "
-                    f"{vals.boost_inductor_resistance_ohm:g} Ω",
-                    "CCM on the battery (ripple ≈ 0.2 A), DCM on 1 kΩ (critical L = 16 mH)",
-                ),
-                (
-                    "filter capacitance",
-                    f"{vals.filter_capacitance_f * 1e3:g} mF",
-                    "as the output capacitor; 2.5 % ripple at 1 kΩ",
-                ),
-                (
-                    "diodes",
-                    f"{vals.diode.forward_voltage_v:g} V knee, {vals.diode.on_resistance_ohm:g} Ω",
-                    "silicon (SPEC: about 0.7 V), piecewise-linear (ngspice sidiode)",
-                ),
-                ("switch", f"{vals.switch_resistance_ohm:g} Ω on", "ideal otherwise"),
-            ],
+        md_table(
+            ("value", "calibrated", "uncalibrated", "calibrated: from", "uncalibrated: why"),
+            _value_rows(),
         ),
         "",
+        "## Against the thesis's figures",
+        "",
+        "The thesis's PSpice results against the switched model with each set (100 steps per "
+        f"PWM period); B-battery's 8.1 W read as the '{this.thesis.reading}' power: "
+        f"{CHARGING_POWER_READINGS[this.thesis.reading]}.",
+        "",
+        md_table(
+            THESIS_COLUMNS[:2] + THESIS_COLUMNS[3:],
+            [[r[c] for c in THESIS_COLUMNS if c != "value"] for r in thesis_rows(this, other)],
+        ),
+        "",
+        "Conduction of each circuit with the study's values:",
+        "",
+        md_table(MODE_COLUMNS, mode_rows(this.modes)),
+        "",
+    ]
+    if result.calibration is not None:
+        out += calibration_markdown(result.calibration)
+    out += [
         "## Reference circuits (switched model, periodic steady state)",
         "",
         "Efficiency: power into the resistor, or into the battery's OCV, over the power of "
         "the source EMF (0 where nothing flows).",
         "",
-        _md_table(
+        md_table(
             CIRCUIT_COLUMNS, [[r.row()[c] for c in CIRCUIT_COLUMNS] for r in result.circuits]
         ),
         "",
@@ -491,17 +760,31 @@ def markdown_report(result: CircuitStudyResult, params: PowerChainParams) -> str
             "The same netlists (``netlists/``) run by ngspice in batch mode, averaged over "
             "their last 10 source periods.",
             "",
-            _md_table(("circuit", "quantity", "model", "ngspice", "difference"), rows),
+            md_table(("circuit", "quantity", "model", "ngspice", "difference"), rows),
             "",
         ]
+    out += _dead_zone_lines(result, chain)
+    out += _energy_lines(result)
+    out += _changes_lines(result)
+    out += _sensitivity_lines(result)
+    return "\n".join(out)
+
+
+def _dead_zone_lines(result: CircuitStudyResult, params: PowerChainParams) -> list[str]:
     sw = result.sweep
     rng = sw.with_range
     mach, d, b, bat = params.machine, params.rectifier.diode, params.boost, params.battery
-    out += [
+    diode_source = (
+        f"the {result.this.name} knee, the simulator's slope"
+        if abs(d.forward_voltage_v - PowerChainParams().rectifier.diode.forward_voltage_v) > 1e-12
+        else "the simulator's default"
+    )
+    out = [
         "## Dead zone and damper emulation (the simulator's chain)",
         "",
         f"Machine K = {mach.machine_constant_n_per_a:g} N/A, coil {mach.coil_resistance_ohm:g} Ω; "
-        f"bridge diodes {d.forward_voltage_v:g} V / {d.on_resistance_ohm:g} Ω; "
+        f"bridge and boost diodes {d.forward_voltage_v:g} V / {d.on_resistance_ohm:g} Ω "
+        f"({diode_source}); "
         f"boost {b.inductance_h * 1e6:g} µH at {b.switching_frequency_hz / 1e3:g} kHz, "
         f"D_max {b.max_duty:g}; battery {bat.open_circuit_voltage_v:g} V / "
         f"{bat.internal_resistance_ohm:g} Ω.",
@@ -523,21 +806,20 @@ def markdown_report(result: CircuitStudyResult, params: PowerChainParams) -> str
         "",
     ]
     if result.spot_checks:
-        rows = []
-        for c in result.spot_checks:
-            rows.append(
-                (
-                    c["velocity_mps"],
-                    c["with_harvested_w"],
-                    c["with_averaged_harvested_w"],
-                    c["without_harvested_w"],
-                    c["without_averaged_harvested_w"],
-                )
+        rows = [
+            (
+                c["velocity_mps"],
+                c["with_harvested_w"],
+                c["with_averaged_harvested_w"],
+                c["without_harvested_w"],
+                c["without_averaged_harvested_w"],
             )
+            for c in result.spot_checks
+        ]
         out += [
             "Switched model against the averaged sweep (harvested power, W):",
             "",
-            _md_table(
+            md_table(
                 (
                     "v (m/s)",
                     "with: switched",
@@ -549,7 +831,11 @@ def markdown_report(result: CircuitStudyResult, params: PowerChainParams) -> str
             ),
             "",
         ]
-    out += [
+    return out
+
+
+def _energy_lines(result: CircuitStudyResult) -> list[str]:
+    out = [
         "## Energy over a quarter-car run",
         "",
         "Damper velocity of the passive quarter car (mechanical c1) on a class C road at "
@@ -574,11 +860,53 @@ def markdown_report(result: CircuitStudyResult, params: PowerChainParams) -> str
                 *[result.energy[n].stored_from_charge_j for n in names],
             ]
         )
-        out += [_md_table(("", *names), table_rows), ""]
-    out += [
+        out += [md_table(("", *names), table_rows), ""]
+    return out
+
+
+def _changes_lines(result: CircuitStudyResult) -> list[str]:
+    this, other = result.this, result.other
+    keep = (
+        "v_out_v",
+        "battery_power_w",
+        "load_power_w",
+        "error",
+        "dead band",
+        "damping",
+        "c_max",
+        "v_max",
+        "energy stored",
+        "rectifier loss",
+        "coil loss",
+        "mechanical power in",
+        "efficiency (stored",
+    )
+    rows = [
+        (r["section"], r["quantity"], r["other"], r["this"], r["change"])
+        for r in changes(this, other)
+        if any(k in r["quantity"] for k in keep) and not r["quantity"].startswith("A-battery")
+    ]
+    return [
+        f"## What the {this.name} values change (against {other.name})",
+        "",
+        f"The same study with the {other.name} set (``study circuits --values {other.name}``): "
+        "the reference circuits, the thesis figures' errors, the dead zone and the energy "
+        "account of the class C run. The dead zone and the energy account move only through "
+        "the diode knee the chain takes from the set; every compared number is in "
+        "``changes.csv``.",
+        "",
+        md_table(("section", "quantity", other.name, this.name, "change"), rows),
+        "",
+    ]
+
+
+def _sensitivity_lines(result: CircuitStudyResult) -> list[str]:
+    return [
         "## Sensitivity (one value at a time)",
         "",
-        _md_table(
+        f"Each unknown moved alone around the {result.this.name} values.",
+        "",
+        md_table(
             (
                 "parameter",
                 "value",
@@ -605,28 +933,43 @@ def markdown_report(result: CircuitStudyResult, params: PowerChainParams) -> str
         ),
         "",
     ]
-    return "\n".join(out)
 
 
 def run_circuit_study(
     out_dir: str | os.PathLike[str] = DEFAULT_OUT_DIR,
+    values_name: str = "calibrated",
     values: ReferenceValues | None = None,
     params: PowerChainParams | None = None,
     quick: bool = False,
     ngspice: bool = False,
     figures: bool = True,
     damping_ns_per_m: float = DEFAULT_DAMPING_NS_PER_M,
+    reading: str = "stored",
+    calibrate: bool = False,
+    calibrate_from: str = "uncalibrated",
+    starts: int | None = None,
+    profile_points: int | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> CircuitStudyResult:
     """Run the circuit study and write its files.
 
     Args:
         out_dir: Study directory (created).
-        values: Reference circuit values (default :class:`ReferenceValues`).
-        params: The simulator's chain for the dead zone and the energy account.
-        quick: Fewer sensitivity points and a shorter quarter-car run.
+        values_name: The value set (``calibrated`` or ``uncalibrated``).
+        values: Reference values to use instead of the set's (its name still picks the
+            chain's diode and the set compared with).
+        params: The simulator's chain before the set's diode goes in (default: the
+            simulator's default).
+        quick: Fewer sensitivity points, a shorter quarter-car run, a smaller calibration.
         ngspice: Also run the reference circuits in ngspice and compare.
         figures: Draw the PNG figures.
         damping_ns_per_m: Damping the converter emulates (N·s/m).
+        reading: How B-battery's 8.1 W is read (``stored``, ``terminal``, ``source``).
+        calibrate: Fit the unknowns to the thesis's figures, profile them, confirm in ngspice.
+        calibrate_from: The value set the calibration's first start is.
+        starts: Latin-hypercube starts of the calibration (default 7, quick 3).
+        profile_points: Profile points over each bound (default 9, quick 5; 0: none).
+        progress: Called with progress lines of the calibration.
 
     Returns:
         The results and the files written.
@@ -635,26 +978,76 @@ def run_circuit_study(
         CircuitStudyError: If ngspice is asked for but fails, or a value is bad.
     """
     t0 = time.perf_counter()
+    try:
+        base = value_set(values_name)
+        other_name = other_set_name(values_name)
+        start = value_set(calibrate_from)
+    except PowerChainError as exc:
+        raise CircuitStudyError(str(exc)) from None
+    if reading not in CHARGING_POWER_READINGS:
+        raise CircuitStudyError(
+            f"unknown reading {reading!r}: allowed are {', '.join(CHARGING_POWER_READINGS)}"
+        )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    vals = values if values is not None else ReferenceValues()
-    chain = params if params is not None else PowerChainParams()
-    circuits = run_circuits(vals)
+    vals = values if values is not None else base
+    chain = study_chain(vals, params)
+    other_vals = value_set(other_name)
+    this = run_set(values_name, vals, chain, quick, damping_ns_per_m, reading)
+    other = run_set(
+        other_name,
+        other_vals,
+        study_chain(other_vals, params),
+        quick,
+        damping_ns_per_m,
+        reading,
+    )
     sensitivity = run_sensitivity(vals, quick)
-    sweep = dead_zone_sweep(np.linspace(0.0, 1.5, 151), chain, damping_ns_per_m)
-    checks = spot_checks(chain, sweep, (0.2, 0.5) if quick else (0.1, 0.2, 0.4, 0.6, 0.9))
-    energy = run_energy_accounts(chain, 100.0 if quick else 500.0, damping_ns_per_m)
+    checks = spot_checks(chain, this.sweep, (0.2, 0.5) if quick else (0.1, 0.2, 0.4, 0.6, 0.9))
     spice: list[CircuitResult] | None = None
     if ngspice:
         try:
             spice = [ngspice_reference(name, vals) for name in CIRCUIT_NAMES]
         except NgspiceError as exc:
             raise CircuitStudyError(str(exc)) from None
-    result = CircuitStudyResult(out, vals, circuits, sensitivity, sweep, checks, energy, spice)
+    calibration: CalibrationStudy | None = None
+    if calibrate:
+        try:
+            calibration = run_calibration(
+                start,
+                calibrate_from,
+                reading,
+                extra_starts=starts if starts is not None else (3 if quick else 7),
+                profile_points=profile_points
+                if profile_points is not None
+                else (5 if quick else 9),
+                fine_points=3 if quick else 8,
+                progress=progress,
+            )
+        except CalibrationError as exc:
+            raise CircuitStudyError(str(exc)) from None
+    result = CircuitStudyResult(out, this, other, sensitivity, checks, spice, calibration)
+    _write_files(result, figures)
+    md = out / "circuits.md"
+    md.write_text(markdown_report(result), encoding="utf-8")
+    result.files.append(md)
+    result.wall_time_s = time.perf_counter() - t0
+    return result
+
+
+def _write_files(result: CircuitStudyResult, figures: bool) -> None:
+    out = result.out_dir
     files = result.files
-    files.append(_write_csv(out / "circuits.csv", CIRCUIT_COLUMNS, [r.row() for r in circuits]))
+    this, sweep, energy = result.this, result.sweep, result.energy
     files.append(
-        _write_csv(out / "sensitivity.csv", SENSITIVITY_COLUMNS, [r.row() for r in sensitivity])
+        write_csv(out / "circuits.csv", CIRCUIT_COLUMNS, [r.row() for r in result.circuits])
+    )
+    files.append(write_csv(out / "thesis.csv", THESIS_COLUMNS, thesis_rows(this, result.other)))
+    files.append(write_csv(out / "changes.csv", CHANGES_COLUMNS, changes(this, result.other)))
+    files.append(
+        write_csv(
+            out / "sensitivity.csv", SENSITIVITY_COLUMNS, [r.row() for r in result.sensitivity]
+        )
     )
     sweep_cols = (
         "velocity_mps",
@@ -685,7 +1078,7 @@ def run_circuit_study(
         )
         for i in range(sweep.velocity_mps.size)
     ]
-    files.append(_write_csv(out / "dead_zone.csv", sweep_cols, sweep_rows))
+    files.append(write_csv(out / "dead_zone.csv", sweep_cols, sweep_rows))
     energy_cols = ("quantity", *energy)
     energy_rows = []
     labels = [label for label, _ in next(iter(energy.values())).as_rows()]
@@ -693,23 +1086,20 @@ def run_circuit_study(
         energy_rows.append(
             {"quantity": label, **{k: a.as_rows()[i][1] for k, a in energy.items()}}
         )
-    files.append(_write_csv(out / "energy.csv", energy_cols, energy_rows))
+    files.append(write_csv(out / "energy.csv", energy_cols, energy_rows))
     net_dir = out / "netlists"
     net_dir.mkdir(exist_ok=True)
     for name in CIRCUIT_NAMES:
         p = net_dir / f"{name}.cir"
-        p.write_text(reference_netlist(name, vals), encoding="utf-8")
+        p.write_text(reference_netlist(name, result.values), encoding="utf-8")
         files.append(p)
+    if result.calibration is not None:
+        files += write_calibration_files(result.calibration, out, figures)
     if figures:
-        for r in circuits:
+        for r in result.circuits:
             files.append(plot_waveforms(r, out / f"waveforms_{r.circuit}.png"))
-        files.append(plot_dead_zone(sweep, checks, chain, out / "dead_zone.png"))
-        files.append(plot_sensitivity(sensitivity, out / "sensitivity.png"))
-    md = out / "circuits.md"
-    md.write_text(markdown_report(result, chain), encoding="utf-8")
-    files.append(md)
-    result.wall_time_s = time.perf_counter() - t0
-    return result
+        files.append(plot_dead_zone(sweep, result.spot_checks, this.chain, out / "dead_zone.png"))
+        files.append(plot_sensitivity(result.sensitivity, out / "sensitivity.png"))
 
 
 # ---------------------------------------------------------------------------- command line
@@ -724,14 +1114,54 @@ def add_circuit_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"output directory (default: {DEFAULT_OUT_DIR})",
     )
     parser.add_argument(
+        "--values",
+        default="calibrated",
+        choices=tuple(VALUE_SETS),
+        help="the reference circuits' unknown values: fitted to the thesis (calibrated, the "
+        "default) or as chosen before the fit (uncalibrated)",
+    )
+    parser.add_argument(
         "--quick",
         action="store_true",
-        help="three values per sensitivity parameter and a 100 m quarter-car run",
+        help="fewer sensitivity points, a 100 m quarter-car run, a smaller calibration",
     )
     parser.add_argument(
         "--ngspice",
         action="store_true",
         help="also run the reference circuits in ngspice and compare (needs ngspice)",
+    )
+    parser.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="fit the unknowns to the thesis's four results, profile what they identify, "
+        "confirm in ngspice (minutes; needs ngspice)",
+    )
+    parser.add_argument(
+        "--reading",
+        default="stored",
+        choices=tuple(CHARGING_POWER_READINGS),
+        help="how B-battery's 8.1 W is read: power into the OCV (stored, the default), at "
+        "the terminals, or the source's",
+    )
+    parser.add_argument(
+        "--calibrate-from",
+        default="uncalibrated",
+        choices=tuple(VALUE_SETS),
+        help="the value set the calibration's first start is (default: uncalibrated)",
+    )
+    parser.add_argument(
+        "--starts",
+        type=_count_arg,
+        default=None,
+        metavar="N",
+        help="Latin-hypercube starts of the calibration added to the first (default 7, quick 3)",
+    )
+    parser.add_argument(
+        "--profile-points",
+        type=_count_arg,
+        default=None,
+        metavar="N",
+        help="profile points over each unknown's bounds (default 9, quick 5; 0: no profiles)",
     )
     parser.add_argument(
         "--damping",
@@ -743,23 +1173,55 @@ def add_circuit_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-figures", action="store_true", help="CSV and markdown only")
 
 
+def _count_arg(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return n
+
+
 def main_circuits(args: argparse.Namespace) -> int:
-    """Run the study from parsed options; print the table; return the exit code."""
+    """Run the study from parsed options; print the tables; return the exit code."""
+
+    def progress(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
     try:
         result = run_circuit_study(
             out_dir=args.out,
+            values_name=str(getattr(args, "values", "calibrated")),
             quick=bool(getattr(args, "quick", False)),
             ngspice=bool(getattr(args, "ngspice", False)),
             figures=not getattr(args, "no_figures", False),
             damping_ns_per_m=float(getattr(args, "damping", DEFAULT_DAMPING_NS_PER_M)),
+            reading=str(getattr(args, "reading", "stored")),
+            calibrate=bool(getattr(args, "calibrate", False)),
+            calibrate_from=str(getattr(args, "calibrate_from", "uncalibrated")),
+            starts=getattr(args, "starts", None),
+            profile_points=getattr(args, "profile_points", None),
+            progress=progress,
         )
     except (CircuitStudyError, PowerChainError) as exc:
         print(f"study circuits: error: {exc}", file=sys.stderr)
         return 2
+    print(f"values: {result.this.name}")
     print(
-        _md_table(
-            CIRCUIT_COLUMNS, [[r.row()[c] for c in CIRCUIT_COLUMNS] for r in result.circuits]
-        )
+        md_table(CIRCUIT_COLUMNS, [[r.row()[c] for c in CIRCUIT_COLUMNS] for r in result.circuits])
     )
+    print()
+    cols = [c for c in THESIS_COLUMNS if c != "value"]
+    print(md_table(cols, [[r[c] for c in cols] for r in thesis_rows(result.this, result.other)]))
+    if result.calibration is not None:
+        best = result.calibration.best
+        print(
+            f"\ncalibration: largest error {100 * result.calibration.final.max_abs_residual:.3f} %"
+            f" at {best.values.source_resistance_ohm:.4g} Ω, "
+            f"{best.values.diode.forward_voltage_v:.4g} V, "
+            f"{best.values.boost_inductance_h * 1e3:.4g} mH, "
+            f"{best.values.filter_capacitance_f * 1e6:.4g} µF"
+        )
     print(f"\nwrote {len(result.files)} files to {result.out_dir} in {result.wall_time_s:.1f} s")
     return 0
