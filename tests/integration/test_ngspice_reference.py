@@ -1,7 +1,8 @@
 """The reference circuits A, B, A-battery, B-battery: the switched model against ngspice.
 
 ngspice (the Debian package) runs the same netlists in batch mode; the model's averages
-must agree within 3 %. A missing ngspice fails the test: ./test.sh installs it.
+must agree within 3 %, with both value sets (the calibrated fit and the values before
+it). A missing ngspice fails the test: ./test.sh installs it.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import pytest
 from boost_converter_node.ngspice import parse_wrdata
 from boost_converter_node.reference import (
     CIRCUIT_NAMES,
-    ReferenceValues,
+    VALUE_SETS,
     ngspice_reference,
     simulate_reference,
 )
@@ -30,9 +31,13 @@ def ngspice() -> str:
     return exe
 
 
+@pytest.mark.parametrize("value_set_name", list(VALUE_SETS))
 @pytest.mark.parametrize("name", CIRCUIT_NAMES)
-def test_model_agrees_with_ngspice_within_3_percent(ngspice: str, name: str) -> None:
-    values = ReferenceValues()
+def test_model_agrees_with_ngspice_within_3_percent(
+    ngspice: str, name: str, value_set_name: str
+) -> None:
+    # calibrated: the fitted point (22 µF filter, 12 mH boost; B-battery freewheels)
+    values = VALUE_SETS[value_set_name]
     model = simulate_reference(name, values)
     spice = ngspice_reference(name, values)
     for key in ("v_rect_v", "v_out_v", "load_power_w", "battery_power_w", "source_power_w"):

@@ -106,3 +106,82 @@ def test_sensitivity_and_energy_tables_and_figures_are_written(study_dir: Path) 
         "Energy over a quarter-car run",
     ):
         assert needle in md
+
+
+@pytest.fixture(scope="module")
+def calibrated_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    # The calibration's plumbing in short: one start (the stored fit), no profiles.
+    out = tmp_path_factory.mktemp("calibrate")
+    parser = argparse.ArgumentParser()
+    add_circuit_arguments(parser)
+    args = parser.parse_args(
+        [
+            "--out",
+            str(out),
+            "--quick",
+            "--no-figures",
+            "--calibrate",
+            "--calibrate-from",
+            "calibrated",
+            "--starts",
+            "0",
+            "--profile-points",
+            "0",
+        ]
+    )
+    assert main_circuits(args) == 0
+    return out
+
+
+def test_calibrate_writes_the_fit_its_checks_and_the_comparison(calibrated_dir: Path) -> None:
+    header, rows = read(calibrated_dir / "calibration.csv")
+    assert header[:5] == ["unknown", "symbol", "unit", "role", "best_fit"]
+    roles = {r["unknown"]: r["role"] for r in rows}
+    assert [k for k, v in roles.items() if v == "fitted"] == [
+        "source_resistance_ohm",
+        "diode_forward_voltage_v",
+        "boost_inductance_h",
+        "filter_capacitance_f",
+    ]
+    for r in rows:  # the refit from the stored values stays on them
+        assert float(r["best_fit"]) == pytest.approx(float(r["stored_default"]), rel=0.02)
+    _, starts = read(calibrated_dir / "calibration_starts.csv")
+    assert len(starts) == 1 and float(starts[0]["max_abs_residual"]) < 0.01
+    _, el = read(calibrated_dir / "elasticities.csv")
+    assert [r["figure"] for r in el] == [
+        "A v_out_v",
+        "A load_power_w",
+        "B v_out_v",
+        "B load_power_w",
+        "B-battery charging_power_w",
+    ]
+    md = (calibrated_dir / "circuits.md").read_text()
+    for needle in (
+        "Calibration to the thesis's figures",
+        "The figures at the best fit",
+        "Conduction at the best fit",
+        "Reading the 8.1 W",
+        "What the calibrated values change (against uncalibrated)",
+    ):
+        assert needle in md
+    _, thesis = read(calibrated_dir / "thesis.csv")
+    for r in thesis[:-1]:
+        assert abs(float(r["calibrated_error"].rstrip(" %"))) < 1.0
+    assert thesis[-1]["calibrated_error"] == "met"
+    _, changes = read(calibrated_dir / "changes.csv")
+    by = {r["quantity"]: r for r in changes}
+    assert float(by["B v_out_v"]["other"]) > 28.0 > float(by["B v_out_v"]["this"])
+    assert by["with converter: dead band"]["change"].endswith("%")
+
+
+def test_bad_study_options_give_one_line_and_exit_code_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    parser = argparse.ArgumentParser()
+    add_circuit_arguments(parser)
+    for bad in (["--values", "measured"], ["--reading", "peak"], ["--starts", "-1"]):
+        with pytest.raises(SystemExit) as exc:
+            parser.parse_args(["--out", str(tmp_path), *bad])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert "error:" in err[-1] and "Traceback" not in "".join(err)

@@ -12,6 +12,7 @@ from boost_converter_node.errors import PowerChainError
 from boost_converter_node.params import PowerChainParams
 from boost_converter_node.reference import ReferenceValues, simulate_reference
 from boost_converter_node.switched import (
+    FREEWHEEL,
     ChainCircuit,
     SwitchedSimulator,
     _expm,
@@ -66,6 +67,30 @@ def test_energy_balance_of_the_reference_circuits_closes(name: str) -> None:
     assert abs(energy.balance_error_j) / scale < 1e-4
     # a periodic steady state stores nothing net
     assert abs(energy.stored_change_j) / scale < 1e-4
+
+
+def test_the_bridge_freewheels_when_the_boost_pulls_the_filter_below_two_knees() -> None:
+    # The calibrated B-battery: a 22 µF filter feeds a 12 mH boost inductor carrying
+    # amperes; near the source's zero crossings the inductor drains the filter below
+    # −2·V_f and all four diodes conduct (ngspice clamps it the same way).
+    values = ReferenceValues()
+    result = simulate_reference("B-battery", values)
+    run = result.run
+    assert run is not None
+    assert np.any(run.bridge == FREEWHEEL)
+    v_r = run.state("rectified_voltage_v")
+    knees = 2.0 * values.diode.forward_voltage_v
+    assert v_r.min() < -knees
+    # the clamp: below −2·V_f only by the slope's drop at the inductor's current
+    i_l = run.state("inductor_current_a")
+    assert v_r.min() > -knees - values.diode.on_resistance_ohm * i_l.max() - 1e-9
+    energy = run.energies()
+    assert abs(energy.balance_error_j) / energy.source_j < 1e-4
+    # while freewheeling the source only drives its circulating current e/(R_s + R_on)
+    fw = np.flatnonzero(run.bridge == FREEWHEEL)
+    i_s = run.source_current_a()
+    r_circ = values.source_resistance_ohm + values.diode.on_resistance_ohm
+    assert i_s[fw] == pytest.approx(run.emf_v[fw] / r_circ, rel=1e-9, abs=1e-12)
 
 
 @pytest.mark.parametrize(

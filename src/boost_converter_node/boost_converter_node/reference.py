@@ -10,19 +10,25 @@ diode model. Two sets of values for them (:data:`VALUE_SETS`):
 * ``calibrated`` (the defaults of :class:`ReferenceValues`): the four unknowns that the
   thesis's figures pin, fitted to all of them at once with the switched model and
   confirmed in ngspice (``study circuits --calibrate``; the fit is
-  :mod:`regen_suspension.study.calibration`, its report ``docs/results/circuits/``):
+  :mod:`regen_suspension.study.calibration`, its report ``docs/results/circuits/``).
+  Every figure is met within 0.04 %; the values that meet them all within 2 % form a
+  one-parameter family along which R_s, V_f and C_f trade (its range in brackets):
 
-  - **source resistance 0.04190 Ω**: pinned by B-battery's 8.1 W; only the loop
-    R_s + 2·R_on ≈ 0.142 Ω is identified (R_s and the bridge diodes' slope are in series);
-  - **diode knee 0.4657 V** (Schottky class): pinned by A's 5.58 V;
-  - **boost inductance 12.22 mH**: pinned by B's 24.41 V (B runs discontinuous in part of
-    each source period, so its gain depends on L);
-  - **filter capacitance 22.24 µF**: pinned by A's power/voltage pair, 31.23 mW against
-    5.58²/1 kΩ = 31.14 mW: the 0.3 % excess is the load's ripple;
+  - **diode knee 0.4658 V** (0.2-0.51 V: a Schottky-class knee; a silicon 0.7 V misses
+    A and B by several percent whatever the rest): A's 5.58 V is the amplitude less two
+    knees less the ripple;
+  - **filter capacitance 22.24 µF** (11-39 µF): A's power/voltage pair, 31.23 mW against
+    5.58²/1 kΩ = 31.14 mW: the 0.3 % excess is the ripple of the load voltage;
+  - **boost inductance 12.21 mH** (11.2-19.5 mH): B's 24.41 V; B runs discontinuous in
+    part of each source period, so its gain (6.9 over its own rectified voltage) depends
+    on L;
+  - **source resistance 0.04187 Ω** (up to 0.23 Ω): B-battery's 8.1 W into the OCV; only
+    the loop R_s + 2·R_on ≈ 0.14 Ω is identified (R_s and the bridge diodes' slope are in
+    series);
 
   fixed (not separately identified, each is in series with R_s in B-battery and hardly
   matters elsewhere), at the choices below: the diodes' slope 0.05 Ω, the inductor's
-  0.1 Ω, the switch's 0.05 Ω; the boost diode is the bridge's part.
+  0.1 Ω, the switch's 0.05 Ω; the boost diode is the bridge's part; no source inductance.
 
 * ``uncalibrated`` (:data:`UNCALIBRATED_VALUES`), the values chosen before the fit, and why:
 
@@ -80,11 +86,11 @@ class ReferenceValues:
     Attributes:
         source_amplitude_v: Source amplitude (V) (SPEC: 7 V).
         source_frequency_hz: Source frequency (Hz) (SPEC: 100 Hz).
-        source_resistance_ohm: Source internal resistance (Ω) (fitted: 0.04190 Ω).
+        source_resistance_ohm: Source internal resistance (Ω) (fitted: 0.04187 Ω).
         source_inductance_h: Source inductance (H) (SPEC: a source with a resistance; none).
         filter_capacitance_f: Filter capacitor (F) (fitted: 22.24 µF).
-        diode: Rectifier and boost diodes (knee fitted: 0.4657 V; slope fixed: 0.05 Ω).
-        boost_inductance_h: Boost inductance (H) (fitted: 12.22 mH).
+        diode: Rectifier and boost diodes (knee fitted: 0.4658 V; slope fixed: 0.05 Ω).
+        boost_inductance_h: Boost inductance (H) (fitted: 12.21 mH).
         boost_inductor_resistance_ohm: Its resistance (Ω) (fixed: 0.1 Ω).
         switch_resistance_ohm: Switch on-resistance (Ω) (fixed: 0.05 Ω).
         switching_frequency_hz: PWM frequency (Hz) (SPEC: 1 kHz).
@@ -96,11 +102,11 @@ class ReferenceValues:
 
     source_amplitude_v: float = 7.0
     source_frequency_hz: float = 100.0
-    source_resistance_ohm: float = 0.04190
+    source_resistance_ohm: float = 0.04187
     source_inductance_h: float = 0.0
     filter_capacitance_f: float = 22.24e-6
-    diode: DiodeParams = field(default_factory=lambda: DiodeParams(0.4657, 0.05))
-    boost_inductance_h: float = 12.22e-3
+    diode: DiodeParams = field(default_factory=lambda: DiodeParams(0.4658, 0.05))
+    boost_inductance_h: float = 12.21e-3
     boost_inductor_resistance_ohm: float = 0.1
     switch_resistance_ohm: float = 0.05
     switching_frequency_hz: float = 1000.0

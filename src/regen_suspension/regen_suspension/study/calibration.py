@@ -32,7 +32,10 @@ study's 100); the result is evaluated at 100 and confirmed in ngspice.
 
 What the data identify: :func:`profile` fixes one fitted value on a grid and refits the
 others (warm-started along the grid): the largest residual left is the profile, and
-where it stays within a tolerance is the family of values that meet the figures.
+where it stays within a tolerance is the family of values that meet the figures. A's
+two figures are nearly one (P ≈ V²/R but for the ripple), B's two are one, so the five
+numbers pin three combinations firmly and a fourth only through A's 0.3 % ripple: the
+family is a curve, along which mostly R_s moves against C_f and V_f.
 """
 
 from __future__ import annotations
@@ -81,6 +84,7 @@ class Unknown:
 
     Attributes:
         name: Its name (a :class:`ReferenceValues` field, or ``diode_*`` for the diode's).
+        label: Its name in words.
         symbol: Its symbol in the report.
         unit: SI unit.
         lower: Smallest physical value of the fit's search.
@@ -90,6 +94,7 @@ class Unknown:
     """
 
     name: str
+    label: str
     symbol: str
     unit: str
     lower: float
@@ -119,6 +124,7 @@ class Unknown:
 UNKNOWNS: tuple[Unknown, ...] = (
     Unknown(
         "source_resistance_ohm",
+        "source resistance",
         "R_s",
         "Ω",
         0.005,
@@ -128,6 +134,7 @@ UNKNOWNS: tuple[Unknown, ...] = (
     ),
     Unknown(
         "diode_forward_voltage_v",
+        "diode knee",
         "V_f",
         "V",
         0.2,
@@ -137,6 +144,7 @@ UNKNOWNS: tuple[Unknown, ...] = (
     ),
     Unknown(
         "boost_inductance_h",
+        "boost inductance",
         "L",
         "H",
         1e-4,
@@ -146,6 +154,7 @@ UNKNOWNS: tuple[Unknown, ...] = (
     ),
     Unknown(
         "filter_capacitance_f",
+        "filter capacitance",
         "C_f",
         "F",
         5e-6,
@@ -155,6 +164,7 @@ UNKNOWNS: tuple[Unknown, ...] = (
     ),
     Unknown(
         "diode_on_resistance_ohm",
+        "diode slope",
         "R_on",
         "Ω",
         1e-3,
@@ -164,6 +174,7 @@ UNKNOWNS: tuple[Unknown, ...] = (
     ),
     Unknown(
         "boost_inductor_resistance_ohm",
+        "boost inductor resistance",
         "R_L",
         "Ω",
         1e-3,
@@ -173,6 +184,7 @@ UNKNOWNS: tuple[Unknown, ...] = (
     ),
     Unknown(
         "switch_resistance_ohm",
+        "switch on-resistance",
         "R_sw",
         "Ω",
         1e-3,

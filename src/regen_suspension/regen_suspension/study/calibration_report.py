@@ -80,7 +80,7 @@ def engineering(value: float, unit: str, digits: int = 4) -> str:
         return "–"
     if unit in ("H", "F"):
         for scale, prefix in reversed(_PREFIXES):
-            if abs(value) >= scale or scale == 1e-6:
+            if abs(value) >= scale * (1.0 - 1e-6) or scale == 1e-6:
                 return f"{value / scale:.{digits}g} {prefix}{unit}"
     return f"{value:.{digits}g} {unit}"
 
@@ -129,6 +129,7 @@ def run_calibration(
     extra_starts: int = 7,
     profile_points: int = 9,
     fine_points: int = 6,
+    refit_readings: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> CalibrationStudy:
     """Calibrate, confirm, profile and analyse (the work of ``--calibrate``).
@@ -140,6 +141,7 @@ def run_calibration(
         extra_starts: Latin-hypercube starts.
         profile_points: Profile points over each unknown's bounds (0: no profiles).
         fine_points: Profile points around the best value.
+        refit_readings: Also fit the other readings of the 8.1 W.
         progress: Called with a line for each step.
 
     Returns:
@@ -176,11 +178,13 @@ def run_calibration(
     weakest = vt[-1] * (1.0 if vt[-1][np.argmax(np.abs(vt[-1]))] > 0 else -1.0)
     say("elasticities")
     readings: dict[str, Fit] = {}
-    for other in CHARGING_POWER_READINGS:
+    for other in CHARGING_POWER_READINGS if refit_readings else ():
         if other == reading:
             continue
-        fits = [fit(s, FITTED, other) for s in (best.values, start)]
-        readings[other] = min(fits, key=lambda f: f.cost)
+        refit = fit(best.values, FITTED, other)
+        if refit.max_abs_residual > GOAL:
+            refit = min(refit, fit(start, FITTED, other), key=lambda f: f.cost)
+        readings[other] = refit
         say(f"refit for the '{other}' reading")
     modes = [conduction_mode(final.results[name], best.values) for name in CIRCUIT_NAMES]
     return CalibrationStudy(
@@ -408,7 +412,7 @@ def calibration_markdown(study: CalibrationStudy) -> list[str]:
     out = [
         "## Calibration to the thesis's figures",
         "",
-        f"``study circuits --calibrate`` ({study.wall_time_s:.0f} s): the four fitted "
+        "``study circuits --calibrate``: the four fitted "
         "unknowns by least squares on the relative residuals of the five figures, over the "
         "logarithms of the values within physical bounds, from "
         f"{len(cal.fits)} starts (the {study.start_name} values and "
@@ -430,7 +434,7 @@ def calibration_markdown(study: CalibrationStudy) -> list[str]:
             ),
             [
                 (
-                    f"{u.symbol} ({u.name})",
+                    f"{u.label} {u.symbol}",
                     "fitted" if u.fitted else "fixed",
                     engineering(u.get(best.values), u.unit),
                     engineering(u.get(ReferenceValues()), u.unit),
@@ -520,6 +524,7 @@ def _identification_lines(
         for name, (lo, hi) in r2.items():
             u = unknown(name)
             out.append(f"* {u.symbol}: {_range_text(name, lo, hi)} meets every figure within 2 %;")
+        out += _family_curve_lines(study)
         out.append("")
     symbols = [u.symbol for u in UNKNOWNS]
     out += [
@@ -553,6 +558,31 @@ def _identification_lines(
 
 def _values_text(values: ReferenceValues, digits: int) -> str:
     return ", ".join(engineering(unknown(n).get(values), unknown(n).unit, digits) for n in FITTED)
+
+
+def _family_curve_lines(study: CalibrationStudy) -> list[str]:
+    """How the other values follow along the weakest unknown's profile, within the family."""
+    name = FITTED[int(np.argmax(np.abs(study.weakest_direction)))]
+    prof = study.profiles.get(name)
+    if prof is None:
+        return []
+    inside = [p for p in prof.points if p.max_abs_residual <= FAMILY_TOLERANCE]
+    if len(inside) < 2:
+        return []
+    u = unknown(name)
+    ends = (inside[0], inside[-1])
+    parts = []
+    for other in FITTED:
+        if other == name:
+            continue
+        uo = unknown(other)
+        a, b = (uo.get(p.fit.values) for p in ends)
+        parts.append(f"{uo.symbol} from {engineering(a, uo.unit)} to {engineering(b, uo.unit)}")
+    return [
+        f"* the family is a curve along {u.symbol} (the weakest combination below): from "
+        f"{engineering(ends[0].value, u.unit)} to {engineering(ends[1].value, u.unit)} "
+        f"the refit takes {', '.join(parts)}."
+    ]
 
 
 def _starts_lines(study: CalibrationStudy) -> list[str]:
@@ -625,8 +655,9 @@ def _reading_lines(study: CalibrationStudy) -> list[str]:
         f"and puts {bb.battery_power_w:.2f} W into the OCV ({bb.load_power_w:.2f} W at the "
         "terminals).",
         "",
-        "Each reading of the 8.1 W fitted (the other readings refitted from the best fit "
-        "and from the first start, the better kept):",
+        "Each reading of the 8.1 W fitted (the other readings refitted from the best fit, "
+        "and from the first start too where that misses 1 %; the better kept; not with "
+        "``--quick``):",
         "",
         md_table(
             ("reading", "largest error", *[unknown(n).symbol for n in FITTED]),
@@ -641,10 +672,12 @@ def _reading_verdict(study: CalibrationStudy) -> list[str]:
     met = [study.calibration.reading] if study.best.max_abs_residual <= GOAL else []
     met += [name for name, f in study.readings.items() if f.max_abs_residual <= GOAL]
     missed = [name for name, f in study.readings.items() if f.max_abs_residual > GOAL]
+    if not study.readings:
+        return ["The other readings were not refitted (``--quick``).", ""]
     if not met:
         return ["No reading meets every figure within 1 %.", ""]
     text = (
-        f"{len(met)} of {len(CHARGING_POWER_READINGS)} readings meet every figure within 1 % "
+        f"{len(met)} of the {len(study.readings) + 1} readings meet every figure within 1 % "
         f"({', '.join(met)})"
     )
     if len(met) > 1:

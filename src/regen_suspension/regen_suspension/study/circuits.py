@@ -651,7 +651,7 @@ def _value_rows() -> list[tuple[Any, ...]]:
     cal, unc = VALUE_SETS["calibrated"], VALUE_SETS["uncalibrated"]
     return [
         (
-            f"{u.symbol} ({u.name})",
+            f"{u.label} {u.symbol}",
             engineering(u.get(cal), u.unit),
             engineering(u.get(unc), u.unit),
             f"{'fitted' if u.fitted else 'fixed'}: {u.why}",
@@ -1022,6 +1022,7 @@ def run_circuit_study(
                 if profile_points is not None
                 else (5 if quick else 9),
                 fine_points=3 if quick else 8,
+                refit_readings=not quick,
                 progress=progress,
             )
         except CalibrationError as exc:
