@@ -328,7 +328,11 @@ class Fit:
 
 
 class _Problem:
-    """Residuals of the fitted unknowns (as logarithms), with a one-entry cache."""
+    """Residuals of the fitted unknowns (as logarithms), with a one-entry cache.
+
+    The optimiser evaluates the residuals at a point and then asks for the Jacobian at
+    the same point: the cache spares that second evaluation.
+    """
 
     def __init__(
         self,
@@ -370,7 +374,6 @@ class _Problem:
             q = np.array(p, dtype=np.float64)
             q[j] += _LOG_STEP
             jac[:, j] = (self.residuals(q) - r0) / _LOG_STEP
-        self.residuals(p)  # leave the cache on p
         return jac
 
 
