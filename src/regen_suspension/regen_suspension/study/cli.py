@@ -29,8 +29,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_circuit_arguments(
         sub.add_parser(
             "circuits",
-            help="the four reference circuits, the dead zone and component sensitivity",
-            description="Power chain: reference circuits A, B, A-battery, B-battery.",
+            help="the four reference circuits (calibrated to the thesis with --calibrate), "
+            "the dead zone and component sensitivity",
+            description="Power chain: reference circuits A, B, A-battery, B-battery, their "
+            "calibration to the thesis's PSpice results, the dead zone and the sensitivity.",
         )
     )
     add_control_arguments(
