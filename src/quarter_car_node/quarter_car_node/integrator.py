@@ -27,8 +27,9 @@ velocity range (0.12 % at 0.5 ms). A dead band of 0 is no regime boundary (dz(v,
 Two entry points:
 
 * :class:`QuarterCar`, the core of the ROS node: advances a block of steps from its own
-  state under an :class:`~quarter_car_node.actuator.ActuatorLaw`, in a scalar loop over
-  cached discretisations (a few µs per step);
+  state under an :class:`~quarter_car_node.actuator.ActuatorLaw`, in a compiled loop over
+  cached discretisations (:mod:`quarter_car_node.car_kernel`, tens of ns per step; the
+  pure-Python loop it was checked against, a few µs per step, is ``kernel="reference"``);
 * :func:`simulate`, vectorised over many road realisations at once for the studies
   (linear laws only): modal decomposition of the exact discrete system into first-order
   complex recursions run by ``scipy.signal.lfilter``.
@@ -41,13 +42,16 @@ import math
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 import scipy.signal
 
+from quarter_car_node import car_kernel
 from quarter_car_node.actuator import ActuatorLaw
+from quarter_car_node.compiled import COMPILED, Kernel, check_kernel
 from quarter_car_node.model import state_space
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParameterError, VehicleParams
 
@@ -97,6 +101,12 @@ class AffineStep:
         p, q = self.from_samples
         h = self.e_force * force_n
         return tuple(float(v) for v in (*self.phi.reshape(-1), *p, *q, *h))
+
+    @functools.cached_property
+    def table(self) -> FloatArray:
+        """Row-major phi, then p, q and e_force: the 28 numbers of a compiled step table."""
+        p, q = self.from_samples
+        return np.concatenate((self.phi.reshape(-1), p, q, self.e_force))
 
 
 @functools.lru_cache(maxsize=256)
@@ -168,7 +178,10 @@ class BlockResult:
     """Samples of a quarter-car run, one realisation (shape (N,)) or many (shape (R, N)).
 
     The channel properties carry the names of ``graph.STATE_CHANNELS`` so that a node can
-    pack them with :meth:`as_array` without restating the layout.
+    pack them with :meth:`as_array` without restating the layout. A compiled block step
+    hands its channels over computed (the kernel's rows, in ``_cache``); the properties
+    then return those rows, which are what their expressions give (see
+    :mod:`quarter_car_node.car_kernel`).
 
     Attributes:
         vehicle: The vehicle.
@@ -195,56 +208,89 @@ class BlockResult:
     @property
     def body_position_m(self) -> FloatArray:
         """y1 (m)."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["body_position_m"]]
         return self.states[..., 0]
 
     @property
     def wheel_position_m(self) -> FloatArray:
         """y2 (m)."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["wheel_position_m"]]
         return self.states[..., 1]
 
     @property
     def body_velocity_mps(self) -> FloatArray:
         """ẏ1 (m/s)."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["body_velocity_mps"]]
         return self.states[..., 2]
 
     @property
     def wheel_velocity_mps(self) -> FloatArray:
         """ẏ2 (m/s)."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["wheel_velocity_mps"]]
         return self.states[..., 3]
 
     @property
     def body_acceleration_mps2(self) -> FloatArray:
         """ÿ1 (m/s²), dynamic (gravity not included)."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["body_acceleration_mps2"]]
         return self._accelerations()[0]
 
     @property
     def wheel_acceleration_mps2(self) -> FloatArray:
         """ÿ2 (m/s²)."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["wheel_acceleration_mps2"]]
         return self._accelerations()[1]
 
     @property
     def road_elevation_m(self) -> FloatArray:
         """y0 (m)."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["road_elevation_m"]]
         return self.road_y0
 
     @property
     def suspension_travel_m(self) -> FloatArray:
         """y1 − y2 (m)."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["suspension_travel_m"]]
         return self.states[..., 0] - self.states[..., 1]
 
     @property
     def tyre_deflection_m(self) -> FloatArray:
         """y2 − y0 (m)."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["tyre_deflection_m"]]
         return self.states[..., 1] - self.road_y0
 
     @property
     def damper_velocity_mps(self) -> FloatArray:
         """v_d = ẏ2 − ẏ1 (m/s), compression positive."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["damper_velocity_mps"]]
         return self.states[..., 3] - self.states[..., 2]
 
     @property
     def mechanical_damper_force_n(self) -> FloatArray:
         """c_mech·v_d (N), on the body."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["mechanical_damper_force_n"]]
         return self.mechanical_damping_ns_per_m * self.damper_velocity_mps
 
     @property
@@ -255,19 +301,35 @@ class BlockResult:
     @property
     def dynamic_tyre_load_n(self) -> FloatArray:
         """k2·(y2 − y0) + c2·(ẏ2 − ẏ0) (N)."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["dynamic_tyre_load_n"]]
         v = self.vehicle
         return v.k2 * self.tyre_deflection_m + v.c2 * (self.states[..., 3] - self.road_rate_mps)
 
     @property
     def damper_power_w(self) -> FloatArray:
         """(c_mech·v_d + F_act)·v_d (W): absorbed from the motion by damper and machine."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["damper_power_w"]]
         v_d = self.damper_velocity_mps
         return (self.mechanical_damping_ns_per_m * v_d + self.force_n) * v_d
 
     @property
     def actuator_power_w(self) -> FloatArray:
         """F_act·v_d (W): > 0 the machine absorbs (harvests), < 0 it drives."""
+        rows = self._cache.get("rows")
+        if rows is not None:
+            return rows[_ROW["actuator_power_w"]]
         return self.force_n * self.damper_velocity_mps
+
+    def channel_rows(self) -> FloatArray | None:
+        """The compiled step's output rows (``car_kernel.CHANNELS``, time, road rate), if any.
+
+        A view, for a caller that copies what it keeps (the reference loop's glue).
+        """
+        return self._cache.get("rows")
 
     def _accelerations(self) -> tuple[FloatArray, FloatArray]:
         if "acc" not in self._cache:
@@ -291,7 +353,24 @@ class BlockResult:
 
     def as_array(self, channels: Sequence[str]) -> FloatArray:
         """Channels stacked on the last axis, shape (..., N, len(channels))."""
+        rows = self._cache.get("rows")
+        if rows is not None and all(c in _ROW for c in channels):
+            return np.ascontiguousarray(rows[[_ROW[c] for c in channels]].T)
         return np.stack([self.channel(c) for c in channels], axis=-1)
+
+
+_ROW: dict[str, int] = {name: i for i, name in enumerate(car_kernel.CHANNELS)}
+
+
+def _block_result(**values: Any) -> BlockResult:
+    """A BlockResult from all its field values, without the frozen dataclass's __init__.
+
+    Its generated __init__ sets each field through object.__setattr__, which is a
+    noticeable part of a compiled block step; it does nothing else (no __post_init__).
+    """
+    obj = object.__new__(BlockResult)
+    obj.__dict__.update(values)
+    return obj
 
 
 # --------------------------------------------------------------------------- the node's core
@@ -313,10 +392,13 @@ class QuarterCar:
         mechanical_damping_ns_per_m: Mechanical damping c_mech in parallel with the machine
             (N·s/m); the vehicle's c1 if None. The graph uses 0 or a small residual and lets
             the machine emulate the rest.
+        kernel: ``compiled`` (default) or ``reference``, the pure-Python loop the compiled
+            one was checked against (its states to the bit; see :mod:`.car_kernel`).
 
     Raises:
         IntegratorError: if dt is not positive and finite.
         VehicleParameterError: if the mechanical damping is negative.
+        KernelError: for an unknown kernel.
     """
 
     _LAW_CACHE_SIZE = 64
@@ -326,6 +408,7 @@ class QuarterCar:
         vehicle: VehicleParams = DEFAULT_VEHICLE,
         dt_s: float = 1e-3,
         mechanical_damping_ns_per_m: float | None = None,
+        kernel: Kernel = COMPILED,
     ) -> None:
         _check_dt(dt_s)
         self.vehicle = vehicle
@@ -333,8 +416,15 @@ class QuarterCar:
         self.mechanical_damping_ns_per_m = _mechanical_damping(
             vehicle, mechanical_damping_ns_per_m
         )
+        self.kernel = check_kernel(kernel)
         self._laws: OrderedDict[ActuatorLaw, list[tuple[float, ...] | None]] = OrderedDict()
-        self._x: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        # The compiled step: its tables by (gains, c_e, dead band > 0), the car's constants.
+        self._tables: dict[tuple[tuple[float, ...], float, bool], FloatArray] = {}
+        ss = state_space(vehicle, self.mechanical_damping_ns_per_m)
+        self._car = car_kernel.car_values(
+            ss.A, ss.B, self.mechanical_damping_ns_per_m, vehicle.k2, vehicle.c2, self.dt_s
+        )
+        self._x = np.zeros(4)
         self._y0 = 0.0
         self._steps = 0
 
@@ -343,7 +433,7 @@ class QuarterCar:
     @property
     def state(self) -> FloatArray:
         """Current state [y1, y2, ẏ1, ẏ2] (m, m/s)."""
-        return np.array(self._x)
+        return self._x.copy()
 
     @property
     def road_y0_m(self) -> float:
@@ -371,7 +461,7 @@ class QuarterCar:
             raise IntegratorError(f"state must be 4 finite numbers [y1, y2, ẏ1, ẏ2], got {x!r}")
         if not math.isfinite(road_y0_m):
             raise IntegratorError(f"road_y0_m must be finite (m), got {road_y0_m!r}")
-        self._x = (float(x[0]), float(x[1]), float(x[2]), float(x[3]))
+        self._x = np.array(x, dtype=np.float64)
         self._y0 = float(road_y0_m)
         self._steps = 0
 
@@ -401,6 +491,22 @@ class QuarterCar:
         limit = law.force_limit_n if regime == _SAT_POS else -law.force_limit_n
         return discretise(self.vehicle, c, self.dt_s).flat(limit)
 
+    def _step_tables(self, law: ActuatorLaw) -> FloatArray:
+        """The compiled step's three tables for a law (the regimes of :meth:`_regime`)."""
+        banded = law.dead_band_mps > 0.0
+        key = (law.gains, law.damping_ns_per_m, banded)
+        tables = self._tables.get(key)
+        if tables is None:
+            c = self.mechanical_damping_ns_per_m
+            lin = discretise(self.vehicle, c, self.dt_s, linear_gains(law))
+            inside = discretise(self.vehicle, c, self.dt_s, law.gains) if banded else lin
+            free = discretise(self.vehicle, c, self.dt_s)
+            tables = np.stack((inside.table, lin.table, free.table))
+            if len(self._tables) >= self._LAW_CACHE_SIZE:
+                self._tables.clear()
+            self._tables[key] = tables
+        return tables
+
     # ---------------------------------------------------------------- stepping
 
     def step_block(self, road_y0: npt.ArrayLike, law: ActuatorLaw) -> BlockResult:
@@ -417,6 +523,8 @@ class QuarterCar:
             IntegratorError: if the road samples are not a finite 1-D array.
         """
         road = np.asarray(road_y0, dtype=np.float64)
+        if self.kernel == COMPILED and road.ndim == 1:
+            return self._step_compiled(road, law)
         if road.ndim != 1 or not np.all(np.isfinite(road)):
             raise IntegratorError(
                 f"road_y0 must be a 1-D array of finite elevations (m), got shape {road.shape}"
@@ -431,7 +539,7 @@ class QuarterCar:
         n = len(samples)
         states = np.array(rows, dtype=np.float64).reshape(n, 4)
         if n:
-            self._x = rows[-1]
+            self._x = np.array(rows[-1], dtype=np.float64)
             self._y0 = samples[-1]
         self._steps += n
         previous = np.concatenate([[y0_start], road[:-1]])
@@ -445,6 +553,32 @@ class QuarterCar:
             force_n=law.force(states) if n else np.zeros(0),
         )
 
+    def _step_compiled(self, road: FloatArray, law: ActuatorLaw) -> BlockResult:
+        n = road.size
+        rows = np.empty((car_kernel.ROWS, n))
+        tables = self._step_tables(law)
+        values = np.array((*law.gains, law.damping_ns_per_m, law.dead_band_mps, law.force_limit_n))
+        status = car_kernel.step_block(
+            self._x, self._y0, road, tables, values, law.is_linear, self._car, self._steps, rows
+        )
+        if status != car_kernel.OK:
+            raise IntegratorError(
+                f"road_y0 must be a 1-D array of finite elevations (m), got shape {road.shape}"
+            )
+        if n:
+            self._y0 = float(road[-1])
+        self._steps += n
+        return _block_result(
+            vehicle=self.vehicle,
+            mechanical_damping_ns_per_m=self.mechanical_damping_ns_per_m,
+            time_s=rows[car_kernel.TIME_ROW],
+            states=rows[:4].T,
+            road_y0=rows[_ROW["road_elevation_m"]],
+            road_rate_mps=rows[car_kernel.ROAD_RATE_ROW],
+            force_n=rows[_ROW["actuator_force_n"]],
+            _cache={"rows": rows},
+        )
+
     def _run_linear(
         self, samples: list[float], law: ActuatorLaw
     ) -> list[tuple[float, float, float, float]]:
@@ -456,7 +590,7 @@ class QuarterCar:
             regimes[_INSIDE] = flat
         (a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23, a30, a31, a32, a33,
          p0, p1, p2, p3, q0, q1, q2, q3, _h0, _h1, _h2, _h3) = flat  # fmt: skip
-        x0, x1, x2, x3 = self._x
+        x0, x1, x2, x3 = self._x.tolist()
         u = self._y0
         rows: list[tuple[float, float, float, float]] = []
         append = rows.append
@@ -478,7 +612,7 @@ class QuarterCar:
         ce = law.damping_ns_per_m
         vdb = law.dead_band_mps
         fmax = law.force_limit_n
-        x0, x1, x2, x3 = self._x
+        x0, x1, x2, x3 = self._x.tolist()
         u = self._y0
         rows: list[tuple[float, float, float, float]] = []
         append = rows.append

@@ -1,0 +1,196 @@
+"""The quarter car's block step, compiled: its recursion and every output, sample by sample.
+
+This is :meth:`quarter_car_node.integrator.QuarterCar.step_block`'s kernel.
+
+The step is the exact affine map of the regime the law is in at the start of the step
+(:mod:`quarter_car_node.integrator`), written as the reference loop writes it, term by
+term from the left, so the states are the reference's to the bit. The outputs are the
+:class:`~quarter_car_node.integrator.BlockResult` properties, each with the operations of
+its numpy expression; the two that numpy leaves to BLAS (the gains' dot product in the
+force, the accelerations' matrix products, which OpenBLAS sums with fused multiply-adds in
+an order of its own) are sums of four and of three products here, from the left: they
+differ from the reference by at most a few units of the last place of their largest term.
+
+Tables: a law needs three exact discretisations (:func:`~quarter_car_node.integrator.
+discretise`), each as 28 numbers (Φ row-major, then p, q and the constant-force response):
+``INSIDE`` (the law's own gains inside the dead band, its linear gains without one),
+``LINEAR`` (the linear gains g + c_e·[0, 0, −1, 1], above or below the band) and ``FREE``
+(no gains: the saturated force is a constant).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from quarter_car_node.compiled import kernel, maximum, minimum
+
+FloatArray = npt.NDArray[np.float64]
+
+CHANNELS: tuple[str, ...] = (
+    "body_position_m",
+    "wheel_position_m",
+    "body_velocity_mps",
+    "wheel_velocity_mps",
+    "body_acceleration_mps2",
+    "wheel_acceleration_mps2",
+    "road_elevation_m",
+    "suspension_travel_m",
+    "tyre_deflection_m",
+    "damper_velocity_mps",
+    "mechanical_damper_force_n",
+    "actuator_force_n",
+    "dynamic_tyre_load_n",
+    "damper_power_w",
+    "actuator_power_w",
+)
+"""The output rows of :func:`step_block` (BlockResult property names), then ``TIME_ROW`` and
+``ROAD_RATE_ROW``."""
+TIME_ROW = len(CHANNELS)
+ROAD_RATE_ROW = TIME_ROW + 1
+ROWS = ROAD_RATE_ROW + 1
+"""Rows of the output array."""
+
+INSIDE, LINEAR, FREE = 0, 1, 2
+"""The three step tables of a law (rows of the ``tables`` argument)."""
+
+LAW_VALUES = 7
+"""``law``: the four gains, c_e (N·s/m), v_db (m/s), F_max (N, inf for none)."""
+CAR_VALUES = 18
+"""``car``: rows 2 and 3 of A (8), rows 2 and 3 of B (6), c_mech, k2, c2 and dt."""
+
+OK, NON_FINITE_ROAD = 0, 1
+"""Return codes of :func:`step_block`."""
+
+
+def car_values(
+    a: FloatArray, b: FloatArray, c_mech: float, k2: float, c2: float, dt: float
+) -> FloatArray:
+    """The ``car`` argument from the state-space matrices and the constants."""
+    return np.concatenate((a[2:].reshape(-1), b[2:].reshape(-1), [c_mech, k2, c2, dt]))
+
+
+@kernel
+def _dz_force(
+    x0: float, x1: float, x2: float, x3: float, law: FloatArray
+) -> float:  # pragma: no cover - compiled
+    """ActuatorLaw.force at one state: clip(g·x + c_e·dz(v_d, v_db), ±F_max)."""
+    v = x3 - x2
+    m = maximum(abs(v) - law[5], 0.0)
+    s = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else (0.0 if v == 0.0 else v))  # np.sign
+    f = law[0] * x0 + law[1] * x1 + law[2] * x2 + law[3] * x3 + law[4] * (s * m)
+    return minimum(maximum(f, -law[6]), law[6])  # np.clip
+
+
+@kernel
+def step_block(
+    x: FloatArray,
+    y0_start: float,
+    road: FloatArray,
+    tables: FloatArray,
+    law: FloatArray,
+    linear: bool,
+    car: FloatArray,
+    steps_start: int,
+    out: FloatArray,
+) -> int:  # pragma: no cover - compiled
+    """Advance ``x`` (in place) over the road samples and fill ``out`` (``ROWS`` × n).
+
+    Args:
+        x: State [y1, y2, ẏ1, ẏ2] at the block's start; the last state on return.
+        y0_start: Road elevation at the block's start (m).
+        road: Road elevation at the ends of the steps (m).
+        tables: The law's three step tables (3 × 28).
+        law: ``LAW_VALUES``.
+        linear: The law has neither dead band nor saturation.
+        car: ``CAR_VALUES``.
+        steps_start: Steps taken before the block (for the sample times).
+        out: The outputs, ``CHANNELS`` then time and road rate.
+
+    Returns:
+        ``OK``, or ``NON_FINITE_ROAD`` (nothing done).
+    """
+    n = road.size
+    for i in range(n):
+        if not np.isfinite(road[i]):
+            return NON_FINITE_ROAD
+    g0, g1, g2, g3 = law[0], law[1], law[2], law[3]
+    ce = law[4]
+    vdb = law[5]
+    fmax = law[6]
+    offset = ce * vdb
+    x0, x1, x2, x3 = x[0], x[1], x[2], x[3]
+    u = y0_start
+    for i in range(n):
+        un = road[i]
+        if linear:
+            t = tables[INSIDE]
+            n0 = t[0] * x0 + t[1] * x1 + t[2] * x2 + t[3] * x3 + t[16] * u + t[20] * un
+            n1 = t[4] * x0 + t[5] * x1 + t[6] * x2 + t[7] * x3 + t[17] * u + t[21] * un
+            n2 = t[8] * x0 + t[9] * x1 + t[10] * x2 + t[11] * x3 + t[18] * u + t[22] * un
+            x3 = t[12] * x0 + t[13] * x1 + t[14] * x2 + t[15] * x3 + t[19] * u + t[23] * un
+        else:
+            # The regime at the start of the step, as QuarterCar._run_piecewise decides it.
+            vd = x3 - x2
+            if vd > vdb:
+                which = LINEAR
+                force = -offset
+                f = ce * (vd - vdb)
+            elif vd < -vdb:
+                which = LINEAR
+                force = offset
+                f = ce * (vd + vdb)
+            else:
+                which = INSIDE
+                force = 0.0
+                f = 0.0
+            f += g0 * x0 + g1 * x1 + g2 * x2 + g3 * x3
+            if f > fmax:
+                which = FREE
+                force = fmax
+            elif f < -fmax:
+                which = FREE
+                force = -fmax
+            t = tables[which]
+            h0 = t[24] * force
+            h1 = t[25] * force
+            h2 = t[26] * force
+            h3 = t[27] * force
+            n0 = t[0] * x0 + t[1] * x1 + t[2] * x2 + t[3] * x3 + t[16] * u + t[20] * un + h0
+            n1 = t[4] * x0 + t[5] * x1 + t[6] * x2 + t[7] * x3 + t[17] * u + t[21] * un + h1
+            n2 = t[8] * x0 + t[9] * x1 + t[10] * x2 + t[11] * x3 + t[18] * u + t[22] * un + h2
+            x3 = t[12] * x0 + t[13] * x1 + t[14] * x2 + t[15] * x3 + t[19] * u + t[23] * un + h3
+        x0, x1, x2 = n0, n1, n2
+        out[0, i] = x0
+        out[1, i] = x1
+        out[2, i] = x2
+        out[3, i] = x3
+        out[ROAD_RATE_ROW, i] = (un - u) / car[17]
+        u = un
+    x[0], x[1], x[2], x[3] = x0, x1, x2, x3
+
+    c_mech, k2, c2, dt = car[14], car[15], car[16], car[17]
+    for i in range(n):
+        x0, x1, x2, x3 = out[0, i], out[1, i], out[2, i], out[3, i]
+        y0 = road[i]
+        rate = out[ROAD_RATE_ROW, i]
+        f = _dz_force(x0, x1, x2, x3, law)
+        vd = x3 - x2
+        out[4, i] = (car[0] * x0 + car[1] * x1 + car[2] * x2 + car[3] * x3) + (
+            car[8] * y0 + car[9] * rate + car[10] * f
+        )
+        out[5, i] = (car[4] * x0 + car[5] * x1 + car[6] * x2 + car[7] * x3) + (
+            car[11] * y0 + car[12] * rate + car[13] * f
+        )
+        out[6, i] = y0
+        out[7, i] = x0 - x1
+        deflection = x1 - y0
+        out[8, i] = deflection
+        out[9, i] = vd
+        out[10, i] = c_mech * vd
+        out[11, i] = f
+        out[12, i] = k2 * deflection + c2 * (x3 - rate)
+        out[13, i] = (c_mech * vd + f) * vd
+        out[14, i] = f * vd
+        out[TIME_ROW, i] = np.float64(steps_start + 1 + i) * dt
+    return OK
