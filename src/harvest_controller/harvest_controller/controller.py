@@ -47,6 +47,7 @@ from harvest_controller.laws import (
 )
 from harvest_controller.plant import LinearLaw, PlantError
 from harvest_controller.roughness import RoughnessEstimate, RoughnessEstimator, RoughnessParams
+from quarter_car_node.compiled import COMPILED, Kernel
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
 from road_profile_node.contract import Mode
 
@@ -174,16 +175,21 @@ def linear_law_of(command: Command) -> LinearLaw:
 class HarvestController:
     """Roughness, state of charge and preference decide the mode and the command."""
 
-    def __init__(self, params: ControllerParams | None = None) -> None:
+    def __init__(self, params: ControllerParams | None = None, kernel: Kernel = COMPILED) -> None:
         """Configure the controller (designs the laws of every preference once).
+
+        Args:
+            params: The configuration.
+            kernel: The roughness estimator's: ``compiled`` (default) or ``reference``.
 
         Raises:
             ControllerError: on inconsistent parameters.
+            KernelError: for an unknown kernel.
         """
         self.params = params or ControllerParams()
         p = self.params
         self._estimator = RoughnessEstimator(
-            p.vehicle, p.mechanical_damping_ns_per_m, p.dt_s, p.roughness
+            p.vehicle, p.mechanical_damping_ns_per_m, p.dt_s, p.roughness, kernel
         )
         self._decider = ModeDecider(p.decision, p.preference, p.initial_mode)
         self._speed_mps = p.speed_mps

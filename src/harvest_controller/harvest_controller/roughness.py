@@ -31,6 +31,9 @@ with the commanded law removes most of what is left.
 
 The estimate is valid once the window is full (after ``settle_s`` of start-up, left out
 of the window so that the car's and the filter's start transients do not count).
+
+The block update runs compiled (:mod:`harvest_controller.roughness_kernel`); the numpy and
+scipy code it was checked against is ``kernel="reference"``.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
+from harvest_controller import roughness_kernel
 from harvest_controller.plant import (
     TOTAL_FORCE,
     ClosedLoop,
@@ -51,6 +55,7 @@ from harvest_controller.plant import (
     frequency_grid,
     road_psd_per_phi0,
 )
+from quarter_car_node.compiled import COMPILED, Kernel, check_kernel
 from quarter_car_node.vehicle import VehicleParams
 from road_profile_node.iso8608 import CLASS_LETTERS, DEFAULT_WAVINESS, classify_phi0
 
@@ -142,6 +147,7 @@ class RoughnessEstimator:
         mechanical_damping_ns_per_m: float,
         dt_s: float,
         params: RoughnessParams | None = None,
+        kernel: Kernel = COMPILED,
     ) -> None:
         """Build the estimator.
 
@@ -150,10 +156,13 @@ class RoughnessEstimator:
             mechanical_damping_ns_per_m: The car's mechanical damper (N·s/m).
             dt_s: Sample interval of the accelerometer blocks (s).
             params: Estimator settings.
+            kernel: ``compiled`` (default) or ``reference`` (numpy and scipy).
 
         Raises:
             RoughnessError: for a bad time step or a band above the Nyquist frequency.
+            KernelError: for an unknown kernel.
         """
+        self.kernel = check_kernel(kernel)
         self.params = params or RoughnessParams()
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise RoughnessError(f"dt_s must be > 0 s, got {dt_s!r}")
@@ -184,6 +193,14 @@ class RoughnessEstimator:
         self._seen = 0
         self._blocks: deque[tuple[int, float, float]] = deque()
         self._estimate = RoughnessEstimate(0.0, 0, False, 0.0)
+        # The compiled update's window: a ring of blocks (at most window_n + 1 at once),
+        # its integer state and the kernel's outputs.
+        ring = self._window_n + 2
+        self._ring_samples = np.zeros(ring, dtype=np.int64)
+        self._ring_sumsq = np.zeros(ring)
+        self._ring_expected = np.zeros(ring)
+        self._state = np.zeros(4, dtype=np.int64)
+        self._out = np.zeros(3)
 
     @property
     def estimate(self) -> RoughnessEstimate:
@@ -240,6 +257,8 @@ class RoughnessEstimator:
             raise RoughnessError(
                 f"body and wheel blocks must have the same length, got {a1.size} and {a2.size}"
             )
+        if self.kernel == COMPILED:
+            return self._update_compiled(a1, a2, speed_mps, law)
         if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):
             raise RoughnessError("accelerometer samples must be finite")
         if not (math.isfinite(speed_mps) and speed_mps > 0.0):
@@ -265,6 +284,48 @@ class RoughnessEstimator:
             sumsq = sum(b[1] for b in self._blocks)
             expected = sum(b[2] for b in self._blocks)
             phi0 = sumsq / expected if expected > 0.0 else 0.0
+            self._estimate = RoughnessEstimate(
+                phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s
+            )
+        return self._estimate
+
+    def _update_compiled(
+        self, a1: FloatArray, a2: FloatArray, speed_mps: float, law: LinearLaw
+    ) -> RoughnessEstimate:
+        if not (math.isfinite(speed_mps) and speed_mps > 0.0):
+            if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):
+                raise RoughnessError("accelerometer samples must be finite")
+            raise RoughnessError(f"speed must be > 0 m/s, got {speed_mps!r}")
+        try:
+            unit = self.unit_variance(speed_mps, law)
+            counted = True
+        except PlantError:
+            # No stationary model (see the reference update): the block is filtered but
+            # left out of the window.
+            unit, counted = 0.0, False
+        out = self._out
+        status = roughness_kernel.update(
+            self._sos,
+            self._zi,
+            a1,
+            a2,
+            self.vehicle.m1,
+            self.vehicle.m2,
+            self._settle_n,
+            unit,
+            counted,
+            self._window_n,
+            self._state,
+            self._ring_samples,
+            self._ring_sumsq,
+            self._ring_expected,
+            out,
+        )
+        if status != roughness_kernel.OK:
+            raise RoughnessError("accelerometer samples must be finite")
+        if out[2]:
+            phi0 = float(out[0])
+            total = int(out[1])
             self._estimate = RoughnessEstimate(
                 phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s
             )
