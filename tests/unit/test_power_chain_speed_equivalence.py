@@ -35,7 +35,11 @@ from boost_converter_node.params import PowerChainParams
 from road_profile_node.graph import CONVERTER_CHANNELS, Mode
 
 DATA = Path(__file__).parent / "data" / "power_chain_golden.npz"
-RTOL = 1e-12
+# The golden numbers come from numpy's AVX-512 (SVML) expm1, log1p, log and power; the
+# compiled kernel calls libm's, as numpy does on AVX2 machines: a few ulp per call, which the
+# converter's loss (the small difference of the energy identity's terms) turns into up to
+# 3.3e-12 relative here (the same values, to the bit, as on the AVX2 machine of issue 10).
+RTOL = 1e-11
 ATOL = 1e-15  # values that are zero up to rounding (balances near 0)
 
 _DEFAULT = PowerChainParams()

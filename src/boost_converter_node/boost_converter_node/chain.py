@@ -29,6 +29,7 @@ from typing import Any, TypeVar
 import numpy as np
 import numpy.typing as npt
 
+from boost_converter_node import chain_kernel
 from boost_converter_node.averaged import _copyto
 from boost_converter_node.averaged import _count as _count_nonzero
 from boost_converter_node.components import Battery, check_frequency_for_step
@@ -53,6 +54,7 @@ from boost_converter_node.flows import (
 )
 from boost_converter_node.params import PowerChainParams
 from quarter_car_node.actuator import ActuatorLaw
+from quarter_car_node.compiled import COMPILED, Kernel, check_kernel
 from road_profile_node.contract import COMMAND_CHANNELS, CONVERTER_CHANNELS, Mode
 
 Array = npt.NDArray[np.float64]
@@ -257,9 +259,13 @@ class PowerChain:
 
     Args:
         params: The chain (default: the documented defaults, converter on).
+        kernel: ``compiled`` (default: :mod:`boost_converter_node.chain_kernel`) or
+            ``reference``, the numpy kernels of :mod:`boost_converter_node.flows` it was
+            checked against.
     """
 
-    def __init__(self, params: PowerChainParams | None = None) -> None:
+    def __init__(self, params: PowerChainParams | None = None, kernel: Kernel = COMPILED) -> None:
+        self.kernel = check_kernel(kernel)
         self.params = params if params is not None else PowerChainParams()
         self.battery = Battery(self.params.battery)
         self._mode = Mode.PASSIVE
@@ -271,8 +277,10 @@ class PowerChain:
         # Derived from self.params (rebuilt whenever it is another object): the flow
         # kernels' constants, emulation ranges by target damping, the last dt checked.
         self._constants = ChainConstants(self.params)
+        self._kernel_constants = chain_kernel.chain_constants(self._constants)
         self._ranges: dict[float, EmulationRange] = {}
         self._dt_checked: float | None = None
+        self._work: dict[int, _KernelWork] = {}
 
     # ------------------------------------------------------------------ state
 
@@ -424,6 +432,7 @@ class PowerChain:
         c = self._constants
         if c.params is not self.params:
             c = self._constants = ChainConstants(self.params)
+            self._kernel_constants = chain_kernel.chain_constants(c)
             self._ranges = {}
             self._dt_checked = None
         return c
@@ -454,10 +463,45 @@ class PowerChain:
         v, f = np.broadcast_arrays(
             np.asarray(velocity_mps, dtype=np.float64), np.asarray(force_n, dtype=np.float64)
         )
-        rows, synchronous, feasible = self._rows(
-            self._chain_constants(), v.reshape(-1), f.reshape(-1), None
-        )
+        c = self._chain_constants()
+        if self.kernel == COMPILED:
+            work = self._run_kernel(v.reshape(-1), f.reshape(-1))
+            return flows_from_rows(
+                work.rows.copy(), work.synchronous.copy(), work.feasible.copy(), v.shape
+            )
+        rows, synchronous, feasible = self._rows(c, v.reshape(-1), f.reshape(-1), None)
         return flows_from_rows(rows, synchronous, feasible, v.shape)
+
+    def _run_kernel(self, v: Array, f: Array) -> _KernelWork:
+        """The compiled block step over v and f (1-D, as many); its results in the work.
+
+        Raises:
+            PowerChainError: on non-finite samples.
+        """
+        n = v.size
+        work = self._work.get(n)
+        if work is None:
+            if len(self._work) >= 8:
+                self._work.clear()
+            work = self._work[n] = _KernelWork(n)
+        status = chain_kernel.process_block(
+            self._kernel_constants,
+            v,
+            f,
+            self._mode == Mode.ACTIVE,
+            self.params.converter_enabled,
+            self._idle_duty,
+            self.params.battery.current_limit_a,
+            work.rows,
+            work.synchronous,
+            work.feasible,
+            work.spare,
+            work.work,
+            work.sums,
+        )
+        if status != chain_kernel.OK:
+            raise PowerChainError("damper velocity and actuator force samples must be finite")
+        return work
 
     def _idle_column(self, c: ChainConstants) -> Array:
         return idle_column(
@@ -542,7 +586,11 @@ class PowerChain:
         n = v.size
         if n == 0:
             raise PowerChainError("a block needs at least one sample")
-        if _count_nonzero(np.isfinite(v)) != n or _count_nonzero(np.isfinite(f)) != n:
+        compiled = self.kernel == COMPILED
+        # (the compiled kernel checks the samples itself, unless dt_s is refused first)
+        if (not compiled or not (math.isfinite(dt_s) and dt_s > 0.0)) and (
+            _count_nonzero(np.isfinite(v)) != n or _count_nonzero(np.isfinite(f)) != n
+        ):
             raise PowerChainError("damper velocity and actuator force samples must be finite")
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise PowerChainError(f"dt_s must be a finite number > 0, got {dt_s!r}")
@@ -553,10 +601,31 @@ class PowerChain:
                 p.switching_frequency_hz, dt_s, p.min_periods_per_sample, "the averaged model"
             )
             self._dt_checked = dt_s
-        rows, synchronous, feasible = self._rows(c, v, f, c.workspace(n))
+        if compiled:
+            work = self._run_kernel(v, f)
+            rows = work.rows
+            sums = work.sums
+            means = (sums[: chain_kernel.FLOW_ROWS] / n).tolist()
+            total_current = float(sums[BATTERY_CURRENT])
+            sum_v2 = float(sums[chain_kernel.SUM_V2])
+            n_sync = int(sums[chain_kernel.SYNCHRONOUS])
+            n_feasible = int(sums[chain_kernel.FEASIBLE])
+            n_limit = int(sums[chain_kernel.BATTERY_LIMIT])
+        else:
+            rows, synchronous, feasible = self._rows(c, v, f, c.workspace(n))
+            # One reduction for all the means (np.mean is the sum over n, as here).
+            row_sums = np.add.reduce(rows, axis=1)
+            means = (row_sums / n).tolist()
+            total_current = float(row_sums[BATTERY_CURRENT])
+            sum_v2 = float(np.add.reduce(np.multiply(v, v)))
+            n_sync = _count(synchronous, n)
+            n_feasible = _count(feasible, n)
+            n_limit = int(
+                _count_nonzero(
+                    np.greater(np.absolute(rows[BATTERY_CURRENT]), p.battery.current_limit_a)
+                )
+            )
         duration = n * dt_s
-        # One reduction for all the means (np.mean is the sum over n, as here).
-        sums = np.add.reduce(rows, axis=1)
         (
             duty,
             machine_current,
@@ -570,7 +639,7 @@ class PowerChain:
             harvested,
             battery_current,
             unmet,
-        ) = (sums / n).tolist()
+        ) = means
         energy = _frozen(
             EnergyTotals,
             duration_s=duration,
@@ -583,15 +652,12 @@ class PowerChain:
             stored_j=harvested * duration,
             unmet_j=unmet * duration,
         )
-        i_b = rows[BATTERY_CURRENT]
-        total_current = float(sums[BATTERY_CURRENT])
         if math.isfinite(total_current):
             self.battery.update_from_sum(total_current, n, dt_s)
         else:
-            self.battery.update(i_b, dt_s)  # raises on non-finite samples
+            self.battery.update(rows[BATTERY_CURRENT], dt_s)  # raises on non-finite samples
         self._totals = totals = self._totals.plus(energy)
-        self._velocity_rms = math.sqrt(float(np.add.reduce(np.multiply(v, v))) / n)
-        n_limit = int(_count_nonzero(np.greater(np.absolute(i_b), p.battery.current_limit_a)))
+        self._velocity_rms = math.sqrt(sum_v2 / n)
         return _frozen(
             BlockEnergy,
             mode=self._mode,
@@ -611,10 +677,28 @@ class PowerChain:
             dt_s=dt_s,
             energy=energy,
             totals=totals,
-            synchronous_samples=_count(synchronous, n),
-            infeasible_samples=n - _count(feasible, n),
+            synchronous_samples=n_sync,
+            infeasible_samples=n - n_feasible,
             battery_limit_samples=n_limit,
         )
+
+
+class _KernelWork:
+    """The compiled block step's work and output arrays for blocks of n samples.
+
+    Args:
+        n: Samples per block.
+    """
+
+    __slots__ = ("feasible", "rows", "spare", "sums", "synchronous", "work")
+
+    def __init__(self, n: int) -> None:
+        self.rows = np.empty((chain_kernel.FLOW_ROWS, n))
+        self.spare = np.empty((chain_kernel.FLOW_ROWS, n))
+        self.work = np.empty((chain_kernel.WORK_ROWS + 1, n))
+        self.synchronous = np.empty(n, dtype=bool)
+        self.feasible = np.empty(n, dtype=bool)
+        self.sums = np.empty(chain_kernel.SUMS)
 
 
 _T = TypeVar("_T")

@@ -32,6 +32,7 @@ from boost_converter_node.params import PowerChainParams
 from harvest_controller.controller import ControllerParams, HarvestController, Strategy
 from harvest_controller.decision import DecisionParams, Preference
 from harvest_controller.roughness import RoughnessParams
+from quarter_car_node.compiled import COMPILED, Kernel
 from quarter_car_node.integrator import QuarterCar
 from quarter_car_node.iso2631 import weighted_rms
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
@@ -295,21 +296,28 @@ class ClosedLoopResult:
         }
 
 
-def run_closed_loop(scenario: ClosedLoopScenario) -> ClosedLoopResult:
+def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> ClosedLoopResult:
     """Run the four cores in lockstep over the scenario (see the module docstring).
+
+    Args:
+        scenario: The run.
+        kernel: The cores' kernels: ``compiled`` (default) or ``reference``, the
+            pure-Python and numpy code they were checked against (the baseline of
+            ``benchmark core``).
 
     Raises:
         ClosedLoopError: for an invalid scenario (the cores raise their own errors for
             values they refuse).
+        KernelError: for an unknown kernel.
     """
     sc = scenario
     n = sc.samples_per_block
     speed = sc.speed_profile or SpeedProfile.constant(sc.speed_kmh / 3.6)
     spec = RoadSpec(sc.phi0_m3_per_rad, **dict(sc.road_spec_kwargs))  # type: ignore[arg-type]
     source = RoadBlockSource(spec, sc.seed, sc.dt_s, n, speed, schedule=sc.schedule)
-    car = QuarterCar(sc.vehicle, sc.dt_s, sc.mechanical_damping_ns_per_m)
-    controller = HarvestController(sc.controller_params())
-    chain = PowerChain(sc.chain_params())
+    car = QuarterCar(sc.vehicle, sc.dt_s, sc.mechanical_damping_ns_per_m, kernel)
+    controller = HarvestController(sc.controller_params(), kernel)
+    chain = PowerChain(sc.chain_params(), kernel)
 
     blocks = sc.blocks
     total = blocks * n

@@ -1,0 +1,708 @@
+"""The power chain's block step, compiled: the flows of every physics sample and their sums.
+
+One call does for a block what :meth:`PowerChain._rows` and the sums of
+:meth:`PowerChain.process_block` do with numpy (:mod:`boost_converter_node.flows`,
+:mod:`boost_converter_node.averaged`): the path of each sample (idle, passive boost or
+direct, synchronous), its twelve flows (``flows.ROWS``), the block's masks, and the sums,
+sample by sample in scalar code.
+
+Same arithmetic in the same order: each flow is written with the operands and the order of
+the numpy kernels (which are themselves the physics of ``averaged._Stage`` and
+``flows.*_flows`` in cheap calls), the duty inversion takes the same steps from the same
+starts, the per-block choices of the numpy code that depend on counts over the block (all
+samples passive, only passive and idle ones, ...) are made on the same counts, and the
+sums are numpy's pairwise summation (blocks of eight, ``np.add.reduce``). The sums, the
+duty cycles and the losses are therefore the reference's bit for bit, except where numpy
+computes a transcendental function with its own SIMD code (``expm1``, ``log1p``, ``log``,
+``power`` on AVX-512: a few ulp from libm, which this kernel calls): there the kernel's
+values differ from the reference's by that much, times the fixed-point iteration's
+sensitivity (measured: ≤ 1e-15 relative on the block means of the golden series).
+
+Layout: ``constants`` (:func:`chain_constants`, named by the ``_I`` indices below), the
+block's velocities and forces, the mode, and work arrays that the chain keeps; the outputs
+are the (12, n) rows, the masks and ``SUMS`` (the twelve row sums, Σv², and the counts).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from boost_converter_node.averaged import DutySolverConstants
+from quarter_car_node.compiled import kernel
+from quarter_car_node.compiled import maximum as _max
+from quarter_car_node.compiled import minimum as _min
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+# Indices into the constants array (the 0-d arrays of flows.ChainConstants and
+# averaged.DutySolverConstants, as floats).
+(
+    _K,
+    _INV_K,
+    _R_C,
+    _R_FRONT,
+    _DROP,
+    _TWO_R_SW,
+    _V_OC,
+    _R_B,
+    _DIRECT_R,
+    _DIRECT_TOL,
+    _MAX_DUTY,
+    _INV_T,
+    _R_RECT,
+    _R_SW_BOOST,
+    _R_L_BOOST,
+    # the battery seen directly, then through the converter's conduction path
+    _B_V,
+    _B_V_SQ,
+    _B_FOUR_R,
+    _B_LIMITED_I,
+    _B_MAX_P,
+    _X_V,
+    _X_V_SQ,
+    _X_FOUR_R,
+    _X_LIMITED_I,
+    _X_MAX_P,
+    # the duty inversion
+    _VF,
+    _R1,
+    _R2,
+    _R_D,
+    _K1,
+    _K2,
+    _K2_OVER_K1,
+    _PERIOD,
+    _IND,
+    _L_OVER_R2,
+    _NEG_INV_R1,
+    _NEG_INV_R2,
+    _TWO_L_OVER_T,
+    _R_L_PLUS_R_D,
+    _R_SW_MINUS_R_D,
+    _R_L_PLUS_R_SW,
+    _R_D_MINUS_R_SW,
+    _HALF_L,
+    _R_L_INV_T,
+    _R_SW_INV_T,
+    _THIRD,
+    _TINY_LOG,
+    _D_HI,
+    _TINY_V2,
+    _TINY_VOE,
+    _CONSTANTS,
+) = range(51)
+
+# Rows of the flows (flows.ROWS).
+(
+    _DUTY,
+    _MACHINE_CURRENT,
+    _RECTIFIED_VOLTAGE,
+    _MECHANICAL,
+    _COIL,
+    _RECTIFIER,
+    _SWITCH,
+    _CONVERTER,
+    _BATTERY_INTERNAL,
+    _HARVESTED,
+    _BATTERY_CURRENT,
+    _UNMET,
+) = range(12)
+FLOW_ROWS = 12
+
+SUM_V2, SYNCHRONOUS, FEASIBLE, BATTERY_LIMIT, SUMS = range(FLOW_ROWS, FLOW_ROWS + 5)
+"""Entries of the ``sums`` output after the twelve row sums (counts as floats), and its size."""
+
+OK, NON_FINITE = 0, 1
+"""Return codes of :func:`process_block`."""
+
+DUTY_ITERATIONS = 2
+"""Fixed-point steps of each of the boost path's two duty solves (``flows.boost_rows``)."""
+
+
+def chain_constants(c: object) -> FloatArray:
+    """The constants array of a ``flows.ChainConstants``."""
+    d: DutySolverConstants = c.duty  # type: ignore[attr-defined]
+    values = [0.0] * _CONSTANTS
+
+    def put(index: int, value: object) -> None:
+        values[index] = float(value)  # type: ignore[arg-type]
+
+    g = c.__dict__
+    for index, name in (
+        (_K, "k"),
+        (_INV_K, "inv_k"),
+        (_R_C, "r_c"),
+        (_R_FRONT, "r_front"),
+        (_DROP, "drop"),
+        (_TWO_R_SW, "two_r_sw"),
+        (_V_OC, "v_oc"),
+        (_R_B, "r_b"),
+        (_DIRECT_R, "direct_resistance"),
+        (_DIRECT_TOL, "direct_tolerance"),
+        (_MAX_DUTY, "max_duty"),
+        (_INV_T, "inv_t"),
+        (_R_RECT, "r_rect"),
+        (_R_SW_BOOST, "r_sw_boost"),
+        (_R_L_BOOST, "r_l_boost"),
+    ):
+        put(index, g[name])
+    for base, side in ((_B_V, g["battery"]), (_X_V, g["battery_through_converter"])):
+        put(base, side.v)
+        put(base + 1, side.v_sq)
+        put(base + 2, side.four_r)
+        put(base + 3, side.limited_current)
+        put(base + 4, side.max_power)
+    for index, name in (
+        (_VF, "vf"),
+        (_R1, "r1"),
+        (_R2, "r2"),
+        (_R_D, "r_d"),
+        (_K1, "k1"),
+        (_K2, "k2"),
+        (_K2_OVER_K1, "k2_over_k1"),
+        (_PERIOD, "period"),
+        (_IND, "ind"),
+        (_L_OVER_R2, "l_over_r2"),
+        (_NEG_INV_R1, "neg_inv_r1"),
+        (_NEG_INV_R2, "neg_inv_r2"),
+        (_TWO_L_OVER_T, "two_l_over_t"),
+        (_R_L_PLUS_R_D, "r_l_plus_r_d"),
+        (_R_SW_MINUS_R_D, "r_sw_minus_r_d"),
+        (_R_L_PLUS_R_SW, "r_l_plus_r_sw"),
+        (_R_D_MINUS_R_SW, "r_d_minus_r_sw"),
+        (_HALF_L, "half_l"),
+        (_R_L_INV_T, "r_l_inv_t"),
+        (_R_SW_INV_T, "r_sw_inv_t"),
+        (_THIRD, "third"),
+        (_TINY_LOG, "tiny_log"),
+        (_D_HI, "d_hi"),
+        (_TINY_V2, "tiny_v2"),
+        (_TINY_VOE, "tiny_voe"),
+    ):
+        put(index, getattr(d, name))
+    if d.half != 0.5:  # pragma: no cover - a constant of the model
+        raise ValueError("the duty inversion's first DCM step is a square root")
+    return np.array(values)
+
+
+# ----------------------------------------------------------------------------- scalars
+
+
+@kernel
+def _pairwise_leaf(a: FloatArray, lo: int, n: int) -> float:  # pragma: no cover - compiled
+    """Sum of at most 128 elements as numpy adds them: eight accumulators, then the rest."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    m = n - n % 8
+    while i < m:
+        j = lo + i
+        r0 += a[j]
+        r1 += a[j + 1]
+        r2 += a[j + 2]
+        r3 += a[j + 3]
+        r4 += a[j + 4]
+        r5 += a[j + 5]
+        r6 += a[j + 6]
+        r7 += a[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@kernel
+def _pairwise(a: FloatArray, n: int) -> float:  # pragma: no cover - compiled
+    """Sum of a[:n] as ``np.add.reduce`` adds it (numpy's ``pairwise_sum_DOUBLE``).
+
+    Above 128 elements numpy adds the sums of two halves (the first a multiple of 8
+    long), recursively; here the same tree is walked with a stack (a recursive kernel
+    crashes when numba loads it from its cache: numba issue 6061).
+    """
+    if n <= 128:
+        return _pairwise_leaf(a, 0, n)
+    depth = 64  # halving from 2**63 elements
+    los = np.empty(depth, dtype=np.int64)
+    ns = np.empty(depth, dtype=np.int64)
+    stage = np.empty(depth, dtype=np.int64)
+    values = np.empty(depth)
+    top = 0
+    los[0], ns[0], stage[0] = 0, n, 0
+    count = 0  # values on their stack
+    while top >= 0:
+        lo, m = los[top], ns[top]
+        if m <= 128:
+            values[count] = _pairwise_leaf(a, lo, m)
+            count += 1
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        if stage[top] == 0:
+            stage[top] = 1
+            top += 1
+            los[top], ns[top], stage[top] = lo, half, 0
+        elif stage[top] == 1:
+            stage[top] = 2
+            top += 1
+            los[top], ns[top], stage[top] = lo + half, m - half, 0
+        else:
+            count -= 1
+            values[count - 1] = values[count - 1] + values[count]
+            top -= 1
+    return values[0]
+
+
+@kernel
+def _battery(
+    c: FloatArray, side: int, p: float
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    """flows._BatterySide.solve_into at one sample: (current (A), unmet power (W))."""
+    disc = p * c[side + 2] + c[side + 1]
+    if disc < 0.0:
+        return c[side + 3], p + c[side + 4]
+    return p * 2.0 / (np.sqrt(disc) + c[side]), 0.0
+
+
+# ----------------------------------------------------------------------------- the boost
+
+
+# Rows of the boost path's work array (``WORK_ROWS`` × n).
+(
+    _W_KS,
+    _W_V_IN,
+    _W_P_IN,
+    _W_V_O,
+    _W_D0,
+    # a solve's per-point values
+    _W_C1_PER,
+    _W_V2,
+    _W_C2_PER,
+    _W_Y_PER,
+    _W_KEEP,
+    _W_TARGET_Q,
+    _W_CCM0,
+    _W_CCM1,
+    _W_P_INV,
+    _W_D,
+    _W_D_PREV,
+    _W_Q_PREV,
+    _W_NN,
+    # a period's duty terms, then its currents and charges
+    _W_EM1,
+    _W_EM2,
+    _W_NE3,
+    _W_T1,
+    _W_TOFF_MAX,
+    _W_I0,
+    _W_I1,
+    _W_Q1,
+    _W_Q2,
+    WORK_ROWS,
+) = range(28)
+
+
+@kernel
+def _terms(c: FloatArray, w: FloatArray, n: int) -> None:  # pragma: no cover - compiled
+    """The duty terms of every point at its duty ``_W_D`` (DutySolver.solve's first part).
+
+    x1 = D·k1, t1 = D·T, x2 = k2 − x1·(k2/k1), the three e^x − 1, T − t1.
+    """
+    for i in range(n):
+        d = w[_W_D, i]
+        x1 = d * c[_K1]
+        t1 = d * c[_PERIOD]
+        x2 = c[_K2] - x1 * c[_K2_OVER_K1]
+        w[_W_T1, i] = t1
+        w[_W_TOFF_MAX, i] = c[_PERIOD] - t1 * 1.0
+        w[_W_EM2, i] = np.expm1(x2)
+        w[_W_NE3, i] = -np.expm1(x1 + x2)
+        w[_W_EM1, i] = np.expm1(x1)
+
+
+@kernel
+def _period(c: FloatArray, w: FloatArray, n: int) -> None:  # pragma: no cover - compiled
+    """Valley and peak current and ∫i dt on and off over one period at every point.
+
+    From the duty terms (:func:`_terms`); as ``averaged._Stage.conduction`` computes them.
+    """
+    for i in range(n):
+        em1 = w[_W_EM1, i]
+        em2 = w[_W_EM2, i]
+        c1 = w[_W_C1_PER, i] * em1
+        lead0 = c1 * em2 + c1
+        i0 = _max((w[_W_C2_PER, i] * em2 + lead0) / w[_W_NE3, i], 0.0)
+        i1 = i0 * em1 + i0 + c1
+        l_di = (i1 - i0) * c[_IND]
+        t_off = _min(np.log1p(i1 * w[_W_Y_PER, i]) * c[_L_OVER_R2], w[_W_TOFF_MAX, i])
+        w[_W_I0, i] = i0
+        w[_W_I1, i] = i1
+        w[_W_Q1, i] = (v_in_at(w, i) * w[_W_T1, i] - l_di) / c[_R1]
+        w[_W_Q2, i] = (w[_W_V2, i] * t_off + l_di) / c[_R2]
+
+
+@kernel
+def v_in_at(w: FloatArray, i: int) -> float:  # pragma: no cover - compiled
+    """The input voltage a solve's points have (the rectified voltage, ≥ 0)."""
+    return _max(w[_W_V_IN, i], 0.0)
+
+
+@kernel
+def _losses(
+    c: FloatArray, w: FloatArray, i: int
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """DutySolver.losses at one point of the last period: (inductor, switch, diode) (W)."""
+    i0 = w[_W_I0, i]
+    i1 = w[_W_I1, i]
+    h = (i1 * i1 - i0 * i0) * c[_HALF_L]
+    s1 = _max((v_in_at(w, i) * w[_W_Q1, i] - h) / c[_R1], 0.0)
+    s2 = _max((w[_W_V2, i] * w[_W_Q2, i] + h) / c[_R2], 0.0)
+    inductor = (s1 + s2) * c[_R_L_INV_T]
+    diode = (c[_VF] * w[_W_Q2, i] + s2 * c[_R_D]) * c[_INV_T]
+    return inductor, s1 * c[_R_SW_INV_T], diode
+
+
+@kernel
+def _solve(
+    c: FloatArray, w: FloatArray, current: FloatArray, n: int, warm: bool
+) -> None:  # pragma: no cover - compiled
+    """DutySolver.set_points and solve over a block's points, ``DUTY_ITERATIONS`` steps.
+
+    The points: input voltage max(``_W_V_IN``, 0), target current ``current``, output
+    voltage ``_W_V_O``; ``warm``: start from ``_W_D0`` where it is > 0 (the first solve's
+    duty, whose terms are still in the work array), else the closed forms. On return the
+    solution's duty is ``_W_D`` (0 where the point does not count) and its period
+    (``_terms``, ``_period``) and ``_W_NN`` (needs a negative duty) are in the work array.
+
+    Loops run over the points stage by stage: the points are independent, and a long
+    serial chain per point (four transcendental functions a period) would leave the
+    processor waiting.
+    """
+    reused = True  # every point that counts starts from the first solve's duty
+    for i in range(n):
+        v_in = v_in_at(w, i)
+        i_t = current[i]
+        v_out = w[_W_V_O, i]
+        active = i_t > 0.0 and v_in > 0.0
+        v2 = (v_in - c[_VF]) - v_out
+        v_oe = v_out + c[_VF]
+        neg_v2 = -v2
+        inv_v_oe = 1.0 / _max(v_oe, c[_TINY_VOE])
+        w[_W_C1_PER, i] = v_in * c[_NEG_INV_R1]
+        w[_W_V2, i] = v2
+        w[_W_C2_PER, i] = v2 * c[_NEG_INV_R2]
+        w[_W_Y_PER, i] = c[_R2] / _max(neg_v2, c[_TINY_V2])
+        needs_negative = v2 > c[_R2] * i_t
+        keep = active and not needs_negative
+        w[_W_NN, i] = 1.0 if (needs_negative and active) else 0.0
+        w[_W_KEEP, i] = 1.0 if keep else 0.0
+        d = 0.0
+        if keep:
+            start = w[_W_D0, i] if warm else 0.0
+            if start > 0.0:
+                d = start
+            else:
+                reused = False
+                frac = _min(_max(neg_v2 * inv_v_oe, 0.0), 1.0)
+                d_ccm = (c[_R_L_PLUS_R_D] * i_t - v2) / _max(
+                    v_oe - c[_R_SW_MINUS_R_D] * i_t, c[_TINY_VOE]
+                )
+                d = np.sqrt(c[_TWO_L_OVER_T] * i_t * frac / v_in)
+                if d_ccm > 0.0:
+                    d = _min(d, d_ccm)
+                if warm and not np.isfinite(d):
+                    d = 0.0
+                d = _min(d, c[_D_HI])
+        w[_W_D, i] = d
+        w[_W_TARGET_Q, i] = c[_PERIOD] * i_t
+        w[_W_CCM0, i] = 1.0 - (v_in - c[_R_L_PLUS_R_SW] * i_t) * inv_v_oe
+        w[_W_CCM1, i] = c[_R_D_MINUS_R_SW] * inv_v_oe * i_t
+        w[_W_P_INV, i] = 0.5
+    for k in range(DUTY_ITERATIONS):
+        if not (k == 0 and warm and reused):
+            _terms(c, w, n)
+        _period(c, w, n)
+        for i in range(n):
+            if w[_W_KEEP, i] == 0.0:
+                continue
+            d = w[_W_D, i]
+            q_sum = w[_W_Q1, i] + w[_W_Q2, i]
+            sigma = w[_W_Q2, i] / q_sum
+            ratio = w[_W_TARGET_Q, i] / q_sum
+            if k:
+                # DCM: I ∝ D^p; p from the last two iterates.
+                log_d = np.log(d / w[_W_D_PREV, i])
+                slope = log_d / np.log(q_sum / w[_W_Q_PREV, i])
+                if c[_THIRD] < slope < 1.0 and abs(log_d) > c[_TINY_LOG]:
+                    w[_W_P_INV, i] = slope
+            if w[_W_I0, i] > 0.0:
+                new = sigma * w[_W_CCM1, i] + w[_W_CCM0, i]
+            elif k:
+                new = d * ratio ** w[_W_P_INV, i]
+            else:
+                new = d * np.sqrt(ratio)
+            new = 0.0 if np.isnan(new) else _max(new, 0.0)  # np.fmax(new, 0)
+            w[_W_D_PREV, i] = d
+            w[_W_Q_PREV, i] = q_sum
+            w[_W_D, i] = _min(new, c[_D_HI])
+    _terms(c, w, n)
+    _period(c, w, n)
+
+
+@kernel
+def _boost(
+    c: FloatArray,
+    v: FloatArray,
+    current: FloatArray,
+    rows: FloatArray,
+    feasible: BoolArray,
+    w: FloatArray,
+) -> None:  # pragma: no cover - compiled
+    """flows.boost_rows over a block (|v|, |i| = ``current``) into ``rows`` and ``feasible``."""
+    n = v.size
+    for i in range(n):
+        ks = c[_K] * abs(v[i])
+        v_in = ks - c[_R_FRONT] * current[i] - c[_DROP]
+        p_in = _max(v_in, 0.0) * current[i]
+        w[_W_KS, i] = ks
+        w[_W_V_IN, i] = v_in
+        w[_W_P_IN, i] = p_in
+        # The output voltage at the lossless power, then at what is left after the losses.
+        v_o = p_in * 2.0 / (np.sqrt(p_in * c[_B_FOUR_R] + c[_B_V_SQ]) + c[_B_V])
+        w[_W_V_O, i] = v_o * c[_R_B] + c[_V_OC]
+    _solve(c, w, current, n, False)
+    for i in range(n):
+        inductor, switch, diode = _losses(c, w, i)
+        p_left = w[_W_P_IN, i] - (inductor + switch + diode)
+        v_o = p_left * 2.0 / (np.sqrt(_max(p_left * c[_B_FOUR_R] + c[_B_V_SQ], 0.0)) + c[_B_V])
+        w[_W_V_O, i] = v_o * c[_R_B] + c[_V_OC]
+        w[_W_D0, i] = w[_W_D, i]
+    _solve(c, w, current, n, True)
+    for i in range(n):
+        # The converter's losses scaled to the asked current (0 where nothing is drawn).
+        drawn = (w[_W_Q1, i] + w[_W_Q2, i]) * c[_INV_T]
+        scale = current[i] / drawn if drawn > 0.0 else 0.0
+        inductor, switch, diode = _losses(c, w, i)
+        sw = switch * scale
+        conv = (inductor + diode) * scale
+        p_out = w[_W_P_IN, i] - sw - conv
+        i_b, unmet = _battery(c, _B_V, p_out)
+        cur = current[i]
+        duty = w[_W_D, i]
+        rows[_DUTY, i] = duty
+        rows[_MACHINE_CURRENT, i] = cur
+        rows[_RECTIFIED_VOLTAGE, i] = v_in_at(w, i)
+        rows[_MECHANICAL, i] = w[_W_KS, i] * cur
+        rows[_COIL, i] = c[_R_C] * cur * cur
+        rows[_RECTIFIER, i] = c[_R_RECT] * cur * cur + c[_DROP] * cur
+        rows[_SWITCH, i] = sw
+        rows[_CONVERTER, i] = conv
+        rows[_BATTERY_INTERNAL, i] = c[_R_B] * i_b * i_b
+        rows[_HARVESTED, i] = c[_V_OC] * i_b
+        rows[_BATTERY_CURRENT, i] = i_b
+        rows[_UNMET, i] = unmet
+        feasible[i] = w[_W_V_IN, i] > 0.0 and w[_W_NN, i] == 0.0 and duty <= c[_MAX_DUTY]
+
+
+@kernel
+def _direct(
+    c: FloatArray, speed: float, current: float, rows: FloatArray, i: int
+) -> bool:  # pragma: no cover - compiled
+    """flows.direct_rows at one sample into rows[:, i]; returns ``feasible``."""
+    ks = c[_K] * speed
+    i_own = _max(ks - c[_DROP] - c[_V_OC], 0.0) / c[_DIRECT_R]
+    coil = c[_R_C] * current * current
+    rect = c[_R_RECT] * current * current + c[_DROP] * current
+    mech = ks * current
+    i_b, unmet = _battery(c, _B_V, mech - coil - rect)
+    rows[_DUTY, i] = 0.0
+    rows[_MACHINE_CURRENT, i] = current
+    rows[_RECTIFIED_VOLTAGE, i] = i_b * c[_R_B] + c[_V_OC]
+    rows[_MECHANICAL, i] = mech
+    rows[_COIL, i] = coil
+    rows[_RECTIFIER, i] = rect
+    rows[_SWITCH, i] = 0.0
+    rows[_CONVERTER, i] = 0.0
+    rows[_BATTERY_INTERNAL, i] = c[_R_B] * i_b * i_b
+    rows[_HARVESTED, i] = c[_V_OC] * i_b
+    rows[_BATTERY_CURRENT, i] = i_b
+    rows[_UNMET, i] = unmet
+    return abs(current - i_own) <= (i_own + 1.0) * c[_DIRECT_TOL]
+
+
+@kernel
+def _synchronous(
+    c: FloatArray, converter: bool, v: float, f: float, rows: FloatArray, i: int
+) -> bool:  # pragma: no cover - compiled
+    """flows.synchronous_rows at one sample into rows[:, i]; returns ``feasible``."""
+    cur = f / c[_K]
+    r_i = c[_R_C] * cur
+    coil = r_i * cur
+    v_t = c[_K] * v - r_i
+    abs_i = abs(cur)
+    bridge = c[_TWO_R_SW] * cur * cur
+    mech = f * v
+    p_link = mech - coil - bridge
+    need_v = abs(v_t) + c[_TWO_R_SW] * abs_i
+    if converter:
+        i_b, unmet = _battery(c, _X_V, p_link)
+        v_bt = i_b * c[_R_B] + c[_V_OC]
+        v_link = _max(v_bt, need_v)
+        duty = 1.0 - v_bt / v_link
+        rows[_SWITCH, i] = c[_R_SW_BOOST] * i_b * i_b
+        rows[_CONVERTER, i] = c[_R_L_BOOST] * i_b * i_b
+        feasible = duty <= c[_MAX_DUTY]
+    else:
+        i_b, unmet = _battery(c, _B_V, p_link)
+        v_link = i_b * c[_R_B] + c[_V_OC]
+        duty = 0.0
+        rows[_SWITCH, i] = 0.0
+        rows[_CONVERTER, i] = 0.0
+        feasible = need_v <= v_link
+    rows[_DUTY, i] = duty
+    rows[_MACHINE_CURRENT, i] = abs_i
+    rows[_RECTIFIED_VOLTAGE, i] = v_link
+    rows[_MECHANICAL, i] = mech
+    rows[_COIL, i] = coil
+    rows[_RECTIFIER, i] = bridge
+    rows[_BATTERY_INTERNAL, i] = c[_R_B] * i_b * i_b
+    rows[_HARVESTED, i] = c[_V_OC] * i_b
+    rows[_BATTERY_CURRENT, i] = i_b
+    rows[_UNMET, i] = unmet
+    return feasible and unmet == 0.0
+
+
+@kernel
+def _idle(
+    rows: FloatArray, i: int, duty: float, rectified_voltage: float
+) -> None:  # pragma: no cover - compiled
+    """flows.idle_column at one sample."""
+    for r in range(FLOW_ROWS):
+        rows[r, i] = 0.0
+    rows[_DUTY, i] = duty
+    rows[_RECTIFIED_VOLTAGE, i] = rectified_voltage
+
+
+# ----------------------------------------------------------------------------- the block
+
+
+@kernel
+def process_block(
+    c: FloatArray,
+    v: FloatArray,
+    f: FloatArray,
+    active_mode: bool,
+    converter: bool,
+    idle_duty: float,
+    current_limit_a: float,
+    rows: FloatArray,
+    synchronous: BoolArray,
+    feasible: BoolArray,
+    spare: FloatArray,
+    work: FloatArray,
+    sums: FloatArray,
+) -> int:  # pragma: no cover - compiled
+    """The flows of one block (PowerChain._rows) and their sums.
+
+    Args:
+        c: The chain's constants (:func:`chain_constants`).
+        v: Damper velocity per sample (m/s).
+        f: Actuator force per sample (N).
+        active_mode: The chain is in active mode.
+        converter: The boost converter is on.
+        idle_duty: The converter's duty where no force is made.
+        current_limit_a: The battery's current limit (A).
+        rows: The flows (``FLOW_ROWS`` × n), on return.
+        synchronous: Samples on the synchronous path, on return.
+        feasible: Samples their path realises, on return.
+        spare: Work rows (``FLOW_ROWS`` × n).
+        work: Work rows (``WORK_ROWS`` + 1 × n).
+        sums: ``SUMS`` values, on return.
+
+    Returns:
+        ``OK``, or ``NON_FINITE`` (a non-finite sample: nothing done).
+    """
+    n = v.size
+    for i in range(n):
+        if not (np.isfinite(v[i]) and np.isfinite(f[i])):
+            return NON_FINITE
+    idle_voltage = 0.0 if converter else c[_V_OC]
+    n_moving = 0
+    for i in range(n):
+        if f[i] != 0.0:
+            n_moving += 1
+    if n_moving == 0:
+        for i in range(n):
+            _idle(rows, i, idle_duty, idle_voltage)
+            synchronous[i] = False
+            feasible[i] = True
+    elif active_mode:
+        for i in range(n):
+            moving = f[i] != 0.0
+            if moving or n_moving == n:
+                feasible[i] = _synchronous(c, converter, v[i], f[i], rows, i)
+                synchronous[i] = True
+            else:
+                _idle(rows, i, idle_duty, idle_voltage)
+                synchronous[i] = False
+                feasible[i] = True
+    else:
+        # The passive path for every sample, then the synchronous one where the passive
+        # hardware cannot brake the motion as asked (spare holds the passive rows).
+        current = work[WORK_ROWS]  # |i| = |F|/K
+        for i in range(n):
+            current[i] = abs(f[i]) * c[_INV_K]
+        if converter:
+            _boost(c, v, current, spare, feasible, work)
+        else:
+            for i in range(n):
+                feasible[i] = _direct(c, abs(v[i]), current[i], spare, i)
+        n_passive = 0
+        for i in range(n):
+            use = f[i] * v[i] > 0.0 and feasible[i]
+            synchronous[i] = use  # (for now: the passive samples)
+            if use:
+                n_passive += 1
+        for i in range(n):
+            use = synchronous[i]
+            if n_passive in (n, n_moving) or use:
+                for r in range(FLOW_ROWS):
+                    rows[r, i] = spare[r, i]
+                if not use:  # an idle sample among passive ones keeps the idle duty
+                    rows[_DUTY, i] = idle_duty
+                synchronous[i] = False
+            elif f[i] != 0.0:
+                feasible[i] = _synchronous(c, converter, v[i], f[i], rows, i)
+                synchronous[i] = True
+            else:
+                _idle(rows, i, idle_duty, idle_voltage)
+                feasible[i] = True
+                synchronous[i] = False
+    for r in range(FLOW_ROWS):
+        sums[r] = _pairwise(rows[r], n)
+    for i in range(n):
+        spare[0, i] = v[i] * v[i]
+    sums[SUM_V2] = _pairwise(spare[0], n)
+    n_sync = 0
+    n_feasible = 0
+    n_limit = 0
+    for i in range(n):
+        if synchronous[i]:
+            n_sync += 1
+        if feasible[i]:
+            n_feasible += 1
+        if abs(rows[_BATTERY_CURRENT, i]) > current_limit_a:
+            n_limit += 1
+    sums[SYNCHRONOUS] = n_sync
+    sums[FEASIBLE] = n_feasible
+    sums[BATTERY_LIMIT] = n_limit
+    return OK
