@@ -391,7 +391,7 @@ def test_track_call_of_1000_uniform_samples_costs_a_fraction_of_the_direct_sum()
     print(f"track block: {fast / direct:.4f} of the direct sum ({direct * 1e3:.0f} ms)")
     # Measured on 2 cores: ~1.1 ms against ~6 ms (0.18). At 10⁴ samples it is 0.02; below
     # ~100 samples the direct sum is cheaper, which is why the road node asks for a chunk of
-    # about one simulated second (1000 samples) at a time, not for each 50-sample block.
+    # many samples at a time (drive.CHUNK_S), not for each 50-sample block.
     assert fast < 0.5 * direct
     assert len(road._plans) == 1
 

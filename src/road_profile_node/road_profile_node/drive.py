@@ -30,6 +30,12 @@ from road_profile_node.road import (
 
 FloatArray = npt.NDArray[np.float64]
 
+CHUNK_S: float = 20.0
+"""Simulated time whose road samples are computed at once (s): one chirp-z transform per
+chunk. Its FFT has about K + M points (K sinusoids, M samples), so its cost per sample falls
+as the chunk grows: at K = 10⁴ and 1 kHz, 20 s cost about a seventh per sample of what 1 s
+did (the closed loop's largest cost once the cores were compiled)."""
+
 
 class DriveError(ValueError):
     """An invalid speed profile, roughness schedule or block layout."""
@@ -177,9 +183,13 @@ class RoadBlockSource:
                 f"omega_max ({exc})"
             ) from exc
         self.track = RoadTrack(RoadRealisation(spec, seed))
-        # Blocks are computed a chunk (about one simulated second) at a time: one chirp-z
-        # transform per chunk instead of one per block.
-        self.chunk_blocks = max(1, round(1.0 / (self.n * self.dt_s)))
+        # Blocks are computed a chunk (about CHUNK_S) at a time: one chirp-z transform per
+        # chunk instead of one per block.
+        self.chunk_blocks = max(1, round(CHUNK_S / (self.n * self.dt_s)))
+        # At a constant speed every chunk is the same uniform grid in distance: one
+        # chirp-z plan serves them all (the spacing taken from each chunk's end points
+        # differed in its last bits from chunk to chunk, and each spacing made a plan).
+        self._spacing_m = speed.speeds_mps[0] * self.dt_s if len(speed.speeds_mps) == 1 else None
         self._chunk_index = -1
         self._chunk: FloatArray = np.empty((0, 5))
 
@@ -199,7 +209,12 @@ class RoadBlockSource:
         t = (k0 * self.n + np.arange(1, n_blocks * self.n + 1, dtype=np.float64)) * self.dt_s
         s = self.speed.distance(t)
         v = self.speed.speed(t)
-        z, dz = self.track.sample(s)
+        if self._spacing_m is not None:
+            z, dz = self.track.realisation.elevation_and_slope_uniform(
+                float(s[0]), self._spacing_m, s.size
+            )
+        else:
+            z, dz = self.track.sample(s)
         a, da = self.schedule.scale(s, self.spec.phi0)
         elevation = a * z
         slope = a * dz + da * z

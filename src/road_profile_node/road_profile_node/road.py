@@ -26,6 +26,7 @@ estimates Φ and the ISO 8608 class of any profile, generated or measured.
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
@@ -249,11 +250,9 @@ class RoadRealisation:
 
     Phases ψ_i ~ U[0, 2π) come from ``numpy.random.default_rng(seed)``, so a seed makes
     the road reproducible, and two specs that differ only in Φ0 give the same road scaled
-    by sqrt(Φ0). Not thread-safe (the chirp-z plans are cached on the instance).
+    by sqrt(Φ0). The chirp-z plans depend on the grids only (not on the seed or Φ0), so
+    every realisation shares them (:func:`_shared_plan`).
     """
-
-    #: Chirp-z plans kept per instance (each a few MB for 10⁴ components).
-    PLAN_CACHE_SIZE: int = 8
 
     def __init__(
         self, spec: RoadSpec, seed: int | None = 0, block_samples: int | None = None
@@ -334,17 +333,14 @@ class RoadRealisation:
     # ----------------------------------------------------------------- uniform grid
 
     def _plan(self, ds: float, n: int) -> ChirpPlan:
-        key = (ds, n)
-        plan = self._plans.get(key)
-        if plan is None:
-            plan = ChirpPlan(
-                self.spec.first_wavenumber, self.spec.step, ds, self.spec.n_components, n
-            )
-            self._plans[key] = plan
-            if len(self._plans) > self.PLAN_CACHE_SIZE:
-                self._plans.popitem(last=False)
-        else:
-            self._plans.move_to_end(key)
+        plan = _shared_plan(
+            self.spec.first_wavenumber, self.spec.step, ds, self.spec.n_components, n
+        )
+        # (the plans this realisation used, most recent last)
+        self._plans[(ds, n)] = plan
+        self._plans.move_to_end((ds, n))
+        if len(self._plans) > PLAN_CACHE_SIZE:
+            self._plans.popitem(last=False)
         return plan
 
     def _uniform(
@@ -395,6 +391,32 @@ class RoadRealisation:
     ) -> tuple[FloatArray, FloatArray]:
         """Elevation (m) and slope (m/m) at s_k = s0 + k·ds, k < n (one batched CZT)."""
         return self._uniform(s0, ds, n, True, True)
+
+
+PLAN_CACHE_SIZE: int = 8
+"""Chirp-z plans kept (each about 1 MB for 10⁴ components and 2·10⁴ samples)."""
+_PLANS: OrderedDict[tuple[float, float, float, int, int], ChirpPlan] = OrderedDict()
+_PLANS_LOCK = threading.Lock()
+
+
+def _shared_plan(omega_a: float, d_omega: float, ds: float, n_terms: int, n: int) -> ChirpPlan:
+    """The chirp-z plan of a grid, kept for every realisation (a study's cells share it).
+
+    A plan is a deterministic function of its grids, so a shared one gives every
+    realisation the same numbers as one of its own.
+    """
+    key = (omega_a, d_omega, ds, n_terms, n)
+    with _PLANS_LOCK:
+        plan = _PLANS.get(key)
+        if plan is not None:
+            _PLANS.move_to_end(key)
+            return plan
+    plan = ChirpPlan(omega_a, d_omega, ds, n_terms, n)
+    with _PLANS_LOCK:
+        _PLANS[key] = plan
+        while len(_PLANS) > PLAN_CACHE_SIZE:
+            _PLANS.popitem(last=False)
+    return plan
 
 
 def generate_profile(
