@@ -54,7 +54,7 @@ from boost_converter_node.flows import (
 )
 from boost_converter_node.params import PowerChainParams
 from quarter_car_node.actuator import ActuatorLaw
-from quarter_car_node.compiled import COMPILED, Kernel, check_kernel
+from quarter_car_node.compiled import COMPILED, Kernel, check_kernel, flat64
 from road_profile_node.contract import COMMAND_CHANNELS, CONVERTER_CHANNELS, Mode
 
 Array = npt.NDArray[np.float64]
@@ -281,6 +281,9 @@ class PowerChain:
         self._ranges: dict[float, EmulationRange] = {}
         self._dt_checked: float | None = None
         self._work: dict[int, _KernelWork] = {}
+        # The last passive or regenerative law: (command, params, law, emulated damping,
+        # idle duty), given again for the same command object.
+        self._held_law: tuple[Command, PowerChainParams, ActuatorLaw, float, float] | None = None
 
     # ------------------------------------------------------------------ state
 
@@ -391,6 +394,13 @@ class PowerChain:
         if not isinstance(command, Command):
             raise PowerChainError(f"command must be a Command, got {command!r}")
         p = self.params
+        held = self._held_law
+        if held is not None and held[0] is command and held[1] is p:
+            # The same passive or regenerative command again: the same law.
+            _, _, law, self._emulated, self._idle_duty = held
+            self._mode = command.mode
+            self._law = law
+            return law
         machine_limit = p.machine.force_limit_n
         limit = min(command.force_limit_n, machine_limit)
         self._idle_duty = 0.0
@@ -425,6 +435,12 @@ class PowerChain:
             )
         self._mode = command.mode
         self._law = law
+        # (an active law depends on the last block's damper velocity too)
+        self._held_law = (
+            None
+            if command.mode == Mode.ACTIVE
+            else (command, p, law, self._emulated, self._idle_duty)
+        )
         return law
 
     def _chain_constants(self) -> ChainConstants:
@@ -576,8 +592,8 @@ class PowerChain:
             PowerChainError: On mismatched or non-finite samples, dt_s <= 0, or a switching
                 frequency too low for dt_s.
         """
-        v = np.asarray(damper_velocity_mps, dtype=np.float64).reshape(-1)
-        f = np.asarray(actuator_force_n, dtype=np.float64).reshape(-1)
+        v = flat64(damper_velocity_mps)
+        f = flat64(actuator_force_n)
         if v.shape != f.shape:
             raise PowerChainError(
                 f"damper_velocity_mps and actuator_force_n must have the same length, "
@@ -604,10 +620,10 @@ class PowerChain:
         if compiled:
             work = self._run_kernel(v, f)
             rows = work.rows
-            sums = work.sums
-            means = (sums[: chain_kernel.FLOW_ROWS] / n).tolist()
-            total_current = float(sums[BATTERY_CURRENT])
-            sum_v2 = float(sums[chain_kernel.SUM_V2])
+            sums = work.sums.tolist()
+            means = sums[chain_kernel.MEANS :]
+            total_current = sums[BATTERY_CURRENT]
+            sum_v2 = sums[chain_kernel.SUM_V2]
             n_sync = int(sums[chain_kernel.SYNCHRONOUS])
             n_feasible = int(sums[chain_kernel.FEASIBLE])
             n_limit = int(sums[chain_kernel.BATTERY_LIMIT])

@@ -111,8 +111,10 @@ BoolArray = npt.NDArray[np.bool_]
 ) = range(12)
 FLOW_ROWS = 12
 
-SUM_V2, SYNCHRONOUS, FEASIBLE, BATTERY_LIMIT, SUMS = range(FLOW_ROWS, FLOW_ROWS + 5)
-"""Entries of the ``sums`` output after the twelve row sums (counts as floats), and its size."""
+SUM_V2, SYNCHRONOUS, FEASIBLE, BATTERY_LIMIT, MEANS = range(FLOW_ROWS, FLOW_ROWS + 5)
+SUMS = MEANS + FLOW_ROWS
+"""Entries of the ``sums`` output after the twelve row sums: Σv², the counts (as floats),
+the twelve means (each sum over n, as ``np.mean`` takes it); and its size."""
 
 OK, NON_FINITE = 0, 1
 """Return codes of :func:`process_block`."""
@@ -689,6 +691,7 @@ def process_block(
                 synchronous[i] = False
     for r in range(FLOW_ROWS):
         sums[r] = _pairwise(rows[r], n)
+        sums[MEANS + r] = sums[r] / n
     for i in range(n):
         spare[0, i] = v[i] * v[i]
     sums[SUM_V2] = _pairwise(spare[0], n)

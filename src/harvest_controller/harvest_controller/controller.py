@@ -47,7 +47,7 @@ from harvest_controller.laws import (
 )
 from harvest_controller.plant import LinearLaw, PlantError
 from harvest_controller.roughness import RoughnessEstimate, RoughnessEstimator, RoughnessParams
-from quarter_car_node.compiled import COMPILED, Kernel
+from quarter_car_node.compiled import COMPILED, Kernel, flat64
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
 from road_profile_node.contract import Mode
 
@@ -201,7 +201,12 @@ class HarvestController:
         for pref in Preference:
             self._regen[pref] = self._design_regen(pref)
             self._active[pref] = self._design_active(pref)
+        # The passive and regenerative commands are the same object from block to block
+        # (the converter then keeps its law); the linear law of the command in force.
+        self._fixed_mode = p.strategy.fixed_mode
+        self._commands: dict[tuple[Mode, Preference], Command] = {}
         self._command = self._command_for(self._start_mode())
+        self._in_force = linear_law_of(self._command)
         self._updates = 0
 
     # ---------------------------------------------------------------- design
@@ -267,13 +272,23 @@ class HarvestController:
 
     def _command_for(self, mode: Mode) -> Command:
         pref = self._decider.preference
-        limit = self.params.chain.machine.force_limit_n
-        if mode is Mode.PASSIVE:
-            return Command(mode, force_limit_n=limit)
-        if mode is Mode.REGENERATIVE:
-            return Command(mode, self._regen[pref], force_limit_n=limit)
-        g = self._active[pref]
-        return Command(mode, 0.0, *g, force_limit_n=self._active_force_limit(g))
+        if mode is Mode.ACTIVE:
+            g = self._active[pref]
+            return Command(mode, 0.0, *g, force_limit_n=self._active_force_limit(g))
+        command = self._commands.get((mode, pref))
+        if command is None:
+            limit = self.params.chain.machine.force_limit_n
+            if mode is Mode.PASSIVE:
+                command = Command(mode, force_limit_n=limit)
+            else:
+                command = Command(mode, self._regen[pref], force_limit_n=limit)
+            self._commands[(mode, pref)] = command
+        return command
+
+    def _set_command(self, command: Command) -> None:
+        if command is not self._command:
+            self._in_force = linear_law_of(command)
+        self._command = command
 
     def initial_command(self) -> Command:
         """The command for the first exchange period (before any measurement)."""
@@ -342,28 +357,28 @@ class HarvestController:
         Raises:
             ControllerError: for an empty or inconsistent block or a bad speed or SOC.
         """
-        times = np.asarray(block_times_s, dtype=np.float64).reshape(-1)
+        times = flat64(block_times_s)
         if times.size == 0:
             raise ControllerError("a block needs at least one sample time")
-        if np.asarray(body_acc_mps2).size != times.size:
-            raise ControllerError(
-                f"{np.asarray(body_acc_mps2).size} body samples for {times.size} sample times"
-            )
-        speed = float(np.mean(np.asarray(speed_mps, dtype=np.float64)))
+        body = np.asarray(body_acc_mps2)
+        if body.size != times.size:
+            raise ControllerError(f"{body.size} body samples for {times.size} sample times")
+        speeds = np.asarray(speed_mps, dtype=np.float64)
+        # np.mean is the (pairwise) sum over the count, as here
+        speed = float(np.add.reduce(speeds, axis=None)) / speeds.size if speeds.size else math.nan
         if not (math.isfinite(speed) and speed > 0.0):
             raise ControllerError(f"speed must be > 0 m/s, got {speed_mps!r}")
         if not (math.isfinite(soc) and 0.0 <= soc <= 1.0):
             raise ControllerError(f"soc must be in [0, 1], got {soc!r}")
         self._speed_mps = speed
-        in_force = linear_law_of(self._command)
-        estimate = self._estimator.update(body_acc_mps2, wheel_acc_mps2, speed, in_force)
-        fixed = self.params.strategy.fixed_mode
+        estimate = self._estimator.update(body, wheel_acc_mps2, speed, self._in_force)
+        fixed = self._fixed_mode
         if fixed is None:
             mode = self._decider.update(
                 float(times[-1]), estimate.phi0_m3_per_rad, estimate.valid, soc
             )
         else:
             mode = fixed
-        self._command = self._command_for(mode)
+        self._set_command(self._command_for(mode))
         self._updates += 1
         return self._command

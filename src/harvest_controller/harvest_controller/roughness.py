@@ -55,7 +55,7 @@ from harvest_controller.plant import (
     frequency_grid,
     road_psd_per_phi0,
 )
-from quarter_car_node.compiled import COMPILED, Kernel, check_kernel
+from quarter_car_node.compiled import COMPILED, Kernel, check_kernel, flat64
 from quarter_car_node.vehicle import VehicleParams
 from road_profile_node.iso8608 import CLASS_LETTERS, DEFAULT_WAVINESS, classify_phi0
 
@@ -201,6 +201,8 @@ class RoughnessEstimator:
         self._ring_expected = np.zeros(ring)
         self._state = np.zeros(4, dtype=np.int64)
         self._out = np.zeros(3)
+        # σ²₁ of the last block's law and speed: (law, speed, σ²₁, whether it exists)
+        self._last_unit: tuple[LinearLaw | None, float, float, bool] = (None, 0.0, 0.0, False)
 
     @property
     def estimate(self) -> RoughnessEstimate:
@@ -251,8 +253,8 @@ class RoughnessEstimator:
             RoughnessError: for blocks of different lengths, non-finite samples or a
                 non-positive speed.
         """
-        a1 = np.asarray(body_acc_mps2, dtype=np.float64).reshape(-1)
-        a2 = np.asarray(wheel_acc_mps2, dtype=np.float64).reshape(-1)
+        a1 = flat64(body_acc_mps2)
+        a2 = flat64(wheel_acc_mps2)
         if a1.shape != a2.shape:
             raise RoughnessError(
                 f"body and wheel blocks must have the same length, got {a1.size} and {a2.size}"
@@ -296,13 +298,16 @@ class RoughnessEstimator:
             if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):
                 raise RoughnessError("accelerometer samples must be finite")
             raise RoughnessError(f"speed must be > 0 m/s, got {speed_mps!r}")
-        try:
-            unit = self.unit_variance(speed_mps, law)
-            counted = True
-        except PlantError:
-            # No stationary model (see the reference update): the block is filtered but
-            # left out of the window.
-            unit, counted = 0.0, False
+        last_law, last_speed, unit, counted = self._last_unit
+        if law is not last_law or speed_mps != last_speed:
+            try:
+                unit = self.unit_variance(speed_mps, law)
+                counted = True
+            except PlantError:
+                # No stationary model (see the reference update): the block is filtered
+                # but left out of the window.
+                unit, counted = 0.0, False
+            self._last_unit = (law, speed_mps, unit, counted)
         out = self._out
         status = roughness_kernel.update(
             self._sos,

@@ -28,28 +28,48 @@ from quarter_car_node.compiled import kernel, maximum, minimum
 FloatArray = npt.NDArray[np.float64]
 
 CHANNELS: tuple[str, ...] = (
+    "time_s",
+    "road_elevation_m",
+    "body_acceleration_mps2",
+    "wheel_acceleration_mps2",
+    "suspension_travel_m",
+    "dynamic_tyre_load_n",
+    "damper_velocity_mps",
+    "actuator_force_n",
+    "damper_power_w",
+    "actuator_power_w",
     "body_position_m",
     "wheel_position_m",
     "body_velocity_mps",
     "wheel_velocity_mps",
-    "body_acceleration_mps2",
-    "wheel_acceleration_mps2",
-    "road_elevation_m",
-    "suspension_travel_m",
     "tyre_deflection_m",
-    "damper_velocity_mps",
     "mechanical_damper_force_n",
-    "actuator_force_n",
-    "dynamic_tyre_load_n",
-    "damper_power_w",
-    "actuator_power_w",
+    "road_rate_mps",
 )
-"""The output rows of :func:`step_block` (BlockResult property names), then ``TIME_ROW`` and
-``ROAD_RATE_ROW``."""
-TIME_ROW = len(CHANNELS)
-ROAD_RATE_ROW = TIME_ROW + 1
-ROWS = ROAD_RATE_ROW + 1
-"""Rows of the output array."""
+"""The rows of :func:`step_block`'s output (BlockResult fields and properties): first the
+``LOOP_SIGNALS`` the reference closed loop keeps, then the states (``STATES``, in order)."""
+LOOP_SIGNALS = 10
+STATES = 10
+ROWS = len(CHANNELS)
+(
+    _TIME,
+    _ROAD,
+    _BODY_ACC,
+    _WHEEL_ACC,
+    _TRAVEL,
+    _TYRE_LOAD,
+    _DAMPER_V,
+    _FORCE,
+    _DAMPER_P,
+    _ACTUATOR_P,
+    _Y1,
+    _Y2,
+    _Y1D,
+    _Y2D,
+    _DEFLECTION,
+    _MECH_FORCE,
+    _RATE,
+) = range(ROWS)
 
 INSIDE, LINEAR, FREE = 0, 1, 2
 """The three step tables of a law (rows of the ``tables`` argument)."""
@@ -94,7 +114,7 @@ def step_block(
     steps_start: int,
     out: FloatArray,
 ) -> int:  # pragma: no cover - compiled
-    """Advance ``x`` (in place) over the road samples and fill ``out`` (``ROWS`` × n).
+    """Advance ``x`` (in place) over the road samples and fill ``out``.
 
     Args:
         x: State [y1, y2, ẏ1, ẏ2] at the block's start; the last state on return.
@@ -105,7 +125,7 @@ def step_block(
         linear: The law has neither dead band nor saturation.
         car: ``CAR_VALUES``.
         steps_start: Steps taken before the block (for the sample times).
-        out: The outputs, ``CHANNELS`` then time and road rate.
+        out: The outputs (``ROWS`` × n), ``CHANNELS``.
 
     Returns:
         ``OK``, or ``NON_FINITE_ROAD`` (nothing done).
@@ -161,36 +181,36 @@ def step_block(
             n2 = t[8] * x0 + t[9] * x1 + t[10] * x2 + t[11] * x3 + t[18] * u + t[22] * un + h2
             x3 = t[12] * x0 + t[13] * x1 + t[14] * x2 + t[15] * x3 + t[19] * u + t[23] * un + h3
         x0, x1, x2 = n0, n1, n2
-        out[0, i] = x0
-        out[1, i] = x1
-        out[2, i] = x2
-        out[3, i] = x3
-        out[ROAD_RATE_ROW, i] = (un - u) / car[17]
+        out[_Y1, i] = x0
+        out[_Y2, i] = x1
+        out[_Y1D, i] = x2
+        out[_Y2D, i] = x3
+        out[_RATE, i] = (un - u) / car[17]
         u = un
     x[0], x[1], x[2], x[3] = x0, x1, x2, x3
 
     c_mech, k2, c2, dt = car[14], car[15], car[16], car[17]
     for i in range(n):
-        x0, x1, x2, x3 = out[0, i], out[1, i], out[2, i], out[3, i]
+        x0, x1, x2, x3 = out[_Y1, i], out[_Y2, i], out[_Y1D, i], out[_Y2D, i]
         y0 = road[i]
-        rate = out[ROAD_RATE_ROW, i]
+        rate = out[_RATE, i]
         f = _dz_force(x0, x1, x2, x3, law)
         vd = x3 - x2
-        out[4, i] = (car[0] * x0 + car[1] * x1 + car[2] * x2 + car[3] * x3) + (
+        out[_BODY_ACC, i] = (car[0] * x0 + car[1] * x1 + car[2] * x2 + car[3] * x3) + (
             car[8] * y0 + car[9] * rate + car[10] * f
         )
-        out[5, i] = (car[4] * x0 + car[5] * x1 + car[6] * x2 + car[7] * x3) + (
+        out[_WHEEL_ACC, i] = (car[4] * x0 + car[5] * x1 + car[6] * x2 + car[7] * x3) + (
             car[11] * y0 + car[12] * rate + car[13] * f
         )
-        out[6, i] = y0
-        out[7, i] = x0 - x1
+        out[_ROAD, i] = y0
+        out[_TRAVEL, i] = x0 - x1
         deflection = x1 - y0
-        out[8, i] = deflection
-        out[9, i] = vd
-        out[10, i] = c_mech * vd
-        out[11, i] = f
-        out[12, i] = k2 * deflection + c2 * (x3 - rate)
-        out[13, i] = (c_mech * vd + f) * vd
-        out[14, i] = f * vd
-        out[TIME_ROW, i] = np.float64(steps_start + 1 + i) * dt
+        out[_DEFLECTION, i] = deflection
+        out[_DAMPER_V, i] = vd
+        out[_MECH_FORCE, i] = c_mech * vd
+        out[_FORCE, i] = f
+        out[_TYRE_LOAD, i] = k2 * deflection + c2 * (x3 - rate)
+        out[_DAMPER_P, i] = (c_mech * vd + f) * vd
+        out[_ACTUATOR_P, i] = f * vd
+        out[_TIME, i] = np.float64(steps_start + 1 + i) * dt
     return OK

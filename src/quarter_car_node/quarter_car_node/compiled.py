@@ -34,6 +34,7 @@ from typing import Any, Final, Literal, TypeVar
 
 import numba
 import numpy as np
+import numpy.typing as npt
 from numba.core import event
 
 Kernel = Literal["compiled", "reference"]
@@ -77,6 +78,12 @@ def check_kernel(kernel: str) -> Kernel:
 def kernel(function: _F) -> _F:
     """Compile ``function`` with :data:`KERNEL_OPTIONS` (lazily, at its first call)."""
     return numba.njit(**KERNEL_OPTIONS)(function)
+
+
+def flat64(values: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """``np.asarray(values, dtype=np.float64).reshape(-1)``, without the view when 1-D."""
+    a = np.asarray(values, dtype=np.float64)
+    return a if a.ndim == 1 else a.reshape(-1)
 
 
 @kernel

@@ -325,7 +325,7 @@ class BlockResult:
         return self.force_n * self.damper_velocity_mps
 
     def channel_rows(self) -> FloatArray | None:
-        """The compiled step's output rows (``car_kernel.CHANNELS``, time, road rate), if any.
+        """The compiled step's output rows (``car_kernel.CHANNELS``), if any.
 
         A view, for a caller that copies what it keeps (the reference loop's glue).
         """
@@ -354,12 +354,16 @@ class BlockResult:
     def as_array(self, channels: Sequence[str]) -> FloatArray:
         """Channels stacked on the last axis, shape (..., N, len(channels))."""
         rows = self._cache.get("rows")
-        if rows is not None and all(c in _ROW for c in channels):
-            return np.ascontiguousarray(rows[[_ROW[c] for c in channels]].T)
+        if rows is not None and all(c in _PROPERTY_ROW for c in channels):
+            return np.ascontiguousarray(rows[[_PROPERTY_ROW[c] for c in channels]].T)
         return np.stack([self.channel(c) for c in channels], axis=-1)
 
 
 _ROW: dict[str, int] = {name: i for i, name in enumerate(car_kernel.CHANNELS)}
+_PROPERTY_ROW = {
+    name: i for name, i in _ROW.items() if isinstance(getattr(BlockResult, name, None), property)
+}
+"""The rows that are channels (properties) of a BlockResult, for :meth:`BlockResult.as_array`."""
 
 
 def _block_result(**values: Any) -> BlockResult:
@@ -423,6 +427,12 @@ class QuarterCar:
         ss = state_space(vehicle, self.mechanical_damping_ns_per_m)
         self._car = car_kernel.car_values(
             ss.A, ss.B, self.mechanical_damping_ns_per_m, vehicle.k2, vehicle.c2, self.dt_s
+        )
+        self._last_law: tuple[ActuatorLaw | None, FloatArray, FloatArray, bool] = (
+            None,
+            np.empty(0),
+            np.empty(0),
+            False,
         )
         self._x = np.zeros(4)
         self._y0 = 0.0
@@ -556,10 +566,16 @@ class QuarterCar:
     def _step_compiled(self, road: FloatArray, law: ActuatorLaw) -> BlockResult:
         n = road.size
         rows = np.empty((car_kernel.ROWS, n))
-        tables = self._step_tables(law)
-        values = np.array((*law.gains, law.damping_ns_per_m, law.dead_band_mps, law.force_limit_n))
+        last, tables, values, linear = self._last_law
+        if law is not last:  # (the converter hands over the same law while it holds)
+            tables = self._step_tables(law)
+            values = np.array(
+                (*law.gains, law.damping_ns_per_m, law.dead_band_mps, law.force_limit_n)
+            )
+            linear = law.is_linear
+            self._last_law = (law, tables, values, linear)
         status = car_kernel.step_block(
-            self._x, self._y0, road, tables, values, law.is_linear, self._car, self._steps, rows
+            self._x, self._y0, road, tables, values, linear, self._car, self._steps, rows
         )
         if status != car_kernel.OK:
             raise IntegratorError(
@@ -571,10 +587,10 @@ class QuarterCar:
         return _block_result(
             vehicle=self.vehicle,
             mechanical_damping_ns_per_m=self.mechanical_damping_ns_per_m,
-            time_s=rows[car_kernel.TIME_ROW],
-            states=rows[:4].T,
+            time_s=rows[_ROW["time_s"]],
+            states=rows[car_kernel.STATES : car_kernel.STATES + 4].T,
             road_y0=rows[_ROW["road_elevation_m"]],
-            road_rate_mps=rows[car_kernel.ROAD_RATE_ROW],
+            road_rate_mps=rows[_ROW["road_rate_mps"]],
             force_n=rows[_ROW["actuator_force_n"]],
             _cache={"rows": rows},
         )

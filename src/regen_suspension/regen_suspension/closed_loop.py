@@ -32,6 +32,7 @@ from boost_converter_node.params import PowerChainParams
 from harvest_controller.controller import ControllerParams, HarvestController, Strategy
 from harvest_controller.decision import DecisionParams, Preference
 from harvest_controller.roughness import RoughnessParams
+from quarter_car_node import car_kernel
 from quarter_car_node.compiled import COMPILED, Kernel
 from quarter_car_node.integrator import QuarterCar
 from quarter_car_node.iso2631 import weighted_rms
@@ -321,51 +322,32 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
 
     blocks = sc.blocks
     total = blocks * n
-    signals = {
-        name: np.empty(total)
-        for name in (
-            "time_s",
-            "road_m",
-            "body_acceleration_mps2",
-            "wheel_acceleration_mps2",
-            "suspension_travel_m",
-            "dynamic_tyre_load_n",
-            "damper_velocity_mps",
-            "actuator_force_n",
-            "damper_power_w",
-            "actuator_power_w",
-        )
-    }
-    block_end = np.empty(blocks)
-    modes = np.empty(blocks, dtype=np.int64)
-    socs = np.empty(blocks)
-    harvested = np.empty(blocks)
-    phi0s = np.empty(blocks)
-    classes = np.empty(blocks, dtype=np.int64)
-    valid = np.empty(blocks, dtype=bool)
-    limits = np.empty(blocks)
-    distance = 0.0
+    # The per-sample signals, one row each: the compiled car step hands them over as the
+    # first rows of its output.
+    channels = np.empty((len(_SIGNALS), total))
+    modes: list[int] = []
+    socs: list[float] = []
+    harvested: list[float] = []
+    estimates: list[tuple[float, int, bool]] = []
+    limits: list[float] = []
 
     command = controller.initial_command()
     law = chain.law_for(command)
     soc = chain.battery_percentage
     switches = 0
+    dt = sc.dt_s
+    road = np.zeros((1, 5))
     for k in range(blocks):
         road = source.block(k)
         state = car.step_block(road[:, 0], law)
-        sl = slice(k * n, (k + 1) * n)
-        signals["time_s"][sl] = state.time_s
-        signals["road_m"][sl] = road[:, 0]
-        signals["body_acceleration_mps2"][sl] = state.body_acceleration_mps2
-        signals["wheel_acceleration_mps2"][sl] = state.wheel_acceleration_mps2
-        signals["suspension_travel_m"][sl] = state.suspension_travel_m
-        signals["dynamic_tyre_load_n"][sl] = state.dynamic_tyre_load_n
-        signals["damper_velocity_mps"][sl] = state.damper_velocity_mps
-        signals["actuator_force_n"][sl] = state.actuator_force_n
-        signals["damper_power_w"][sl] = state.damper_power_w
-        signals["actuator_power_w"][sl] = state.actuator_power_w
-        modes[k] = int(command.mode)
-        limits[k] = law.force_limit_n
+        rows = state.channel_rows()
+        if rows is not None:
+            channels[:, k * n : (k + 1) * n] = rows[: len(_SIGNALS)]
+        else:
+            for i, name in enumerate(_SIGNALS):
+                channels[i, k * n : (k + 1) * n] = getattr(state, name)
+        modes.append(command.mode)
+        limits.append(law.force_limit_n)
 
         next_command = controller.update(
             state.time_s,
@@ -374,39 +356,43 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
             road[:, 4],
             soc,
         )
-        energy = chain.process_block(state.damper_velocity_mps, state.actuator_force_n, sc.dt_s)
+        energy = chain.process_block(state.damper_velocity_mps, state.actuator_force_n, dt)
         soc = chain.battery_percentage
         law = chain.law_for(next_command)
         if next_command.mode != command.mode:
             switches += 1
         command = next_command
 
-        block_end[k] = float(state.time_s[-1])
-        socs[k] = soc
-        harvested[k] = energy.harvested_power_w
+        socs.append(soc)
+        harvested.append(energy.harvested_power_w)
         est = controller.roughness
-        phi0s[k] = est.phi0_m3_per_rad
-        classes[k] = est.class_index
-        valid[k] = est.valid
-        distance = float(road[-1, 3])
+        estimates.append((est.phi0_m3_per_rad, est.class_index, est.valid))
 
+    signals = {name: channels[i] for i, name in enumerate(_SIGNALS_OUT)}
+    phi0s, classes, valid = zip(*estimates, strict=True) if estimates else ((), (), ())
     totals = chain.totals
     return ClosedLoopResult(
         scenario=sc,
         **signals,
-        block_end_s=block_end,
-        mode=modes,
-        soc=socs,
-        harvested_power_w=harvested,
-        phi0_estimate=phi0s,
-        class_estimate=classes,
-        estimate_valid=valid,
-        force_limit_n=limits,
-        distance_m=distance,
+        block_end_s=signals["time_s"][n - 1 :: n].copy(),
+        mode=np.array(modes, dtype=np.int64),
+        soc=np.array(socs),
+        harvested_power_w=np.array(harvested),
+        phi0_estimate=np.array(phi0s, dtype=np.float64),
+        class_estimate=np.array(classes, dtype=np.int64),
+        estimate_valid=np.array(valid, dtype=bool),
+        force_limit_n=np.array(limits),
+        distance_m=float(road[-1, 3]),
         battery_energy_j=float(totals.stored_j),
         energy_balance_error_j=float(totals.balance_error_j),
         mode_switches=switches,
     )
+
+
+_SIGNALS = car_kernel.CHANNELS[: car_kernel.LOOP_SIGNALS]
+"""The per-sample signals of a result (BlockResult fields and properties)."""
+_SIGNALS_OUT = tuple("road_m" if name == "road_elevation_m" else name for name in _SIGNALS)
+"""Their names in :class:`ClosedLoopResult`."""
 
 
 def run_many(scenarios: Sequence[ClosedLoopScenario], workers: int = 1) -> list[ClosedLoopResult]:
