@@ -77,8 +77,25 @@ regen_build() {
     set -u
 }
 
+regen_warm_kernels() {
+    # numba compiles the closed-loop kernels once per install and caches them next to the
+    # installed modules; warm them after a build so that no run pays it (it says so when it
+    # compiles, and is silent when every kernel loads from the cache).
+    local want have
+    want="$(cat "$REGEN_ROOT/install/.regen_stamp")"
+    have="$(cat "$REGEN_ROOT/install/.kernels_stamp" 2>/dev/null || true)"
+    if [ "$want" != "$have" ]; then
+        python -m regen_suspension.warm_kernels || {
+            echo "error: the numerical kernels did not compile (output above)" >&2
+            return 1
+        }
+        echo "$want" >"$REGEN_ROOT/install/.kernels_stamp"
+    fi
+}
+
 mkdir -p "$REGEN_ROOT/log"
 regen_setup_venv
 regen_build
+regen_warm_kernels
 # DDS stays on this host unless the user chose otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"

@@ -207,6 +207,7 @@ class HarvestController:
         self._commands: dict[tuple[Mode, Preference], Command] = {}
         self._command = self._command_for(self._start_mode())
         self._in_force = linear_law_of(self._command)
+        self._linear_laws: dict[tuple[Mode, float, Gains], LinearLaw] = {}
         self._updates = 0
 
     # ---------------------------------------------------------------- design
@@ -287,7 +288,14 @@ class HarvestController:
 
     def _set_command(self, command: Command) -> None:
         if command is not self._command:
-            self._in_force = linear_law_of(command)
+            # (an active command changes its force limit, not its law, from block to block)
+            key = (command.mode, command.target_damping_ns_per_m, command.gains)
+            law = self._linear_laws.get(key)
+            if law is None:
+                if len(self._linear_laws) >= 64:
+                    self._linear_laws.clear()
+                law = self._linear_laws[key] = linear_law_of(command)
+            self._in_force = law
         self._command = command
 
     def initial_command(self) -> Command:

@@ -1,4 +1,4 @@
-"""``ros2 run regen_suspension benchmark {road,integrator,graph,all}``.
+"""``ros2 run regen_suspension benchmark {road,integrator,core,graph,all}``.
 
 Every benchmark runs its baseline and the project's method in the same process and prints
 their ratio, so the numbers compare like with like on whatever machine runs them.
@@ -20,14 +20,33 @@ def build_parser() -> argparse.ArgumentParser:
         prog="benchmark",
         description="Speed benchmarks that print ratios against a baseline run in the same "
         "process: road generation (direct sum vs chirp-z), the integrator (solve_ivp RK45 vs "
-        "the exact discretisation) and the graph (real-time factor, composed and multi-process).",
+        "the exact discretisation), the closed-loop core (compiled vs pure-Python kernels) "
+        "and the graph (real-time factor, composed and multi-process).",
     )
     p.add_argument(
-        "which", nargs="?", default="all", choices=("road", "integrator", "graph", "all")
+        "which", nargs="?", default="all", choices=("road", "integrator", "core", "graph", "all")
     )
     p.add_argument("--json", type=Path, help="write the measured numbers as JSON")
     p.add_argument(
         "--duration", type=float, default=60.0, help="graph benchmark: simulated seconds per run"
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help="core benchmark: runs per kernel and scenario (alternating)",
+    )
+    p.add_argument(
+        "--core-duration",
+        type=float,
+        default=120.0,
+        help="core benchmark: simulated seconds of the default scenario",
+    )
+    p.add_argument(
+        "--history",
+        type=Path,
+        default=Path("docs/results/benchmarks.md"),
+        help="core benchmark: markdown file the run appends its medians to ('-': none)",
     )
     p.add_argument(
         "--pairs",
@@ -50,6 +69,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         from regen_suspension import bench_integrator
 
         results["integrator"] = bench_integrator.run()
+    if args.which in ("core", "all"):
+        from regen_suspension import bench_core
+
+        if args.repeats < 1 or not args.core_duration > 0.0:
+            print("benchmark: --repeats must be >= 1 and --core-duration > 0 s", file=sys.stderr)
+            return 2
+        history = None if str(args.history) == "-" else args.history
+        results["core"] = bench_core.run(args.repeats, args.core_duration, history)
     if args.which in ("graph", "all"):
         from regen_suspension import bench_graph
 

@@ -1,0 +1,252 @@
+"""Core benchmark: the closed loop on its compiled kernels against the Python reference.
+
+Runs :func:`~regen_suspension.closed_loop.run_closed_loop` with ``kernel="reference"`` (the
+pure-Python and numpy cores the compiled ones were checked against: today's speed) and
+``kernel="compiled"`` alternately, several times each, on
+
+* the default scenario (the installed params files: class C at 60 km/h, 1 kHz physics,
+  20 blocks of 50 samples per simulated second; 120 s);
+* an adaptive run whose mode switches, B → D → B at 60 km/h (70 s);
+* a cell of ``study control`` at its defaults (60 s, 20-sample blocks, adaptive, class C
+  at 60 km/h);
+
+and prints the median real-time factor of each (CPU time of this process, so that other
+load on a shared machine counts less; wall time beside it), the spread (min-max), their
+ratio, and the largest relative difference between the two kernels' summary figures. Each
+run appends its medians to a markdown history (``--history``), with the machine, the date
+and the load.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from quarter_car_node.compiled import COMPILED, REFERENCE, Kernel
+from regen_suspension.closed_loop import ClosedLoopResult, ClosedLoopScenario, run_closed_loop
+from road_profile_node.drive import RoughnessSchedule
+from road_profile_node.iso8608 import phi0_for_class
+
+DEFAULT_HISTORY = Path("docs/results/benchmarks.md")
+GOAL_RTF = 1000.0
+"""The compiled default scenario's goal (real-time factor)."""
+GOAL_RATIO = 40.0
+"""Against the reference on the same scenario."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """A scenario of the benchmark.
+
+    Attributes:
+        key: Short name (JSON key).
+        label: What the row says.
+        scenario: The run.
+    """
+
+    key: str
+    label: str
+    scenario: ClosedLoopScenario
+
+
+def default_scenario(duration_s: float = 120.0) -> ClosedLoopScenario:
+    """The default scenario of ``simulate``, from the installed params files."""
+    from regen_suspension.params import effective_params, installed_config
+    from regen_suspension.simulate import DEFAULT_PARAMS_FILES
+
+    files = [installed_config(n) for n in DEFAULT_PARAMS_FILES]
+    road = effective_params(files, "road_profile_node")
+    car = effective_params(files, "quarter_car_node")
+    rate = float(road["physics_rate_hz"])
+    return ClosedLoopScenario(
+        road_class=str(road["road_class"]),
+        seed=int(road["seed"]),
+        speed_kmh=float(road["speed_kmh"]),
+        duration_s=duration_s,
+        dt_s=1.0 / rate,
+        samples_per_block=round(rate / float(road["exchange_rate_hz"])),
+        mechanical_damping_ns_per_m=float(car["mechanical_damping"]),
+    )
+
+
+def switching_scenario() -> ClosedLoopScenario:
+    """B → D → B at 60 km/h: regenerative, active, regenerative (tests/unit/test_closed_loop)."""
+    v = 60.0 / 3.6
+    schedule = RoughnessSchedule(
+        (0.0, 20.0 * v, 45.0 * v),
+        (phi0_for_class("B"), phi0_for_class("D"), phi0_for_class("B")),
+    )
+    return ClosedLoopScenario(road_class="B", duration_s=70.0, schedule=schedule, seed=2)
+
+
+def cases(duration_s: float = 120.0) -> list[Case]:
+    """The benchmark's scenarios."""
+    return [
+        Case(
+            "default",
+            f"default scenario ({duration_s:g} s, 50-sample blocks)",
+            default_scenario(duration_s),
+        ),
+        Case("switching", "adaptive B -> D -> B (70 s)", switching_scenario()),
+        Case("control_cell", "study control cell (60 s, 20-sample blocks)", ClosedLoopScenario()),
+    ]
+
+
+def summary_figures(result: ClosedLoopResult) -> dict[str, float]:
+    """Every summary figure of a run: its totals and the figures of merit."""
+    return {
+        **result.summary(),
+        "aw_rms_mps2": result.aw_rms_mps2(),
+        "tyre_load_rms_rel": result.tyre_load_rms_rel(),
+        "travel_rms_m": result.travel_rms_m(),
+        "travel_peak_m": result.travel_peak_m(),
+    }
+
+
+def largest_relative_difference(a: dict[str, float], b: dict[str, float]) -> float:
+    """The largest |a − b| / |b| over the figures (|a − b| where b = 0)."""
+    worst = 0.0
+    for key, ref in b.items():
+        diff = abs(a[key] - ref)
+        worst = max(worst, diff / abs(ref) if ref != 0.0 else diff)
+    return worst
+
+
+def _timed(run: Callable[[], ClosedLoopResult]) -> tuple[float, float, ClosedLoopResult]:
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = run()
+    return time.perf_counter() - wall, time.process_time() - cpu, result
+
+
+def measure(case: Case, repeats: int) -> dict[str, Any]:
+    """Alternate reference and compiled runs of a case; medians, spreads and agreement."""
+    sc = case.scenario
+    kernels: tuple[Kernel, Kernel] = (REFERENCE, COMPILED)
+    for kernel in kernels:  # warm: compiled kernels, designs, road plans
+        run_closed_loop(replace(sc, duration_s=2.0), kernel)
+    cpu: dict[str, list[float]] = {k: [] for k in kernels}
+    wall: dict[str, list[float]] = {k: [] for k in kernels}
+    figures: dict[str, dict[str, float]] = {}
+    for _ in range(repeats):
+        for kernel in kernels:
+            w, c, result = _timed(lambda k=kernel: run_closed_loop(sc, k))  # type: ignore[misc]
+            wall[kernel].append(w)
+            cpu[kernel].append(c)
+            figures[kernel] = summary_figures(result)
+    sim = sc.blocks * sc.samples_per_block * sc.dt_s
+    out: dict[str, Any] = {"sim_time_s": sim}
+    for kernel in kernels:
+        rtf = sorted(sim / c for c in cpu[kernel])
+        out[f"{kernel}_rtf"] = statistics.median(rtf)
+        out[f"{kernel}_rtf_min"] = rtf[0]
+        out[f"{kernel}_rtf_max"] = rtf[-1]
+        out[f"{kernel}_wall_rtf"] = statistics.median(sim / w for w in wall[kernel])
+        out[f"{kernel}_us_per_block"] = 1e6 * statistics.median(cpu[kernel]) / sc.blocks
+    out["ratio"] = out["compiled_rtf"] / out["reference_rtf"]
+    out["max_rel_difference"] = largest_relative_difference(figures[COMPILED], figures[REFERENCE])
+    return out
+
+
+def machine() -> str:
+    """CPU model and usable cores."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:  # pragma: no cover - not Linux
+        pass
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return f"{model}, {cores} cores"
+
+
+def _load() -> str:
+    try:
+        return "/".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:  # pragma: no cover
+        return "n/a"
+
+
+HISTORY_HEADER = (
+    "# Benchmark history\n\n"
+    "Written by `benchmark core` (one row per case and run): real-time factors from the CPU "
+    "time of the benchmark's process, median [min-max] over the repeats, reference and "
+    "compiled kernels alternating in one process; load is the 1/5/15-minute load average "
+    "at the start.\n\n"
+    "| date (UTC) | machine | load | case | reference RTF | compiled RTF | ratio | "
+    "compiled us/block | max rel. difference |\n"
+    "|---|---|---|---|---|---|---|---|---|\n"
+)
+
+
+def append_history(
+    path: Path, rows: dict[str, dict[str, Any]], labels: dict[str, str], load: str
+) -> None:
+    """Append one row per case to the markdown history (created with its header)."""
+    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M")
+    lines = []
+    for key, r in rows.items():
+        ref = (
+            f"{r['reference_rtf']:.0f} [{r['reference_rtf_min']:.0f}-{r['reference_rtf_max']:.0f}]"
+        )
+        com = f"{r['compiled_rtf']:.0f} [{r['compiled_rtf_min']:.0f}-{r['compiled_rtf_max']:.0f}]"
+        tail = f"{r['compiled_us_per_block']:.1f} | {r['max_rel_difference']:.1e}"
+        lines.append(
+            f"| {stamp} | {machine()} | {load} | {labels[key]} | {ref} | {com} | "
+            f"{r['ratio']:.1f} | {tail} |\n"
+        )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.exists()
+    with path.open("a", encoding="utf-8") as fh:
+        if new:
+            fh.write(HISTORY_HEADER)
+        fh.writelines(lines)
+
+
+def run(
+    repeats: int = 5, duration_s: float = 120.0, history: Path | None = DEFAULT_HISTORY
+) -> dict[str, Any]:
+    """Measure, print and record; returns the numbers by case."""
+    load = _load()
+    chosen = cases(duration_s)
+    rows = {case.key: measure(case, repeats) for case in chosen}
+    labels = {case.key: case.label for case in chosen}
+    print(f"core benchmark: {machine()}, load {load}, {repeats} runs per kernel, alternating")
+    print(
+        f"{'case':46s} {'reference RTF':>16s} {'compiled RTF':>18s} {'ratio':>7s} "
+        f"{'us/block':>9s} {'max rel diff':>12s}"
+    )
+    for key, r in rows.items():
+        print(
+            f"{labels[key]:46s} {r['reference_rtf']:7.0f} [{r['reference_rtf_min']:.0f}-"
+            f"{r['reference_rtf_max']:.0f}] {r['compiled_rtf']:7.0f} [{r['compiled_rtf_min']:.0f}-"
+            f"{r['compiled_rtf_max']:.0f}] {r['ratio']:7.1f} {r['compiled_us_per_block']:9.1f} "
+            f"{r['max_rel_difference']:12.1e}"
+        )
+    d = rows["default"]
+    met = d["compiled_rtf"] >= GOAL_RTF and d["ratio"] >= GOAL_RATIO
+    print(
+        f"RTF from CPU time (wall time: reference {d['reference_wall_rtf']:.0f}, compiled "
+        f"{d['compiled_wall_rtf']:.0f} on the default scenario). Goals on the default scenario: "
+        f">= {GOAL_RTF:.0f}x real time and >= {GOAL_RATIO:.0f}x the reference: "
+        + ("met" if met else "not met")
+    )
+    if history is not None:
+        append_history(history, rows, labels, load)
+        print(f"history: {history}")
+    return {**rows, "load": load, "machine": machine(), "goals_met": float(met)}
+
+
+if __name__ == "__main__":
+    run(history=None)
