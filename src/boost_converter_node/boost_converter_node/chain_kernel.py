@@ -314,40 +314,66 @@ def _battery(
 
 
 @kernel
-def _terms(c: FloatArray, w: FloatArray, n: int) -> None:  # pragma: no cover - compiled
-    """The duty terms of every point at its duty ``_W_D`` (DutySolver.solve's first part).
+def _terms(
+    c: FloatArray, w: FloatArray, n: int, kept_only: bool, em2_at_0: float
+) -> None:  # pragma: no cover - compiled
+    """The duty terms of the points at their duty ``_W_D`` (DutySolver.solve's first part).
 
-    x1 = D·k1, t1 = D·T, x2 = k2 − x1·(k2/k1), the three e^x − 1, T − t1.
+    x1 = D·k1, t1 = D·T, x2 = k2 − x1·(k2/k1), the three e^x − 1, T − t1; ``kept_only``:
+    only for the points that count (``_W_KEEP``; an iteration's). At D = 0 (every point
+    that does not count, at the solution) x1 = ±0, x2 = x1 + x2 = k2 exactly, so the terms
+    are e^±0 − 1 = ±0 and ``em2_at_0`` = e^k2 − 1: the same numbers without the calls.
     """
     for i in range(n):
+        if kept_only and w[_W_KEEP, i] == 0.0:
+            continue
         d = w[_W_D, i]
         x1 = d * c[_K1]
         t1 = d * c[_PERIOD]
         x2 = c[_K2] - x1 * c[_K2_OVER_K1]
         w[_W_T1, i] = t1
         w[_W_TOFF_MAX, i] = c[_PERIOD] - t1 * 1.0
-        w[_W_EM2, i] = np.expm1(x2)
-        w[_W_NE3, i] = -np.expm1(x1 + x2)
-        w[_W_EM1, i] = np.expm1(x1)
+        if d == 0.0:
+            w[_W_EM2, i] = em2_at_0
+            w[_W_NE3, i] = -em2_at_0
+            w[_W_EM1, i] = x1
+        else:
+            w[_W_EM2, i] = np.expm1(x2)
+            w[_W_NE3, i] = -np.expm1(x1 + x2)
+            w[_W_EM1, i] = np.expm1(x1)
 
 
 @kernel
-def _period(c: FloatArray, w: FloatArray, n: int) -> None:  # pragma: no cover - compiled
+def _period(
+    c: FloatArray, w: FloatArray, n: int, kept_only: bool
+) -> None:  # pragma: no cover - compiled
     """Valley and peak current and ∫i dt on and off over one period at every point.
 
     From the duty terms (:func:`_terms`); as ``averaged._Stage.conduction`` computes them.
+    In three passes over the points (the currents, the logarithm, the charges), so that
+    the processor overlaps the points' chains of divisions and calls.
     """
     for i in range(n):
+        if kept_only and w[_W_KEEP, i] == 0.0:
+            continue
         em1 = w[_W_EM1, i]
         em2 = w[_W_EM2, i]
         c1 = w[_W_C1_PER, i] * em1
         lead0 = c1 * em2 + c1
         i0 = _max((w[_W_C2_PER, i] * em2 + lead0) / w[_W_NE3, i], 0.0)
-        i1 = i0 * em1 + i0 + c1
-        l_di = (i1 - i0) * c[_IND]
-        t_off = _min(np.log1p(i1 * w[_W_Y_PER, i]) * c[_L_OVER_R2], w[_W_TOFF_MAX, i])
         w[_W_I0, i] = i0
+        i1 = i0 * em1 + i0 + c1
         w[_W_I1, i] = i1
+        w[_W_Q2, i] = i1 * w[_W_Y_PER, i]  # (the logarithm's argument, for now)
+    for i in range(n):
+        if kept_only and w[_W_KEEP, i] == 0.0:
+            continue
+        w[_W_Q2, i] = np.log1p(w[_W_Q2, i])
+    for i in range(n):
+        if kept_only and w[_W_KEEP, i] == 0.0:
+            continue
+        l_di = (w[_W_I1, i] - w[_W_I0, i]) * c[_IND]
+        t_off = _min(w[_W_Q2, i] * c[_L_OVER_R2], w[_W_TOFF_MAX, i])
         w[_W_Q1, i] = (v_in_at(w, i) * w[_W_T1, i] - l_di) / c[_R1]
         w[_W_Q2, i] = (w[_W_V2, i] * t_off + l_di) / c[_R2]
 
@@ -429,10 +455,11 @@ def _solve(
         w[_W_CCM0, i] = 1.0 - (v_in - c[_R_L_PLUS_R_SW] * i_t) * inv_v_oe
         w[_W_CCM1, i] = c[_R_D_MINUS_R_SW] * inv_v_oe * i_t
         w[_W_P_INV, i] = 0.5
+    em2_at_0 = np.expm1(c[_K2])
     for k in range(DUTY_ITERATIONS):
         if not (k == 0 and warm and reused):
-            _terms(c, w, n)
-        _period(c, w, n)
+            _terms(c, w, n, True, em2_at_0)
+        _period(c, w, n, True)
         for i in range(n):
             if w[_W_KEEP, i] == 0.0:
                 continue
@@ -456,8 +483,8 @@ def _solve(
             w[_W_D_PREV, i] = d
             w[_W_Q_PREV, i] = q_sum
             w[_W_D, i] = _min(new, c[_D_HI])
-    _terms(c, w, n)
-    _period(c, w, n)
+    _terms(c, w, n, False, em2_at_0)
+    _period(c, w, n, False)
 
 
 @kernel
