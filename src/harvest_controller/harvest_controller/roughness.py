@@ -328,9 +328,9 @@ class RoughnessEstimator:
         )
         if status != roughness_kernel.OK:
             raise RoughnessError("accelerometer samples must be finite")
-        if out[2]:
-            phi0 = float(out[0])
-            total = int(out[1])
+        phi0, samples, changed = out.tolist()
+        if changed:
+            total = int(samples)
             self._estimate = RoughnessEstimate(
                 phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s
             )

@@ -20,6 +20,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,8 @@ def _closed_loop(duration_s: float) -> float:
         samples_per_block=round(float(road["physics_rate_hz"]) / float(road["exchange_rate_hz"])),
         mechanical_damping_ns_per_m=float(car["mechanical_damping"]),
     )
+    # (warm first: this process loads the compiled kernels and designs the laws once)
+    run_closed_loop(replace(scenario, duration_s=min(duration_s, 2.0)))
     t0 = time.perf_counter()
     run_closed_loop(scenario)
     return duration_s / (time.perf_counter() - t0)
