@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, TypeVar
 
 import numpy as np
@@ -404,10 +404,10 @@ class PowerChain:
         machine_limit = p.machine.force_limit_n
         limit = min(command.force_limit_n, machine_limit)
         self._idle_duty = 0.0
-        if command.mode == Mode.PASSIVE:
+        if command.mode is Mode.PASSIVE:
             law = ActuatorLaw.open_circuit()
             self._emulated = 0.0
-        elif command.mode == Mode.REGENERATIVE:
+        elif command.mode is Mode.REGENERATIVE:
             if p.converter_enabled:
                 rng = self._emulation_range(command.target_damping_ns_per_m)
                 self._emulated = rng.damping_ns_per_m
@@ -438,7 +438,7 @@ class PowerChain:
         # (an active law depends on the last block's damper velocity too)
         self._held_law = (
             None
-            if command.mode == Mode.ACTIVE
+            if command.mode is Mode.ACTIVE
             else (command, p, law, self._emulated, self._idle_duty)
         )
         return law
@@ -504,7 +504,7 @@ class PowerChain:
             self._kernel_constants,
             v,
             f,
-            self._mode == Mode.ACTIVE,
+            self._mode is Mode.ACTIVE,
             self.params.converter_enabled,
             self._idle_duty,
             self.params.battery.current_limit_a,
@@ -656,46 +656,57 @@ class PowerChain:
             battery_current,
             unmet,
         ) = means
-        energy = _frozen(
-            EnergyTotals,
-            duration_s=duration,
-            mechanical_j=mechanical * duration,
-            coil_j=coil * duration,
-            rectifier_j=rectifier * duration,
-            switch_j=switch * duration,
-            converter_j=converter * duration,
-            battery_internal_j=battery_internal * duration,
-            stored_j=harvested * duration,
-            unmet_j=unmet * duration,
+        # EnergyTotals' fields in order: the duration, then the mean powers times it.
+        energy_values = (
+            duration,
+            mechanical * duration,
+            coil * duration,
+            rectifier * duration,
+            switch * duration,
+            converter * duration,
+            battery_internal * duration,
+            harvested * duration,
+            unmet * duration,
         )
+        energy = _from_values(EnergyTotals, _TOTAL_FIELDS, energy_values)
         if math.isfinite(total_current):
             self.battery.update_from_sum(total_current, n, dt_s)
         else:
             self.battery.update(rows[BATTERY_CURRENT], dt_s)  # raises on non-finite samples
-        self._totals = totals = self._totals.plus(energy)
+        # EnergyTotals.plus, field by field
+        old = self._totals.__dict__
+        totals = _from_values(
+            EnergyTotals,
+            _TOTAL_FIELDS,
+            [old[name] + value for name, value in zip(_TOTAL_FIELDS, energy_values, strict=True)],
+        )
+        self._totals = totals
         self._velocity_rms = math.sqrt(sum_v2 / n)
-        return _frozen(
+        return _from_values(
             BlockEnergy,
-            mode=self._mode,
-            duty_cycle=duty,
-            emulated_damping_ns_per_m=self._emulated,
-            machine_current_a=machine_current,
-            rectified_voltage_v=rectified_voltage,
-            mechanical_power_w=mechanical,
-            coil_loss_w=coil,
-            rectifier_loss_w=rectifier,
-            switch_loss_w=switch,
-            converter_loss_w=converter,
-            battery_internal_loss_w=battery_internal,
-            harvested_power_w=harvested,
-            battery_current_a=battery_current,
-            samples=n,
-            dt_s=dt_s,
-            energy=energy,
-            totals=totals,
-            synchronous_samples=n_sync,
-            infeasible_samples=n - n_feasible,
-            battery_limit_samples=n_limit,
+            _BLOCK_FIELDS,
+            (
+                self._mode,
+                duty,
+                self._emulated,
+                machine_current,
+                rectified_voltage,
+                mechanical,
+                coil,
+                rectifier,
+                switch,
+                converter,
+                battery_internal,
+                harvested,
+                battery_current,
+                n,
+                dt_s,
+                energy,
+                totals,
+                n_sync,
+                n - n_feasible,
+                n_limit,
+            ),
         )
 
 
@@ -730,6 +741,17 @@ def _frozen(cls: type[_T], **values: Any) -> _T:
     """
     obj = object.__new__(cls)
     obj.__dict__.update(values)
+    return obj
+
+
+_TOTAL_FIELDS = tuple(f.name for f in fields(EnergyTotals))
+_BLOCK_FIELDS = tuple(f.name for f in fields(BlockEnergy))
+
+
+def _from_values(cls: type[_T], names: Sequence[str], values: Sequence[Any]) -> _T:
+    """:func:`_frozen` from the field names and values in order (no keyword dict)."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(zip(names, values, strict=True))
     return obj
 
 

@@ -359,7 +359,7 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
         energy = chain.process_block(state.damper_velocity_mps, state.actuator_force_n, dt)
         soc = chain.battery_percentage
         law = chain.law_for(next_command)
-        if next_command.mode != command.mode:
+        if next_command.mode is not command.mode:
             switches += 1
         command = next_command
 
