@@ -278,6 +278,8 @@ class PowerChain:
         # kernels' constants, emulation ranges by target damping, the last dt checked.
         self._constants = ChainConstants(self.params)
         self._kernel_constants = chain_kernel.chain_constants(self._constants)
+        if self.kernel == COMPILED:
+            chain_kernel.preload(self._kernel_constants)
         self._ranges: dict[float, EmulationRange] = {}
         self._dt_checked: float | None = None
         self._work: dict[int, _KernelWork] = {}

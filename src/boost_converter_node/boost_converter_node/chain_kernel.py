@@ -736,3 +736,26 @@ def process_block(
     sums[FEASIBLE] = n_feasible
     sums[BATTERY_LIMIT] = n_limit
     return OK
+
+
+_PRELOADED = False
+
+
+def preload(c: FloatArray) -> None:
+    """Compile or load :func:`process_block` for contiguous and strided blocks, once a process.
+
+    (See ``quarter_car_node.car_kernel.preload``: before the loop, not in its first block.)
+
+    Args:
+        c: A chain's constants (:func:`chain_constants`).
+    """
+    global _PRELOADED
+    if _PRELOADED:
+        return
+    for samples in (np.zeros(2), np.zeros((2, 2))[:, 0]):  # contiguous, strided
+        process_block(
+            c, samples, samples, False, True, 0.0, 1.0, np.empty((FLOW_ROWS, 2)),
+            np.empty(2, dtype=np.bool_), np.empty(2, dtype=np.bool_), np.empty((FLOW_ROWS, 2)),
+            np.empty((WORK_ROWS + 1, 2)), np.empty(SUMS),
+        )  # fmt: skip
+    _PRELOADED = True

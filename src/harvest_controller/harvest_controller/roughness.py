@@ -163,6 +163,8 @@ class RoughnessEstimator:
             KernelError: for an unknown kernel.
         """
         self.kernel = check_kernel(kernel)
+        if self.kernel == COMPILED:
+            roughness_kernel.preload()
         self.params = params or RoughnessParams()
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise RoughnessError(f"dt_s must be > 0 s, got {dt_s!r}")

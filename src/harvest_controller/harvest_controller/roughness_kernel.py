@@ -120,3 +120,23 @@ def update(
     out[1] = total
     out[2] = 1.0
     return OK
+
+
+_PRELOADED = False
+
+
+def preload() -> None:
+    """Compile or load :func:`update` for contiguous and strided blocks, once a process.
+
+    (See ``quarter_car_node.car_kernel.preload``: before the loop, not in its first block.)
+    """
+    global _PRELOADED
+    if _PRELOADED:
+        return
+    for samples in (np.zeros(2), np.zeros((2, 2))[:, 0]):  # contiguous, strided
+        update(
+            np.zeros((1, 6)), np.zeros((1, 2)), samples, samples, 1.0, 1.0, 0, 1.0, True, 1,
+            np.zeros(4, dtype=np.int64), np.zeros(3, dtype=np.int64), np.zeros(3), np.zeros(3),
+            np.zeros(3),
+        )  # fmt: skip
+    _PRELOADED = True

@@ -214,3 +214,23 @@ def step_block(
         out[_ACTUATOR_P, i] = f * vd
         out[_TIME, i] = np.float64(steps_start + 1 + i) * dt
     return OK
+
+
+_PRELOADED = False
+
+
+def preload() -> None:
+    """Compile or load :func:`step_block` for contiguous and strided roads, once a process.
+
+    A core calls it when it is built, so that numba's cache load (or a compilation) happens
+    before the loop starts rather than in its first block (a paced run would then catch up).
+    """
+    global _PRELOADED
+    if _PRELOADED:
+        return
+    tables = np.zeros((3, 28))
+    law = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.inf])
+    car = np.ones(CAR_VALUES)
+    for samples in (np.zeros(2), np.zeros((2, 2))[:, 0]):  # contiguous, strided
+        step_block(np.zeros(4), 0.0, samples, tables, law, True, car, 0, np.empty((ROWS, 2)))
+    _PRELOADED = True

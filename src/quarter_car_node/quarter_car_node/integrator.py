@@ -421,6 +421,8 @@ class QuarterCar:
             vehicle, mechanical_damping_ns_per_m
         )
         self.kernel = check_kernel(kernel)
+        if self.kernel == COMPILED:
+            car_kernel.preload()
         self._laws: OrderedDict[ActuatorLaw, list[tuple[float, ...] | None]] = OrderedDict()
         # The compiled step: its tables by (gains, c_e, dead band > 0), the car's constants.
         self._tables: dict[tuple[tuple[float, ...], float, bool], FloatArray] = {}
