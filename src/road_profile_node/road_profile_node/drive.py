@@ -76,6 +76,10 @@ class SpeedProfile:
     def distance(self, t_s: npt.ArrayLike) -> FloatArray:
         """Distance (m) travelled from t = 0 to t (exact for the piecewise-linear speed)."""
         t = np.asarray(t_s, dtype=np.float64)
+        if len(self.times_s) == 1:
+            # The trapezoid below at one speed v: 0 + (t − 0)·0.5·(v + v), which is t·v to
+            # the bit (the halving and the doubling are exact).
+            return t * self.speeds_mps[0]
         knots = np.array(self.times_s, dtype=np.float64)
         v = np.array(self.speeds_mps, dtype=np.float64)
         # Breakpoints with t = 0 prepended; distance at each knot by the trapezoid rule.
@@ -215,9 +219,14 @@ class RoadBlockSource:
             )
         else:
             z, dz = self.track.sample(s)
-        a, da = self.schedule.scale(s, self.spec.phi0)
-        elevation = a * z
-        slope = a * dz + da * z
+        if self.schedule.phi0s == (self.spec.phi0,):
+            # One segment of the spec's own Φ0: a = 1 and da/ds = 0 exactly, so a·z is z
+            # and a·dz + da·z is dz (up to the sign of a zero).
+            elevation, slope = z, dz
+        else:
+            a, da = self.schedule.scale(s, self.spec.phi0)
+            elevation = a * z
+            slope = a * dz + da * z
         return np.column_stack((elevation, v * slope, slope, s, v))
 
 

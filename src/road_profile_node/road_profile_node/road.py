@@ -365,7 +365,9 @@ class RoadRealisation:
             shift = grid_phasors(
                 self.spec.first_wavenumber, self.spec.step, self.spec.n_components, starts
             )
-            for b, start in enumerate(range(0, n, m)):
+            if m == n:  # one block: the transform's output is the result
+                out = plan(rows * shift[0])
+            for b, start in enumerate(range(0, n, m) if m < n else ()):
                 block = plan(rows * shift[b])
                 out[:, start : start + m] = block[:, : n - start]
         return self._split(out, (n,), want_elevation, want_slope)
