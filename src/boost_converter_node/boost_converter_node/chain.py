@@ -510,11 +510,8 @@ class PowerChain:
             self.params.converter_enabled,
             self._idle_duty,
             self.params.battery.current_limit_a,
-            work.rows,
-            work.synchronous,
-            work.feasible,
-            work.spare,
-            work.work,
+            work.arrays,
+            work.masks,
             work.sums,
         )
         if status != chain_kernel.OK:
@@ -719,14 +716,13 @@ class _KernelWork:
         n: Samples per block.
     """
 
-    __slots__ = ("feasible", "rows", "spare", "sums", "synchronous", "work")
+    __slots__ = ("arrays", "feasible", "masks", "rows", "sums", "synchronous")
 
     def __init__(self, n: int) -> None:
-        self.rows = np.empty((chain_kernel.FLOW_ROWS, n))
-        self.spare = np.empty((chain_kernel.FLOW_ROWS, n))
-        self.work = np.empty((chain_kernel.WORK_ROWS + 1, n))
-        self.synchronous = np.empty(n, dtype=bool)
-        self.feasible = np.empty(n, dtype=bool)
+        self.arrays = np.empty((chain_kernel.ARRAY_ROWS, n))
+        self.rows = self.arrays[: chain_kernel.FLOW_ROWS]
+        self.masks = np.empty((2, n), dtype=bool)
+        self.synchronous, self.feasible = self.masks
         self.sums = np.empty(chain_kernel.SUMS)
 
 

@@ -311,6 +311,8 @@ def _battery(
     _W_Q2,
     WORK_ROWS,
 ) = range(28)
+ARRAY_ROWS = 2 * FLOW_ROWS + WORK_ROWS + 1
+"""Rows of :func:`process_block`'s ``arrays``."""
 
 
 @kernel
@@ -633,14 +635,13 @@ def process_block(
     converter: bool,
     idle_duty: float,
     current_limit_a: float,
-    rows: FloatArray,
-    synchronous: BoolArray,
-    feasible: BoolArray,
-    spare: FloatArray,
-    work: FloatArray,
+    arrays: FloatArray,
+    masks: BoolArray,
     sums: FloatArray,
 ) -> int:  # pragma: no cover - compiled
     """The flows of one block (PowerChain._rows) and their sums.
+
+    (Few arguments: each array costs the call about 0.1 µs to hand over.)
 
     Args:
         c: The chain's constants (:func:`chain_constants`).
@@ -650,11 +651,10 @@ def process_block(
         converter: The boost converter is on.
         idle_duty: The converter's duty where no force is made.
         current_limit_a: The battery's current limit (A).
-        rows: The flows (``FLOW_ROWS`` × n), on return.
-        synchronous: Samples on the synchronous path, on return.
-        feasible: Samples their path realises, on return.
-        spare: Work rows (``FLOW_ROWS`` × n).
-        work: Work rows (``WORK_ROWS`` + 1 × n).
+        arrays: ``ARRAY_ROWS`` × n: the flows (``FLOW_ROWS`` rows, on return), then work
+            rows (``FLOW_ROWS``, then ``WORK_ROWS`` + 1).
+        masks: 2 × n: the samples on the synchronous path, and those their path realises
+            (feasible), on return.
         sums: ``SUMS`` values, on return.
 
     Returns:
@@ -664,6 +664,11 @@ def process_block(
     for i in range(n):
         if not (np.isfinite(v[i]) and np.isfinite(f[i])):
             return NON_FINITE
+    rows = arrays[:FLOW_ROWS]
+    spare = arrays[FLOW_ROWS : 2 * FLOW_ROWS]
+    work = arrays[2 * FLOW_ROWS :]
+    synchronous = masks[0]
+    feasible = masks[1]
     idle_voltage = 0.0 if converter else c[_V_OC]
     n_moving = 0
     for i in range(n):
@@ -754,8 +759,7 @@ def preload(c: FloatArray) -> None:
         return
     for samples in (np.zeros(2), np.zeros((2, 2))[:, 0]):  # contiguous, strided
         process_block(
-            c, samples, samples, False, True, 0.0, 1.0, np.empty((FLOW_ROWS, 2)),
-            np.empty(2, dtype=np.bool_), np.empty(2, dtype=np.bool_), np.empty((FLOW_ROWS, 2)),
-            np.empty((WORK_ROWS + 1, 2)), np.empty(SUMS),
+            c, samples, samples, False, True, 0.0, 1.0, np.empty((ARRAY_ROWS, 2)),
+            np.empty((2, 2), dtype=np.bool_), np.empty(SUMS),
         )  # fmt: skip
     _PRELOADED = True

@@ -197,12 +197,8 @@ class RoughnessEstimator:
         self._estimate = RoughnessEstimate(0.0, 0, False, 0.0)
         # The compiled update's window: a ring of blocks (at most window_n + 1 at once),
         # its integer state and the kernel's outputs.
-        ring = self._window_n + 2
-        self._ring_samples = np.zeros(ring, dtype=np.int64)
-        self._ring_sumsq = np.zeros(ring)
-        self._ring_expected = np.zeros(ring)
-        self._state = np.zeros(4, dtype=np.int64)
-        self._out = np.zeros(3)
+        self._ring = np.zeros((3, self._window_n + 2))
+        self._io = np.zeros(roughness_kernel.IO)
         # σ²₁ of the last block's law and speed: (law, speed, σ²₁, whether it exists)
         self._last_unit: tuple[LinearLaw | None, float, float, bool] = (None, 0.0, 0.0, False)
 
@@ -310,7 +306,7 @@ class RoughnessEstimator:
                 # but left out of the window.
                 unit, counted = 0.0, False
             self._last_unit = (law, speed_mps, unit, counted)
-        out = self._out
+        io = self._io
         status = roughness_kernel.update(
             self._sos,
             self._zi,
@@ -322,15 +318,12 @@ class RoughnessEstimator:
             unit,
             counted,
             self._window_n,
-            self._state,
-            self._ring_samples,
-            self._ring_sumsq,
-            self._ring_expected,
-            out,
+            io,
+            self._ring,
         )
         if status != roughness_kernel.OK:
             raise RoughnessError("accelerometer samples must be finite")
-        phi0, samples, changed = out.tolist()
+        phi0, samples, changed = io[roughness_kernel.PHI0 :].tolist()
         if changed:
             total = int(samples)
             self._estimate = RoughnessEstimate(

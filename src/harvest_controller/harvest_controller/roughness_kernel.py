@@ -24,11 +24,14 @@ import numpy.typing as npt
 from quarter_car_node.compiled import kernel
 
 FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 
-HEAD, COUNT, TOTAL, SEEN = range(4)
-"""Rows of the integer state: oldest block in the ring, blocks in it, their samples, and
-the samples seen since the reset."""
+HEAD, COUNT, TOTAL, SEEN, PHI0, WINDOW, CHANGED, IO = range(8)
+"""Entries of ``io``: the oldest block in the ring, the blocks in it, their samples, the
+samples seen since the reset (the state, whole numbers as floats), then the outputs: Φ0,
+the samples in the window, and 1.0 if the block changed the estimate (else 0.0); its size."""
+SAMPLES, SUMSQ, EXPECTED = range(3)
+"""Rows of the ring of blocks: samples kept, their sum of squares (N²), their number times
+σ²₁."""
 
 OK, NON_FINITE = 0, 1
 """Return codes of :func:`update`."""
@@ -46,11 +49,8 @@ def update(
     unit: float,
     counted: bool,
     window_n: int,
-    state: IntArray,
-    ring_samples: IntArray,
-    ring_sumsq: FloatArray,
-    ring_expected: FloatArray,
-    out: FloatArray,
+    io: FloatArray,
+    ring: FloatArray,
 ) -> int:  # pragma: no cover - compiled
     """One block: filter (``zi`` in place), count it into the window, estimate.
 
@@ -65,11 +65,9 @@ def update(
         unit: σ²₁ of the block's speed and law (N² per m³/rad).
         counted: False when the block cannot be weighed (no stationary model).
         window_n: Samples of a full window.
-        state: ``HEAD``, ``COUNT``, ``TOTAL``, ``SEEN`` (in place).
-        ring_samples: Samples kept per block of the window (a ring).
-        ring_sumsq: Their sum of squares (N²).
-        ring_expected: Their number times σ²₁.
-        out: [Φ0, samples in the window, changed (1.0) or not (0.0)] on return.
+        io: ``IO`` entries (the state in place, the outputs on return).
+        ring: The window's blocks, 3 × (window_n + 2), a ring (rows ``SAMPLES``, ``SUMSQ``,
+            ``EXPECTED``).
 
     Returns:
         ``OK`` or ``NON_FINITE`` (a non-finite sample: nothing done).
@@ -78,12 +76,13 @@ def update(
     for i in range(n):
         if not (np.isfinite(body[i]) and np.isfinite(wheel[i])):
             return NON_FINITE
-    out[2] = 0.0
+    io[CHANGED] = 0.0
     if n == 0:
         return OK
     sections = sos.shape[0]
-    start = max(settle_n - state[SEEN], 0)
-    state[SEEN] += n
+    seen = int(io[SEEN])
+    start = max(settle_n - seen, 0)
+    io[SEEN] = seen + n
     sumsq = 0.0
     for i in range(n):
         x = m1 * body[i] + m2 * wheel[i]
@@ -97,28 +96,28 @@ def update(
     kept = n - start if start < n else 0
     if not counted or kept == 0:
         return OK
-    size = ring_samples.size
-    head, count = state[HEAD], state[COUNT]
+    size = ring.shape[1]
+    head, count = int(io[HEAD]), int(io[COUNT])
     slot = (head + count) % size
-    ring_samples[slot] = kept
-    ring_sumsq[slot] = sumsq
-    ring_expected[slot] = unit * kept
+    ring[SAMPLES, slot] = kept
+    ring[SUMSQ, slot] = sumsq
+    ring[EXPECTED, slot] = unit * kept
     count += 1
-    total = state[TOTAL] + kept
-    while total - ring_samples[head] >= window_n:
-        total -= ring_samples[head]
+    total = int(io[TOTAL]) + kept
+    while total - int(ring[SAMPLES, head]) >= window_n:
+        total -= int(ring[SAMPLES, head])
         head = (head + 1) % size
         count -= 1
-    state[HEAD], state[COUNT], state[TOTAL] = head, count, total
+    io[HEAD], io[COUNT], io[TOTAL] = head, count, total
     window_sumsq = 0.0
     expected = 0.0
     for j in range(count):
         k = (head + j) % size
-        window_sumsq += ring_sumsq[k]
-        expected += ring_expected[k]
-    out[0] = window_sumsq / expected if expected > 0.0 else 0.0
-    out[1] = total
-    out[2] = 1.0
+        window_sumsq += ring[SUMSQ, k]
+        expected += ring[EXPECTED, k]
+    io[PHI0] = window_sumsq / expected if expected > 0.0 else 0.0
+    io[WINDOW] = total
+    io[CHANGED] = 1.0
     return OK
 
 
@@ -136,7 +135,6 @@ def preload() -> None:
     for samples in (np.zeros(2), np.zeros((2, 2))[:, 0]):  # contiguous, strided
         update(
             np.zeros((1, 6)), np.zeros((1, 2)), samples, samples, 1.0, 1.0, 0, 1.0, True, 1,
-            np.zeros(4, dtype=np.int64), np.zeros(3, dtype=np.int64), np.zeros(3), np.zeros(3),
-            np.zeros(3),
+            np.zeros(IO), np.zeros((3, 3)),
         )  # fmt: skip
     _PRELOADED = True
