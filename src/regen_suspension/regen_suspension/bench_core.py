@@ -235,13 +235,15 @@ def run(
             f"{r['max_rel_difference']:12.1e}"
         )
     d = rows["default"]
-    met = d["compiled_rtf"] >= GOAL_RTF and d["ratio"] >= GOAL_RATIO
+    fast = d["compiled_rtf"] >= GOAL_RTF
+    ratio = d["ratio"] >= GOAL_RATIO
     print(
         f"RTF from CPU time (wall time: reference {d['reference_wall_rtf']:.0f}, compiled "
         f"{d['compiled_wall_rtf']:.0f} on the default scenario). Goals on the default scenario: "
-        f">= {GOAL_RTF:.0f}x real time and >= {GOAL_RATIO:.0f}x the reference: "
-        + ("met" if met else "not met")
+        f">= {GOAL_RTF:.0f}x real time: {'met' if fast else 'not met'}; >= {GOAL_RATIO:.0f}x "
+        f"the reference: {'met' if ratio else 'not met'}"
     )
+    met = fast and ratio
     if history is not None:
         append_history(history, rows, labels, load)
         print(f"history: {history}")
