@@ -26,7 +26,7 @@ def test_core_benchmark_reports_both_kernels_and_appends_its_history(
     assert lines[0] == "# Benchmark history"
     rows = [line for line in lines if line.startswith("| 20")]
     assert len(rows) == 6  # three cases, twice
-    assert all(line.count("|") == 10 for line in rows)
+    assert all(line.count("|") == 11 for line in rows)
 
 
 def test_the_warm_up_calls_every_kernel(capsys: pytest.CaptureFixture[str]) -> None:

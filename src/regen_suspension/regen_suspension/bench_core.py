@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -171,6 +172,21 @@ def machine() -> str:
     return f"{model}, {cores} cores"
 
 
+def code_version() -> str:
+    """The git commit of the working directory, if it is a checkout ("n/a" if not)."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "n/a"
+    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "n/a"
+
+
 def _load() -> str:
     try:
         return "/".join(f"{x:.2f}" for x in os.getloadavg())
@@ -182,11 +198,11 @@ HISTORY_HEADER = (
     "# Benchmark history\n\n"
     "Written by `benchmark core` (one row per case and run): real-time factors from the CPU "
     "time of the benchmark's process, median [min-max] over the repeats, reference and "
-    "compiled kernels alternating in one process; load is the 1/5/15-minute load average "
-    "at the start.\n\n"
-    "| date (UTC) | machine | load | case | reference RTF | compiled RTF | ratio | "
+    "compiled kernels alternating in one process; code is the commit of the directory it ran "
+    "in; load is the 1/5/15-minute load average at the start.\n\n"
+    "| date (UTC) | code | machine | load | case | reference RTF | compiled RTF | ratio | "
     "compiled us/block | max rel. difference |\n"
-    "|---|---|---|---|---|---|---|---|---|\n"
+    "|---|---|---|---|---|---|---|---|---|---|\n"
 )
 
 
@@ -195,6 +211,7 @@ def append_history(
 ) -> None:
     """Append one row per case to the markdown history (created with its header)."""
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M")
+    code = code_version()
     lines = []
     for key, r in rows.items():
         ref = (
@@ -203,7 +220,7 @@ def append_history(
         com = f"{r['compiled_rtf']:.0f} [{r['compiled_rtf_min']:.0f}-{r['compiled_rtf_max']:.0f}]"
         tail = f"{r['compiled_us_per_block']:.1f} | {r['max_rel_difference']:.1e}"
         lines.append(
-            f"| {stamp} | {machine()} | {load} | {labels[key]} | {ref} | {com} | "
+            f"| {stamp} | {code} | {machine()} | {load} | {labels[key]} | {ref} | {com} | "
             f"{r['ratio']:.1f} | {tail} |\n"
         )
     path.parent.mkdir(parents=True, exist_ok=True)
