@@ -42,7 +42,17 @@ from boost_converter_node.emulation import (
 from boost_converter_node.errors import PowerChainError
 from boost_converter_node.flows import (
     BATTERY_CURRENT,
+    BATTERY_INTERNAL,
+    COIL,
+    CONVERTER,
+    DUTY,
+    HARVESTED,
+    MACHINE_CURRENT,
+    MECHANICAL,
+    RECTIFIER,
     ROWS,
+    SWITCH,
+    UNMET,
     ChainConstants,
     SampleFlows,
     Workspace,
@@ -641,32 +651,8 @@ class PowerChain:
                 )
             )
         duration = n * dt_s
-        (
-            duty,
-            machine_current,
-            rectified_voltage,
-            mechanical,
-            coil,
-            rectifier,
-            switch,
-            converter,
-            battery_internal,
-            harvested,
-            battery_current,
-            unmet,
-        ) = means
         # EnergyTotals' fields in order: the duration, then the mean powers times it.
-        energy_values = (
-            duration,
-            mechanical * duration,
-            coil * duration,
-            rectifier * duration,
-            switch * duration,
-            converter * duration,
-            battery_internal * duration,
-            harvested * duration,
-            unmet * duration,
-        )
+        energy_values = (duration, *(means[row] * duration for row in _ENERGY_ROWS))
         energy = _from_values(EnergyTotals, _TOTAL_FIELDS, energy_values)
         if math.isfinite(total_current):
             self.battery.update_from_sum(total_current, n, dt_s)
@@ -681,23 +667,16 @@ class PowerChain:
         )
         self._totals = totals
         self._velocity_rms = math.sqrt(sum_v2 / n)
+        # BlockEnergy's fields in order: the mode, the duty, the damping, then the means of
+        # the machine current to the battery current as ROWS has them.
         return _from_values(
             BlockEnergy,
             _BLOCK_FIELDS,
             (
                 self._mode,
-                duty,
+                means[DUTY],
                 self._emulated,
-                machine_current,
-                rectified_voltage,
-                mechanical,
-                coil,
-                rectifier,
-                switch,
-                converter,
-                battery_internal,
-                harvested,
-                battery_current,
+                *means[MACHINE_CURRENT:UNMET],
                 n,
                 dt_s,
                 energy,
@@ -743,6 +722,8 @@ def _frozen(cls: type[_T], **values: Any) -> _T:
 
 
 _TOTAL_FIELDS = tuple(f.name for f in fields(EnergyTotals))
+_ENERGY_ROWS = (MECHANICAL, COIL, RECTIFIER, SWITCH, CONVERTER, BATTERY_INTERNAL, HARVESTED, UNMET)
+"""The rows (``flows.ROWS``) whose means times the duration are EnergyTotals' energies."""
 _BLOCK_FIELDS = tuple(f.name for f in fields(BlockEnergy))
 
 

@@ -316,6 +316,37 @@ ARRAY_ROWS = 2 * FLOW_ROWS + WORK_ROWS + 1
 
 
 @kernel
+def _put(
+    c: FloatArray,
+    rows: FloatArray,
+    i: int,
+    duty: float,
+    machine_current: float,
+    rectified_voltage: float,
+    mechanical: float,
+    coil: float,
+    rectifier: float,
+    switch: float,
+    converter: float,
+    i_b: float,
+    unmet: float,
+) -> None:  # pragma: no cover - compiled
+    """A sample's twelve flows into rows[:, i]; the battery's loss and stored power from I_b."""
+    rows[_DUTY, i] = duty
+    rows[_MACHINE_CURRENT, i] = machine_current
+    rows[_RECTIFIED_VOLTAGE, i] = rectified_voltage
+    rows[_MECHANICAL, i] = mechanical
+    rows[_COIL, i] = coil
+    rows[_RECTIFIER, i] = rectifier
+    rows[_SWITCH, i] = switch
+    rows[_CONVERTER, i] = converter
+    rows[_BATTERY_INTERNAL, i] = c[_R_B] * i_b * i_b
+    rows[_HARVESTED, i] = c[_V_OC] * i_b
+    rows[_BATTERY_CURRENT, i] = i_b
+    rows[_UNMET, i] = unmet
+
+
+@kernel
 def _terms(
     c: FloatArray, w: FloatArray, n: int, kept_only: bool, em2_at_0: float
 ) -> None:  # pragma: no cover - compiled
@@ -529,18 +560,10 @@ def _boost(
         i_b, unmet = _battery(c, _B_V, p_out)
         cur = current[i]
         duty = w[_W_D, i]
-        rows[_DUTY, i] = duty
-        rows[_MACHINE_CURRENT, i] = cur
-        rows[_RECTIFIED_VOLTAGE, i] = v_in_at(w, i)
-        rows[_MECHANICAL, i] = w[_W_KS, i] * cur
-        rows[_COIL, i] = c[_R_C] * cur * cur
-        rows[_RECTIFIER, i] = c[_R_RECT] * cur * cur + c[_DROP] * cur
-        rows[_SWITCH, i] = sw
-        rows[_CONVERTER, i] = conv
-        rows[_BATTERY_INTERNAL, i] = c[_R_B] * i_b * i_b
-        rows[_HARVESTED, i] = c[_V_OC] * i_b
-        rows[_BATTERY_CURRENT, i] = i_b
-        rows[_UNMET, i] = unmet
+        _put(
+            c, rows, i, duty, cur, v_in_at(w, i), w[_W_KS, i] * cur, c[_R_C] * cur * cur,
+            c[_R_RECT] * cur * cur + c[_DROP] * cur, sw, conv, i_b, unmet,
+        )  # fmt: skip
         feasible[i] = w[_W_V_IN, i] > 0.0 and w[_W_NN, i] == 0.0 and duty <= c[_MAX_DUTY]
 
 
@@ -555,18 +578,9 @@ def _direct(
     rect = c[_R_RECT] * current * current + c[_DROP] * current
     mech = ks * current
     i_b, unmet = _battery(c, _B_V, mech - coil - rect)
-    rows[_DUTY, i] = 0.0
-    rows[_MACHINE_CURRENT, i] = current
-    rows[_RECTIFIED_VOLTAGE, i] = i_b * c[_R_B] + c[_V_OC]
-    rows[_MECHANICAL, i] = mech
-    rows[_COIL, i] = coil
-    rows[_RECTIFIER, i] = rect
-    rows[_SWITCH, i] = 0.0
-    rows[_CONVERTER, i] = 0.0
-    rows[_BATTERY_INTERNAL, i] = c[_R_B] * i_b * i_b
-    rows[_HARVESTED, i] = c[_V_OC] * i_b
-    rows[_BATTERY_CURRENT, i] = i_b
-    rows[_UNMET, i] = unmet
+    _put(
+        c, rows, i, 0.0, current, i_b * c[_R_B] + c[_V_OC], mech, coil, rect, 0.0, 0.0, i_b, unmet
+    )
     return abs(current - i_own) <= (i_own + 1.0) * c[_DIRECT_TOL]
 
 
@@ -589,26 +603,15 @@ def _synchronous(
         v_bt = i_b * c[_R_B] + c[_V_OC]
         v_link = _max(v_bt, need_v)
         duty = 1.0 - v_bt / v_link
-        rows[_SWITCH, i] = c[_R_SW_BOOST] * i_b * i_b
-        rows[_CONVERTER, i] = c[_R_L_BOOST] * i_b * i_b
+        switch = c[_R_SW_BOOST] * i_b * i_b
+        conv = c[_R_L_BOOST] * i_b * i_b
         feasible = duty <= c[_MAX_DUTY]
     else:
         i_b, unmet = _battery(c, _B_V, p_link)
         v_link = i_b * c[_R_B] + c[_V_OC]
-        duty = 0.0
-        rows[_SWITCH, i] = 0.0
-        rows[_CONVERTER, i] = 0.0
+        duty = switch = conv = 0.0
         feasible = need_v <= v_link
-    rows[_DUTY, i] = duty
-    rows[_MACHINE_CURRENT, i] = abs_i
-    rows[_RECTIFIED_VOLTAGE, i] = v_link
-    rows[_MECHANICAL, i] = mech
-    rows[_COIL, i] = coil
-    rows[_RECTIFIER, i] = bridge
-    rows[_BATTERY_INTERNAL, i] = c[_R_B] * i_b * i_b
-    rows[_HARVESTED, i] = c[_V_OC] * i_b
-    rows[_BATTERY_CURRENT, i] = i_b
-    rows[_UNMET, i] = unmet
+    _put(c, rows, i, duty, abs_i, v_link, mech, coil, bridge, switch, conv, i_b, unmet)
     return feasible and unmet == 0.0
 
 
@@ -621,6 +624,28 @@ def _idle(
         rows[r, i] = 0.0
     rows[_DUTY, i] = duty
     rows[_RECTIFIED_VOLTAGE, i] = rectified_voltage
+
+
+@kernel
+def _synchronous_or_idle(
+    c: FloatArray,
+    converter: bool,
+    v: FloatArray,
+    f: FloatArray,
+    rows: FloatArray,
+    masks: BoolArray,
+    i: int,
+    idle_duty: float,
+    idle_voltage: float,
+) -> None:  # pragma: no cover - compiled
+    """Sample i on the synchronous path where it makes a force, else idle (and feasible)."""
+    moving = f[i] != 0.0
+    if moving:
+        masks[1, i] = _synchronous(c, converter, v[i], f[i], rows, i)
+    else:
+        _idle(rows, i, idle_duty, idle_voltage)
+        masks[1, i] = True
+    masks[0, i] = moving
 
 
 # ----------------------------------------------------------------------------- the block
@@ -681,14 +706,7 @@ def process_block(
             feasible[i] = True
     elif active_mode:
         for i in range(n):
-            moving = f[i] != 0.0
-            if moving or n_moving == n:
-                feasible[i] = _synchronous(c, converter, v[i], f[i], rows, i)
-                synchronous[i] = True
-            else:
-                _idle(rows, i, idle_duty, idle_voltage)
-                synchronous[i] = False
-                feasible[i] = True
+            _synchronous_or_idle(c, converter, v, f, rows, masks, i, idle_duty, idle_voltage)
     else:
         # The passive path for every sample, then the synchronous one where the passive
         # hardware cannot brake the motion as asked (spare holds the passive rows).
@@ -714,13 +732,8 @@ def process_block(
                 if not use:  # an idle sample among passive ones keeps the idle duty
                     rows[_DUTY, i] = idle_duty
                 synchronous[i] = False
-            elif f[i] != 0.0:
-                feasible[i] = _synchronous(c, converter, v[i], f[i], rows, i)
-                synchronous[i] = True
             else:
-                _idle(rows, i, idle_duty, idle_voltage)
-                feasible[i] = True
-                synchronous[i] = False
+                _synchronous_or_idle(c, converter, v, f, rows, masks, i, idle_duty, idle_voltage)
     for r in range(FLOW_ROWS):
         sums[r] = _pairwise(rows[r], n)
         sums[MEANS + r] = sums[r] / n
