@@ -22,12 +22,14 @@ Laws by mode:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
 from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
 
+from boost_converter_node import chain_kernel
 from boost_converter_node.averaged import _copyto
 from boost_converter_node.averaged import _count as _count_nonzero
 from boost_converter_node.components import Battery, check_frequency_for_step
@@ -40,7 +42,17 @@ from boost_converter_node.emulation import (
 from boost_converter_node.errors import PowerChainError
 from boost_converter_node.flows import (
     BATTERY_CURRENT,
+    BATTERY_INTERNAL,
+    COIL,
+    CONVERTER,
+    DUTY,
+    HARVESTED,
+    MACHINE_CURRENT,
+    MECHANICAL,
+    RECTIFIER,
     ROWS,
+    SWITCH,
+    UNMET,
     ChainConstants,
     SampleFlows,
     Workspace,
@@ -51,6 +63,7 @@ from boost_converter_node.flows import (
     synchronous_rows,
 )
 from boost_converter_node.params import PowerChainParams
+from quarter_car_node.compiled import COMPILED, Kernel, check_kernel, flat64
 from regen_graph.contract import CONVERTER_CHANNELS, Mode
 from regen_graph.wire import ActuatorLaw, Command
 
@@ -179,9 +192,13 @@ class PowerChain:
 
     Args:
         params: The chain (default: the documented defaults, converter on).
+        kernel: ``compiled`` (default: :mod:`boost_converter_node.chain_kernel`) or
+            ``reference``, the numpy kernels of :mod:`boost_converter_node.flows` it was
+            checked against.
     """
 
-    def __init__(self, params: PowerChainParams | None = None) -> None:
+    def __init__(self, params: PowerChainParams | None = None, kernel: Kernel = COMPILED) -> None:
+        self.kernel = check_kernel(kernel)
         self.params = params if params is not None else PowerChainParams()
         self.battery = Battery(self.params.battery)
         self._mode = Mode.PASSIVE
@@ -193,8 +210,15 @@ class PowerChain:
         # Derived from self.params (rebuilt whenever it is another object): the flow
         # kernels' constants, emulation ranges by target damping, the last dt checked.
         self._constants = ChainConstants(self.params)
+        self._kernel_constants = chain_kernel.chain_constants(self._constants)
+        if self.kernel == COMPILED:
+            chain_kernel.preload(self._kernel_constants)
         self._ranges: dict[float, EmulationRange] = {}
         self._dt_checked: float | None = None
+        self._work: dict[int, _KernelWork] = {}
+        # The last passive or regenerative law: (command, params, law, emulated damping,
+        # idle duty), given again for the same command object.
+        self._held_law: tuple[Command, PowerChainParams, ActuatorLaw, float, float] | None = None
 
     # ------------------------------------------------------------------ state
 
@@ -305,13 +329,20 @@ class PowerChain:
         if not isinstance(command, Command):
             raise PowerChainError(f"command must be a Command, got {command!r}")
         p = self.params
+        held = self._held_law
+        if held is not None and held[0] is command and held[1] is p:
+            # The same passive or regenerative command again: the same law.
+            _, _, law, self._emulated, self._idle_duty = held
+            self._mode = command.mode
+            self._law = law
+            return law
         machine_limit = p.machine.force_limit_n
         limit = min(command.force_limit_n, machine_limit)
         self._idle_duty = 0.0
-        if command.mode == Mode.PASSIVE:
+        if command.mode is Mode.PASSIVE:
             law = ActuatorLaw.open_circuit()
             self._emulated = 0.0
-        elif command.mode == Mode.REGENERATIVE:
+        elif command.mode is Mode.REGENERATIVE:
             if p.converter_enabled:
                 rng = self._emulation_range(command.target_damping_ns_per_m)
                 self._emulated = rng.damping_ns_per_m
@@ -339,6 +370,12 @@ class PowerChain:
             )
         self._mode = command.mode
         self._law = law
+        # (an active law depends on the last block's damper velocity too)
+        self._held_law = (
+            None
+            if command.mode is Mode.ACTIVE
+            else (command, p, law, self._emulated, self._idle_duty)
+        )
         return law
 
     def _chain_constants(self) -> ChainConstants:
@@ -346,6 +383,7 @@ class PowerChain:
         c = self._constants
         if c.params is not self.params:
             c = self._constants = ChainConstants(self.params)
+            self._kernel_constants = chain_kernel.chain_constants(c)
             self._ranges = {}
             self._dt_checked = None
         return c
@@ -376,10 +414,42 @@ class PowerChain:
         v, f = np.broadcast_arrays(
             np.asarray(velocity_mps, dtype=np.float64), np.asarray(force_n, dtype=np.float64)
         )
-        rows, synchronous, feasible = self._rows(
-            self._chain_constants(), v.reshape(-1), f.reshape(-1), None
-        )
+        c = self._chain_constants()
+        if self.kernel == COMPILED:
+            work = self._run_kernel(v.reshape(-1), f.reshape(-1))
+            return flows_from_rows(
+                work.rows.copy(), work.synchronous.copy(), work.feasible.copy(), v.shape
+            )
+        rows, synchronous, feasible = self._rows(c, v.reshape(-1), f.reshape(-1), None)
         return flows_from_rows(rows, synchronous, feasible, v.shape)
+
+    def _run_kernel(self, v: Array, f: Array) -> _KernelWork:
+        """The compiled block step over v and f (1-D, as many); its results in the work.
+
+        Raises:
+            PowerChainError: on non-finite samples.
+        """
+        n = v.size
+        work = self._work.get(n)
+        if work is None:
+            if len(self._work) >= 8:
+                self._work.clear()
+            work = self._work[n] = _KernelWork(n)
+        status = chain_kernel.process_block(
+            self._kernel_constants,
+            v,
+            f,
+            self._mode is Mode.ACTIVE,
+            self.params.converter_enabled,
+            self._idle_duty,
+            self.params.battery.current_limit_a,
+            work.arrays,
+            work.masks,
+            work.sums,
+        )
+        if status != chain_kernel.OK:
+            raise PowerChainError("damper velocity and actuator force samples must be finite")
+        return work
 
     def _idle_column(self, c: ChainConstants) -> Array:
         return idle_column(
@@ -454,8 +524,8 @@ class PowerChain:
             PowerChainError: On mismatched or non-finite samples, dt_s <= 0, or a switching
                 frequency too low for dt_s.
         """
-        v = np.asarray(damper_velocity_mps, dtype=np.float64).reshape(-1)
-        f = np.asarray(actuator_force_n, dtype=np.float64).reshape(-1)
+        v = flat64(damper_velocity_mps)
+        f = flat64(actuator_force_n)
         if v.shape != f.shape:
             raise PowerChainError(
                 f"damper_velocity_mps and actuator_force_n must have the same length, "
@@ -464,7 +534,11 @@ class PowerChain:
         n = v.size
         if n == 0:
             raise PowerChainError("a block needs at least one sample")
-        if _count_nonzero(np.isfinite(v)) != n or _count_nonzero(np.isfinite(f)) != n:
+        compiled = self.kernel == COMPILED
+        # (the compiled kernel checks the samples itself, unless dt_s is refused first)
+        if (not compiled or not (math.isfinite(dt_s) and dt_s > 0.0)) and (
+            _count_nonzero(np.isfinite(v)) != n or _count_nonzero(np.isfinite(f)) != n
+        ):
             raise PowerChainError("damper velocity and actuator force samples must be finite")
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise PowerChainError(f"dt_s must be a finite number > 0, got {dt_s!r}")
@@ -475,68 +549,83 @@ class PowerChain:
                 p.switching_frequency_hz, dt_s, p.min_periods_per_sample, "the averaged model"
             )
             self._dt_checked = dt_s
-        rows, synchronous, feasible = self._rows(c, v, f, c.workspace(n))
+        if compiled:
+            work = self._run_kernel(v, f)
+            rows = work.rows
+            sums = work.sums.tolist()
+            means = sums[chain_kernel.MEANS :]
+            total_current = sums[BATTERY_CURRENT]
+            sum_v2 = sums[chain_kernel.SUM_V2]
+            n_sync = int(sums[chain_kernel.SYNCHRONOUS])
+            n_feasible = int(sums[chain_kernel.FEASIBLE])
+            n_limit = int(sums[chain_kernel.BATTERY_LIMIT])
+        else:
+            rows, synchronous, feasible = self._rows(c, v, f, c.workspace(n))
+            # One reduction for all the means (np.mean is the sum over n, as here).
+            row_sums = np.add.reduce(rows, axis=1)
+            means = (row_sums / n).tolist()
+            total_current = float(row_sums[BATTERY_CURRENT])
+            sum_v2 = float(np.add.reduce(np.multiply(v, v)))
+            n_sync = _count(synchronous, n)
+            n_feasible = _count(feasible, n)
+            n_limit = int(
+                _count_nonzero(
+                    np.greater(np.absolute(rows[BATTERY_CURRENT]), p.battery.current_limit_a)
+                )
+            )
         duration = n * dt_s
-        # One reduction for all the means (np.mean is the sum over n, as here).
-        sums = np.add.reduce(rows, axis=1)
-        (
-            duty,
-            machine_current,
-            rectified_voltage,
-            mechanical,
-            coil,
-            rectifier,
-            switch,
-            converter,
-            battery_internal,
-            harvested,
-            battery_current,
-            unmet,
-        ) = (sums / n).tolist()
-        energy = _frozen(
-            EnergyTotals,
-            duration_s=duration,
-            mechanical_j=mechanical * duration,
-            coil_j=coil * duration,
-            rectifier_j=rectifier * duration,
-            switch_j=switch * duration,
-            converter_j=converter * duration,
-            battery_internal_j=battery_internal * duration,
-            stored_j=harvested * duration,
-            unmet_j=unmet * duration,
-        )
-        i_b = rows[BATTERY_CURRENT]
-        total_current = float(sums[BATTERY_CURRENT])
+        # EnergyTotals' fields in order: the duration, then the mean powers times it.
+        energy_values = (duration, *(means[row] * duration for row in _ENERGY_ROWS))
+        energy = _from_values(EnergyTotals, _TOTAL_FIELDS, energy_values)
         if math.isfinite(total_current):
             self.battery.update_from_sum(total_current, n, dt_s)
         else:
-            self.battery.update(i_b, dt_s)  # raises on non-finite samples
-        self._totals = totals = self._totals.plus(energy)
-        self._velocity_rms = math.sqrt(float(np.add.reduce(np.multiply(v, v))) / n)
-        n_limit = int(_count_nonzero(np.greater(np.absolute(i_b), p.battery.current_limit_a)))
-        return _frozen(
-            BlockEnergy,
-            mode=self._mode,
-            duty_cycle=duty,
-            emulated_damping_ns_per_m=self._emulated,
-            machine_current_a=machine_current,
-            rectified_voltage_v=rectified_voltage,
-            mechanical_power_w=mechanical,
-            coil_loss_w=coil,
-            rectifier_loss_w=rectifier,
-            switch_loss_w=switch,
-            converter_loss_w=converter,
-            battery_internal_loss_w=battery_internal,
-            harvested_power_w=harvested,
-            battery_current_a=battery_current,
-            samples=n,
-            dt_s=dt_s,
-            energy=energy,
-            totals=totals,
-            synchronous_samples=_count(synchronous, n),
-            infeasible_samples=n - _count(feasible, n),
-            battery_limit_samples=n_limit,
+            self.battery.update(rows[BATTERY_CURRENT], dt_s)  # raises on non-finite samples
+        # EnergyTotals.plus, field by field
+        old = self._totals.__dict__
+        totals = _from_values(
+            EnergyTotals,
+            _TOTAL_FIELDS,
+            [old[name] + value for name, value in zip(_TOTAL_FIELDS, energy_values, strict=True)],
         )
+        self._totals = totals
+        self._velocity_rms = math.sqrt(sum_v2 / n)
+        # BlockEnergy's fields in order: the mode, the duty, the damping, then the means of
+        # the machine current to the battery current as ROWS has them.
+        return _from_values(
+            BlockEnergy,
+            _BLOCK_FIELDS,
+            (
+                self._mode,
+                means[DUTY],
+                self._emulated,
+                *means[MACHINE_CURRENT:UNMET],
+                n,
+                dt_s,
+                energy,
+                totals,
+                n_sync,
+                n - n_feasible,
+                n_limit,
+            ),
+        )
+
+
+class _KernelWork:
+    """The compiled block step's work and output arrays for blocks of n samples.
+
+    Args:
+        n: Samples per block.
+    """
+
+    __slots__ = ("arrays", "feasible", "masks", "rows", "sums", "synchronous")
+
+    def __init__(self, n: int) -> None:
+        self.arrays = np.empty((chain_kernel.ARRAY_ROWS, n))
+        self.rows = self.arrays[: chain_kernel.FLOW_ROWS]
+        self.masks = np.empty((2, n), dtype=bool)
+        self.synchronous, self.feasible = self.masks
+        self.sums = np.empty(chain_kernel.SUMS)
 
 
 _T = TypeVar("_T")
@@ -552,6 +641,19 @@ def _frozen(cls: type[_T], **values: Any) -> _T:
     """
     obj = object.__new__(cls)
     obj.__dict__.update(values)
+    return obj
+
+
+_TOTAL_FIELDS = tuple(f.name for f in fields(EnergyTotals))
+_ENERGY_ROWS = (MECHANICAL, COIL, RECTIFIER, SWITCH, CONVERTER, BATTERY_INTERNAL, HARVESTED, UNMET)
+"""The rows (``flows.ROWS``) whose means times the duration are EnergyTotals' energies."""
+_BLOCK_FIELDS = tuple(f.name for f in fields(BlockEnergy))
+
+
+def _from_values(cls: type[_T], names: Sequence[str], values: Sequence[Any]) -> _T:
+    """:func:`_frozen` from the field names and values in order (no keyword dict)."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(zip(names, values, strict=True))
     return obj
 
 

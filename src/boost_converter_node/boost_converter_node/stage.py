@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from boost_converter_node.chain import BlockEnergy, PowerChain
 from boost_converter_node.params import PowerChainParams
+from quarter_car_node.compiled import COMPILED, Kernel
 from regen_graph import cdr
 from regen_graph.contract import COMMAND_TOPIC, STATE_TOPIC, Block
 from regen_graph.lockstep import BlockGrid, Join
@@ -48,10 +49,12 @@ class ConverterStage:
 
     Args:
         params: The chain.
+        kernel: The chain's kernel (:mod:`quarter_car_node.compiled`).
     """
 
-    def __init__(self, params: PowerChainParams) -> None:
-        self.chain = PowerChain(params)
+    def __init__(self, params: PowerChainParams, kernel: Kernel = COMPILED) -> None:
+        self.kernel = kernel
+        self.chain = PowerChain(params, kernel)
         self._pending: PowerChainParams | None = None
         self._join = Join({COMMAND_TOPIC: 0, STATE_TOPIC: 0}, given={STATE_TOPIC: {0: None}})
 

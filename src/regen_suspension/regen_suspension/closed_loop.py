@@ -44,15 +44,14 @@ from harvest_controller.decision import DecisionParams, Preference
 from harvest_controller.roughness import RoughnessParams
 from harvest_controller.stage import ControllerStage, Decision
 from quarter_car_node import config as car_config
+from quarter_car_node.compiled import COMPILED, Kernel
 from quarter_car_node.config import CarConfig
 from quarter_car_node.iso2631 import weighted_rms
 from quarter_car_node.stage import CarBlock, CarStage
 from quarter_car_node.vehicle import DEFAULT_MECHANICAL_DAMPING_NS_PER_M, VehicleParams
 from regen_graph import cdr
 from regen_graph.contract import (
-    COMMAND_CHANNELS,
     CONVERTER_CHANNELS,
-    LAW_CHANNELS,
     ROAD_CHANNELS,
     STATE_CHANNELS,
     Block,
@@ -60,7 +59,6 @@ from regen_graph.contract import (
 )
 from regen_graph.lockstep import Timing
 from regen_graph.totals import RunTotals
-from regen_graph.wire import ActuatorLaw, Command
 from road_profile_node import config as road_config
 from road_profile_node.drive import RoadBlockSource, RoughnessSchedule, SpeedProfile
 from road_profile_node.iso8608 import resolve_phi0
@@ -416,20 +414,29 @@ class ClosedLoopResult:
         }
 
 
-def run_closed_loop(scenario: ClosedLoopScenario) -> ClosedLoopResult:
+def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> ClosedLoopResult:
     """Run the four stages in lockstep over the scenario (see the module docstring).
+
+    Args:
+        scenario: The run.
+        kernel: The cores' kernels: ``compiled`` (default) or ``reference``, the
+            pure-Python and numpy code they were checked against (the baseline of
+            ``benchmark core``).
 
     Raises:
         ClosedLoopError: for an invalid scenario (the cores raise their own errors for
             values they refuse).
+        KernelError: for an unknown kernel.
     """
     sc = scenario
     timing = sc.timing
     n, blocks = timing.samples, sc.blocks
     road = RoadStage(sc.road_source(), timing, sc.lookahead_blocks, blocks)
-    car = CarStage(sc.car_config())
-    controller = ControllerStage(sc.controller_params(), sc.car_config(), sc.chain_params())
-    converter = ConverterStage(sc.chain_params())
+    car = CarStage(sc.car_config(), kernel)
+    controller = ControllerStage(
+        sc.controller_params(), sc.car_config(), sc.chain_params(), kernel
+    )
+    converter = ConverterStage(sc.chain_params(), kernel)
     totals = RunTotals(timing.block_ns * 1e-9)
     rec = _Record(blocks, n)
     queue: deque[Callable[[], None]] = deque()
@@ -459,34 +466,29 @@ def run_closed_loop(scenario: ClosedLoopScenario) -> ClosedLoopResult:
         for d in decisions:
             rec.take_decision(d)
             totals.add_mode(d.command.mode.label)
-            stamp, values = _wire_record(d.stamp_ns, COMMAND_CHANNELS, d.command.as_values())
-            later(on_steps, converter.put_command, stamp, Command.from_values(values))
+            later(on_steps, converter.put_command, d.stamp_ns, d.command)
 
     def on_steps(steps: list[ConverterStep]) -> None:
         for s in steps:
             if s.energy is not None:
-                _, values = _wire_record(
-                    s.energy_stamp_ns, CONVERTER_CHANNELS, s.energy.as_values()
-                )
-                totals.add_converter(values[CONVERTER_CHANNELS.index("harvested_power_w")])
+                values = s.energy.as_values()
+                totals.add_converter(values[_HARVESTED])
                 rec.converter[s.j - 1] = values
-                soc = _wire_soc(s.stamp_ns, s.battery)
+                soc = _wire_soc(s.battery)
                 rec.soc[s.j - 1] = soc
                 totals.add_soc(soc)
                 later(on_decisions, controller.put_soc, s.stamp_ns, soc)
-            stamp, values = _wire_record(s.stamp_ns, LAW_CHANNELS, s.law.as_values())
-            law = ActuatorLaw.from_values(values)
             if s.j < blocks:
-                rec.force_limit_n[s.j] = law.force_limit_n
-            if road.take_law(stamp) is not None:
+                rec.force_limit_n[s.j] = s.law.force_limit_n
+            if road.take_law(s.stamp_ns) is not None:
                 pump()
-            later(on_state, car.put_law, stamp, law)
+            later(on_state, car.put_law, s.stamp_ns, s.law)
 
     # What the nodes publish at start: the command for block 0, the battery's first report.
     start = controller.start()
     assert start is not None
     on_decisions([start])
-    later(on_decisions, controller.put_soc, 0, _wire_soc(0, converter.battery()))
+    later(on_decisions, controller.put_soc, 0, _wire_soc(converter.battery()))
     pump()
     while not road.done:
         if not queue:
@@ -514,26 +516,28 @@ def run_closed_loop(scenario: ClosedLoopScenario) -> ClosedLoopResult:
 def _wire_block(
     start_ns: int, dt_ns: int, channels: tuple[str, ...], samples: FloatArray
 ) -> Block:
-    """A block as a subscriber decodes it: through the graph's CDR codec."""
-    decoded = cdr.read_block(cdr.write_block(start_ns, dt_ns, channels, samples), channels)
-    assert decoded is not None
-    return Block.from_table(decoded[0], channels, decoded[1])
+    """A block as a subscriber decodes it from the graph's CDR (``cdr.write_block``).
+
+    The CDR of a block is its table of float64 (the time offsets, then the samples) copied
+    byte for byte, so the table is the block decoded; building it here is exact and skips
+    the bytes (``tests/unit/test_closed_loop.py`` holds it to the codec's round trip).
+    """
+    table = np.empty((samples.shape[0], len(channels) + 1))
+    table[:, 0] = np.arange(1, samples.shape[0] + 1, dtype=np.float64) * dt_ns
+    table[:, 1:] = samples
+    return Block.from_table(start_ns, channels, table)
 
 
-def _wire_record(
-    stamp_ns: int, channels: tuple[str, ...], values: Sequence[float]
-) -> tuple[int, tuple[float, ...]]:
-    """A record as a subscriber decodes it."""
-    decoded = cdr.read_record(cdr.write_record(stamp_ns, channels, values), channels)
-    assert decoded is not None
-    return decoded
+def _wire_soc(battery: cdr.BatteryReading) -> float:
+    """The battery's state of charge as ``/battery/state`` carries it: a float32.
+
+    The records of the loop (commands, laws, converter state) carry float64 values, which
+    the codec passes unchanged; only the SOC is rounded on the wire.
+    """
+    return float(np.float32(battery.percentage))
 
 
-def _wire_soc(stamp_ns: int, battery: cdr.BatteryReading) -> float:
-    """The battery's state of charge as ``/battery/state`` carries it (a float32)."""
-    decoded = cdr.read_battery_percentage(cdr.write_battery(stamp_ns, battery))
-    assert decoded is not None
-    return decoded[1]
+_HARVESTED = CONVERTER_CHANNELS.index("harvested_power_w")
 
 
 class _Record:

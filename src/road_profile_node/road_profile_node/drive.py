@@ -30,6 +30,12 @@ from road_profile_node.road import (
 
 FloatArray = npt.NDArray[np.float64]
 
+CHUNK_S: float = 20.0
+"""Simulated time whose road samples are computed at once (s): one chirp-z transform per
+chunk. Its FFT has about K + M points (K sinusoids, M samples), so its cost per sample falls
+as the chunk grows: at K = 10⁴ and 1 kHz, 20 s cost about a seventh per sample of what 1 s
+did (the closed loop's largest cost once the cores were compiled)."""
+
 
 class DriveError(ValueError):
     """An invalid speed profile, roughness schedule or block layout."""
@@ -70,6 +76,10 @@ class SpeedProfile:
     def distance(self, t_s: npt.ArrayLike) -> FloatArray:
         """Distance (m) travelled from t = 0 to t (exact for the piecewise-linear speed)."""
         t = np.asarray(t_s, dtype=np.float64)
+        if len(self.times_s) == 1:
+            # The trapezoid below at one speed v: 0 + (t − 0)·0.5·(v + v), which is t·v to
+            # the bit (the halving and the doubling are exact).
+            return t * self.speeds_mps[0]
         knots = np.array(self.times_s, dtype=np.float64)
         v = np.array(self.speeds_mps, dtype=np.float64)
         # Breakpoints with t = 0 prepended; distance at each knot by the trapezoid rule.
@@ -187,9 +197,13 @@ class RoadBlockSource:
         self.speed = speed
         self.schedule = schedule or RoughnessSchedule.uniform(spec.phi0)
         self.track = RoadTrack(RoadRealisation(spec, seed))
-        # Blocks are computed a chunk (about one simulated second) at a time: one chirp-z
-        # transform per chunk instead of one per block.
-        self.chunk_blocks = max(1, round(1.0 / (self.n * self.dt_s)))
+        # Blocks are computed a chunk (about CHUNK_S) at a time: one chirp-z transform per
+        # chunk instead of one per block.
+        self.chunk_blocks = max(1, round(CHUNK_S / (self.n * self.dt_s)))
+        # At a constant speed every chunk is the same uniform grid in distance: one
+        # chirp-z plan serves them all (the spacing taken from each chunk's end points
+        # differed in its last bits from chunk to chunk, and each spacing made a plan).
+        self._spacing_m = speed.speeds_mps[0] * self.dt_s if len(speed.speeds_mps) == 1 else None
         self._chunk_index = -1
         self._chunk: FloatArray = np.empty((0, 5))
 
@@ -209,10 +223,20 @@ class RoadBlockSource:
         t = (k0 * self.n + np.arange(1, n_blocks * self.n + 1, dtype=np.float64)) * self.dt_s
         s = self.speed.distance(t)
         v = self.speed.speed(t)
-        z, dz = self.track.sample(s)
-        a, da = self.schedule.scale(s, self.spec.phi0)
-        elevation = a * z
-        slope = a * dz + da * z
+        if self._spacing_m is not None:
+            z, dz = self.track.realisation.elevation_and_slope_uniform(
+                float(s[0]), self._spacing_m, s.size
+            )
+        else:
+            z, dz = self.track.sample(s)
+        if self.schedule.phi0s == (self.spec.phi0,):
+            # One segment of the spec's own Φ0: a = 1 and da/ds = 0 exactly, so a·z is z
+            # and a·dz + da·z is dz (up to the sign of a zero).
+            elevation, slope = z, dz
+        else:
+            a, da = self.schedule.scale(s, self.spec.phi0)
+            elevation = a * z
+            slope = a * dz + da * z
         return np.column_stack((elevation, v * slope, slope, s, v))
 
 
