@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from quarter_car_node.actuator import ActuatorLaw
 
 from boost_converter_node import chain_kernel
 from boost_converter_node.chain import PowerChain
@@ -29,6 +28,7 @@ from quarter_car_node.compiled import COMPILING_MESSAGE, KernelError, check_kern
 from quarter_car_node.integrator import QuarterCar
 from quarter_car_node.model import state_space
 from quarter_car_node.vehicle import DEFAULT_VEHICLE
+from regen_graph.wire import ActuatorLaw
 from regen_suspension.bench_core import default_scenario, summary_figures, switching_scenario
 from regen_suspension.closed_loop import run_closed_loop
 
@@ -294,7 +294,7 @@ def _run_car_kernel(env: dict[str, str], cwd: Path) -> subprocess.CompletedProce
     code = (
         "import numpy as np\n"
         "from quarter_car_node.integrator import QuarterCar\n"
-        "from quarter_car_node.actuator import ActuatorLaw\n"
+        "from regen_graph.wire import ActuatorLaw\n"
         "QuarterCar().step_block(np.zeros(3), ActuatorLaw())\n"
     )
     return subprocess.run(
@@ -327,7 +327,7 @@ def test_where_the_install_space_is_not_writable_the_users_cache_is_used(tmp_pat
         "caching.InTreeCacheLocator.from_function = classmethod(lambda cls, f, s: None)\n"
         "import numpy as np\n"
         "from quarter_car_node.integrator import QuarterCar\n"
-        "from quarter_car_node.actuator import ActuatorLaw\n"
+        "from regen_graph.wire import ActuatorLaw\n"
         "QuarterCar().step_block(np.zeros(3), ActuatorLaw())\n"
     )
     result = subprocess.run(

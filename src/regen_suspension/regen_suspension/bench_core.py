@@ -31,7 +31,13 @@ from pathlib import Path
 from typing import Any
 
 from quarter_car_node.compiled import COMPILED, REFERENCE, Kernel
-from regen_suspension.closed_loop import ClosedLoopResult, ClosedLoopScenario, run_closed_loop
+from regen_graph.contract import Mode
+from regen_suspension.closed_loop import (
+    ClosedLoopResult,
+    ClosedLoopScenario,
+    run_closed_loop,
+    scenario_from_params,
+)
 from road_profile_node.drive import RoughnessSchedule
 from road_profile_node.iso8608 import phi0_for_class
 
@@ -58,23 +64,8 @@ class Case:
 
 
 def default_scenario(duration_s: float = 120.0) -> ClosedLoopScenario:
-    """The default scenario of ``simulate``, from the installed params files."""
-    from regen_suspension.params import effective_params, installed_config
-    from regen_suspension.simulate import DEFAULT_PARAMS_FILES
-
-    files = [installed_config(n) for n in DEFAULT_PARAMS_FILES]
-    road = effective_params(files, "road_profile_node")
-    car = effective_params(files, "quarter_car_node")
-    rate = float(road["physics_rate_hz"])
-    return ClosedLoopScenario(
-        road_class=str(road["road_class"]),
-        seed=int(road["seed"]),
-        speed_kmh=float(road["speed_kmh"]),
-        duration_s=duration_s,
-        dt_s=1.0 / rate,
-        samples_per_block=round(rate / float(road["exchange_rate_hz"])),
-        mechanical_damping_ns_per_m=float(car["mechanical_damping"]),
-    )
+    """The default scenario of ``simulate``: the nodes' own defaults, ``duration_s`` long."""
+    return replace(scenario_from_params({}), duration_s=duration_s)
 
 
 def switching_scenario() -> ClosedLoopScenario:
@@ -102,8 +93,10 @@ def cases(duration_s: float = 120.0) -> list[Case]:
 
 def summary_figures(result: ClosedLoopResult) -> dict[str, float]:
     """Every summary figure of a run: its totals and the figures of merit."""
+    numbers = {k: float(v) for k, v in result.summary().items() if not isinstance(v, str)}
     return {
-        **result.summary(),
+        **numbers,
+        "final_mode_code": float(Mode.from_label(result.summary()["final_mode"])),
         "aw_rms_mps2": result.aw_rms_mps2(),
         "tyre_load_rms_rel": result.tyre_load_rms_rel(),
         "travel_rms_m": result.travel_rms_m(),

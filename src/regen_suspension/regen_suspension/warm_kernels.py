@@ -14,8 +14,6 @@ import sys
 import time
 
 import numpy as np
-from quarter_car_node.actuator import ActuatorLaw
-from road_profile_node.contract import Mode
 
 from boost_converter_node.chain import Command, PowerChain
 from boost_converter_node.params import PowerChainParams
@@ -24,6 +22,8 @@ from harvest_controller.roughness import RoughnessEstimator
 from quarter_car_node.compiled import notice_prefix
 from quarter_car_node.integrator import QuarterCar
 from quarter_car_node.vehicle import DEFAULT_VEHICLE
+from regen_graph.contract import Mode
+from regen_graph.wire import ActuatorLaw
 
 
 def warm() -> None:
