@@ -24,10 +24,10 @@ from boost_converter_node import chain_kernel
 from boost_converter_node.chain import PowerChain
 from harvest_controller.plant import LinearLaw
 from harvest_controller.roughness import RoughnessEstimator, RoughnessParams
-from quarter_car_node.compiled import COMPILING_MESSAGE, KernelError, check_kernel
 from quarter_car_node.integrator import QuarterCar
 from quarter_car_node.model import state_space
 from quarter_car_node.vehicle import DEFAULT_VEHICLE
+from regen_graph.kernels import COMPILING_MESSAGE, KernelError, check_kernel
 from regen_graph.wire import ActuatorLaw
 from regen_suspension.bench_core import default_scenario, summary_figures, switching_scenario
 from regen_suspension.closed_loop import run_closed_loop
@@ -236,12 +236,13 @@ def test_kernels_are_compiled_without_fused_multiply_adds(tmp_path: Path) -> Non
         import re
         from boost_converter_node import chain_kernel
         from harvest_controller import roughness_kernel
-        from quarter_car_node import car_kernel, compiled
+        from quarter_car_node import car_kernel
+        from regen_graph import kernels
         from regen_suspension.closed_loop import ClosedLoopScenario, run_closed_loop
 
         run_closed_loop(ClosedLoopScenario(duration_s=1.0))  # compiles every kernel
         fma = re.compile(r"\\bv?f(n)?m(add|sub)\\d{3}[sp]d\\b")
-        modules = (compiled, car_kernel, roughness_kernel, chain_kernel)
+        modules = (kernels, car_kernel, roughness_kernel, chain_kernel)
         checked = 0
         for m in modules:
             for name in dir(m):

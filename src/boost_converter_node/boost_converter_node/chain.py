@@ -63,8 +63,8 @@ from boost_converter_node.flows import (
     synchronous_rows,
 )
 from boost_converter_node.params import PowerChainParams
-from quarter_car_node.compiled import COMPILED, Kernel, check_kernel, flat64
 from regen_graph.contract import CONVERTER_CHANNELS, Mode
+from regen_graph.kernels import COMPILED, Kernel, check_kernel, flat64
 from regen_graph.wire import ActuatorLaw, Command
 
 Array = npt.NDArray[np.float64]

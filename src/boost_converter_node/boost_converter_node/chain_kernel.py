@@ -29,9 +29,9 @@ import numpy as np
 import numpy.typing as npt
 
 from boost_converter_node.averaged import DutySolverConstants
-from quarter_car_node.compiled import kernel
-from quarter_car_node.compiled import maximum as _max
-from quarter_car_node.compiled import minimum as _min
+from regen_graph.kernels import kernel
+from regen_graph.kernels import maximum as _max
+from regen_graph.kernels import minimum as _min
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 from boost_converter_node.chain import BlockEnergy, PowerChain
 from boost_converter_node.params import PowerChainParams
-from quarter_car_node.compiled import COMPILED, Kernel
 from regen_graph import cdr
 from regen_graph.contract import COMMAND_TOPIC, STATE_TOPIC, Block
+from regen_graph.kernels import COMPILED, Kernel
 from regen_graph.lockstep import BlockGrid, Join
 from regen_graph.wire import ActuatorLaw, Command
 
@@ -49,7 +49,7 @@ class ConverterStage:
 
     Args:
         params: The chain.
-        kernel: The chain's kernel (:mod:`quarter_car_node.compiled`).
+        kernel: The chain's kernel (:mod:`regen_graph.kernels`).
     """
 
     def __init__(self, params: PowerChainParams, kernel: Kernel = COMPILED) -> None:

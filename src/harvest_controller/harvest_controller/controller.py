@@ -47,13 +47,13 @@ from harvest_controller.laws import (
 )
 from harvest_controller.plant import LinearLaw, PlantError
 from harvest_controller.roughness import RoughnessEstimate, RoughnessEstimator, RoughnessParams
-from quarter_car_node.compiled import COMPILED, Kernel, flat64
 from quarter_car_node.vehicle import (
     DEFAULT_MECHANICAL_DAMPING_NS_PER_M,
     DEFAULT_VEHICLE,
     VehicleParams,
 )
 from regen_graph.contract import Mode, parse_label
+from regen_graph.kernels import COMPILED, Kernel, flat64
 from regen_graph.wire import Command
 
 FloatArray = npt.NDArray[np.float64]

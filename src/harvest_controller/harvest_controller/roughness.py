@@ -55,8 +55,8 @@ from harvest_controller.plant import (
     frequency_grid,
     road_psd_per_phi0,
 )
-from quarter_car_node.compiled import COMPILED, Kernel, check_kernel, flat64
 from quarter_car_node.vehicle import VehicleParams
+from regen_graph.kernels import COMPILED, Kernel, check_kernel, flat64
 from road_profile_node.iso8608 import CLASS_LETTERS, DEFAULT_WAVINESS, classify_phi0
 
 FloatArray = npt.NDArray[np.float64]

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from quarter_car_node.compiled import kernel
+from regen_graph.kernels import kernel
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -16,9 +16,9 @@ from boost_converter_node.params import PowerChainParams
 from harvest_controller.config import for_plant
 from harvest_controller.controller import ControllerParams, HarvestController
 from harvest_controller.roughness import RoughnessEstimate
-from quarter_car_node.compiled import COMPILED, Kernel
 from quarter_car_node.config import CarConfig
 from regen_graph.contract import BATTERY_TOPIC, STATE_TOPIC, Block
+from regen_graph.kernels import COMPILED, Kernel
 from regen_graph.lockstep import BlockGrid, BlockRefused, Join
 from regen_graph.wire import Command
 
@@ -47,7 +47,7 @@ class ControllerStage:
         params: The controller's own configuration (:func:`harvest_controller.config.from_params`).
         car: The car it controls (or later, :meth:`set_car`).
         chain: The converter's chain (or later, :meth:`set_chain`).
-        kernel: The roughness estimator's kernel (:mod:`quarter_car_node.compiled`).
+        kernel: The roughness estimator's kernel (:mod:`regen_graph.kernels`).
     """
 
     def __init__(

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from quarter_car_node.compiled import kernel, maximum, minimum
+from regen_graph.kernels import kernel, maximum, minimum
 
 FloatArray = npt.NDArray[np.float64]
 

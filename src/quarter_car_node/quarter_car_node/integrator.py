@@ -50,9 +50,9 @@ import scipy.linalg
 import scipy.signal
 
 from quarter_car_node import car_kernel
-from quarter_car_node.compiled import COMPILED, Kernel, check_kernel
 from quarter_car_node.model import state_space
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParameterError, VehicleParams
+from regen_graph.kernels import COMPILED, Kernel, check_kernel
 from regen_graph.wire import ActuatorLaw
 
 FloatArray = npt.NDArray[np.float64]

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from quarter_car_node.compiled import COMPILED, Kernel
 from quarter_car_node.config import CarConfig
 from quarter_car_node.integrator import QuarterCar
 from regen_graph.contract import LAW_TOPIC, ROAD_TOPIC, STATE_CHANNELS, Block
+from regen_graph.kernels import COMPILED, Kernel
 from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, BlockGrid, BlockRefused, Join, Timing
 from regen_graph.wire import ActuatorLaw
 
@@ -50,7 +50,7 @@ class CarStage:
 
     Args:
         config: The car.
-        kernel: The integrator's kernel (:mod:`quarter_car_node.compiled`).
+        kernel: The integrator's kernel (:mod:`regen_graph.kernels`).
     """
 
     def __init__(self, config: CarConfig, kernel: Kernel = COMPILED) -> None:

@@ -4,8 +4,10 @@ Every package of the simulator stands on this one (and on pure cores), never on 
 package's node module. Without rclpy: :mod:`.contract` (modes, channel layouts, node
 names), :mod:`.wire` (the actuator law and the command as they travel), :mod:`.lockstep`
 (which blocks may go out, the join of a node's inputs), :mod:`.totals` (the totals of a
-run). With rclpy: :mod:`.graph` (topics, types, QoS, codecs), :mod:`.node_support`
-(parameters, health, ``main()``) and :mod:`.stop` (SIGINT and SIGTERM).
+run), :mod:`.kernels` (how the cores' numba kernels are compiled and cached, and the
+choice of the pure-Python reference). With rclpy: :mod:`.graph` (topics, types, QoS,
+codecs), :mod:`.node_support` (parameters, health, ``main()``) and :mod:`.stop` (SIGINT
+and SIGTERM).
 """
 
 import os as _os

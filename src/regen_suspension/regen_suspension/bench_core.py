@@ -30,8 +30,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from quarter_car_node.compiled import COMPILED, REFERENCE, Kernel
 from regen_graph.contract import Mode
+from regen_graph.kernels import COMPILED, REFERENCE, Kernel
 from regen_suspension.closed_loop import (
     ClosedLoopResult,
     ClosedLoopScenario,

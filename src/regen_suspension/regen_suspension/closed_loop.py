@@ -44,7 +44,6 @@ from harvest_controller.decision import DecisionParams, Preference
 from harvest_controller.roughness import RoughnessParams
 from harvest_controller.stage import ControllerStage, Decision
 from quarter_car_node import config as car_config
-from quarter_car_node.compiled import COMPILED, Kernel
 from quarter_car_node.config import CarConfig
 from quarter_car_node.iso2631 import weighted_rms
 from quarter_car_node.stage import CarBlock, CarStage
@@ -57,6 +56,7 @@ from regen_graph.contract import (
     Block,
     Mode,
 )
+from regen_graph.kernels import COMPILED, Kernel
 from regen_graph.lockstep import Timing
 from regen_graph.totals import RunTotals
 from road_profile_node import config as road_config

@@ -19,10 +19,10 @@ from boost_converter_node.chain import Command, PowerChain
 from boost_converter_node.params import PowerChainParams
 from harvest_controller.plant import LinearLaw
 from harvest_controller.roughness import RoughnessEstimator
-from quarter_car_node.compiled import notice_prefix
 from quarter_car_node.integrator import QuarterCar
 from quarter_car_node.vehicle import DEFAULT_VEHICLE
 from regen_graph.contract import Mode
+from regen_graph.kernels import notice_prefix
 from regen_graph.wire import ActuatorLaw
 
 
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     del argv
     notice_prefix("[setup]")
     start = time.perf_counter()
-    from quarter_car_node.compiled import NOTICE
+    from regen_graph.kernels import NOTICE
 
     warm()
     if NOTICE.told:

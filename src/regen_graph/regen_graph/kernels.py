@@ -1,7 +1,9 @@
 """How the numerical kernels are compiled, cached and switched to the Python reference.
 
 One owner for the compile options, the cache, the choice between the kernels and the
-pure-Python reference, and numpy's semantics of the scalar helpers every kernel uses.
+pure-Python reference, and numpy's semantics of the scalar helpers every kernel uses. It
+lives in the graph layer, which every package stands on, so that the car, the controller
+and the converter share it without depending on one another.
 
 The per-sample loops of the closed loop (the car's block step, the roughness estimator's
 filter and window, the power chain's averaged model) are compiled by numba, ahead of their
