@@ -206,14 +206,18 @@ def test_bad_scenarios(kwargs: dict, match: str) -> None:
 
 
 def test_the_loop_decodes_blocks_and_the_soc_as_the_codec_does() -> None:
-    """The reference loop skips the bytes; what it builds is what a subscriber decodes."""
+    """The reference loop skips the bytes; what it hands over is what a subscriber decodes.
+
+    It hands each stage a block's samples as they are, with its stamp on the grid, and
+    takes the sample times from the grid: the decoded block has that stamp, those times
+    and those samples."""
     from hypothesis import given, settings
     from hypothesis import strategies as st
     from hypothesis.extra.numpy import arrays
 
     from regen_graph import cdr
     from regen_graph.contract import STATE_CHANNELS, Block
-    from regen_suspension.closed_loop import _wire_block, _wire_soc
+    from regen_suspension.closed_loop import _sample_times_ns, _wire_soc
 
     c = len(STATE_CHANNELS)
     finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
@@ -226,15 +230,15 @@ def test_the_loop_decodes_blocks_and_the_soc_as_the_codec_does() -> None:
         soc=st.floats(0.0, 1.0),
     )
     def check(samples: np.ndarray, start_k: int, dt_ns: int, soc: float) -> None:
-        start = start_k * dt_ns * samples.shape[0]
+        n = samples.shape[0]
+        start = start_k * dt_ns * n
         raw = cdr.write_block(start, dt_ns, STATE_CHANNELS, samples)
         decoded = cdr.read_block(raw, STATE_CHANNELS)
         assert decoded is not None
         via_bytes = Block.from_table(decoded[0], STATE_CHANNELS, decoded[1])
-        direct = _wire_block(start, dt_ns, STATE_CHANNELS, samples)
-        assert direct.start_ns == via_bytes.start_ns
-        assert np.array_equal(direct.times_ns, via_bytes.times_ns)
-        assert np.array_equal(direct.data, via_bytes.data)
+        assert via_bytes.start_ns == start
+        assert np.array_equal(_sample_times_ns(dt_ns, start_k * n, n), via_bytes.times_ns)
+        assert np.array_equal(samples, via_bytes.data)
         battery = cdr.BatteryReading(12.6, 0.0, 30.0, 50.0, soc, 0, 0)
         read = cdr.read_battery_percentage(cdr.write_battery(start, battery))
         assert read is not None

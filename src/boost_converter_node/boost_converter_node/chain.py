@@ -22,6 +22,7 @@ Laws by mode:
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any, TypeVar
@@ -181,10 +182,12 @@ class BlockEnergy:
 
     def as_values(self) -> list[float]:
         """Values in the order of ``graph.CONVERTER_CHANNELS`` (the mode as its code)."""
-        return [
-            float(int(self.mode)) if name == "mode" else float(getattr(self, name))
-            for name in CONVERTER_CHANNELS
-        ]
+        return [float(int(self.mode)), *map(float, _CHANNEL_VALUES(self))]
+
+
+assert CONVERTER_CHANNELS[0] == "mode"
+_CHANNEL_VALUES = operator.attrgetter(*CONVERTER_CHANNELS[1:])
+"""The fields of ``CONVERTER_CHANNELS`` after the mode, as a tuple."""
 
 
 class PowerChain:

@@ -10,15 +10,24 @@ from command j.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
 
 from boost_converter_node.chain import BlockEnergy, PowerChain
 from boost_converter_node.params import PowerChainParams
 from regen_graph import cdr
-from regen_graph.contract import COMMAND_TOPIC, STATE_TOPIC, Block
+from regen_graph.contract import COMMAND_TOPIC, STATE_CHANNELS, STATE_TOPIC, Block
 from regen_graph.kernels import COMPILED, Kernel
-from regen_graph.lockstep import BlockGrid, Join
+from regen_graph.lockstep import BlockGrid, Join, Timing
 from regen_graph.wire import ActuatorLaw, Command
+
+FloatArray = npt.NDArray[np.float64]
+
+_DAMPER_VELOCITY = STATE_CHANNELS.index("damper_velocity_mps")
+_ACTUATOR_FORCE = STATE_CHANNELS.index("actuator_force_n")
 
 _TECHNOLOGY = {"nimh": cdr.TECHNOLOGY_NIMH, "li_ion": cdr.TECHNOLOGY_LION}
 
@@ -50,13 +59,22 @@ class ConverterStage:
     Args:
         params: The chain.
         kernel: The chain's kernel (:mod:`regen_graph.kernels`).
+        timing: The run's timing when the caller knows it (else the first state block
+            tells the grid, and each block its sample spacing).
     """
 
-    def __init__(self, params: PowerChainParams, kernel: Kernel = COMPILED) -> None:
+    def __init__(
+        self, params: PowerChainParams, kernel: Kernel = COMPILED, timing: Timing | None = None
+    ) -> None:
         self.kernel = kernel
         self.chain = PowerChain(params, kernel)
         self._pending: PowerChainParams | None = None
-        self._join = Join({COMMAND_TOPIC: 0, STATE_TOPIC: 0}, given={STATE_TOPIC: {0: None}})
+        self._join = Join(
+            {COMMAND_TOPIC: 0, STATE_TOPIC: 0},
+            given={STATE_TOPIC: {0: None}},
+            grid=timing.grid if timing is not None else None,
+        )
+        self._dt_ns = timing.dt_ns if timing is not None else 0
 
     @property
     def params(self) -> PowerChainParams:
@@ -75,21 +93,22 @@ class ConverterStage:
     def battery(self) -> cdr.BatteryReading:
         """The battery now, as ``/battery/state`` reports it."""
         c = self.chain
-        current = c.battery_current_a
-        return cdr.BatteryReading(
-            voltage_v=c.battery_voltage_v,
-            current_a=current,
-            charge_ah=c.battery_charge_ah,
-            capacity_ah=c.battery_capacity_ah,
-            percentage=c.battery_percentage,
-            status=(
+        b = c.battery
+        current = b.current_a
+        return _battery_reading(
+            b.voltage_v,
+            current,
+            b.charge_ah,
+            b.capacity_ah,
+            b.percentage,
+            (
                 cdr.STATUS_CHARGING
                 if current > 0.0
                 else cdr.STATUS_DISCHARGING
                 if current < 0.0
                 else cdr.STATUS_NOT_CHARGING
             ),
-            technology=_TECHNOLOGY.get(c.params.battery.chemistry, cdr.TECHNOLOGY_UNKNOWN),
+            _TECHNOLOGY.get(c.params.battery.chemistry, cdr.TECHNOLOGY_UNKNOWN),
         )
 
     def put_command(self, stamp_ns: int, command: Command) -> list[ConverterStep]:
@@ -103,26 +122,85 @@ class ConverterStage:
             self._join.set_grid(BlockGrid(block.end_ns - block.start_ns))
         assert self._join.grid is not None
         k = self._join.grid.check_block(STATE_TOPIC, block.start_ns, block.end_ns)
-        self._join.put(STATE_TOPIC, block.start_ns, k + 1, block)
+        self._join.put(STATE_TOPIC, block.start_ns, k + 1, (block.data, block.sample_ns))
+        return self._advance()
+
+    def take_state(self, stamp_ns: int, samples: FloatArray) -> list[ConverterStep]:
+        """Take the samples (N × ``STATE_CHANNELS``) of the state block at ``stamp_ns``.
+
+        As the reference loop's car wrote them, on the run's timing (given to the
+        constructor). They are taken as they are: samples of the run's own car on its own
+        grid cannot fail the check of :meth:`put_state`, which the node applies to what
+        arrives on the wire. The join still refuses a stamp off the grid, a repeat or one
+        ahead.
+        """
+        grid = self._join.grid
+        assert grid is not None, "take_state needs the timing given to the constructor"
+        k = grid.index(STATE_TOPIC, stamp_ns)
+        self._join.put(STATE_TOPIC, stamp_ns, k + 1, (samples, self._dt_ns))
         return self._advance()
 
     def _advance(self) -> list[ConverterStep]:
         out = []
-        for j, inputs in self._join.ready():
-            state: Block | None = inputs[STATE_TOPIC]
-            energy = None
-            energy_stamp = 0
-            if state is not None:
-                energy = self.chain.process_block(
-                    state.column("damper_velocity_mps"),
-                    state.column("actuator_force_n"),
-                    state.sample_ns * 1e-9,
-                )
-                energy_stamp = state.start_ns
-                if self._pending is not None:
-                    self.chain.reconfigure(self._pending)
-                    self._pending = None
-            stamp = state.end_ns if state is not None else 0
-            law = self.chain.law_for(inputs[COMMAND_TOPIC])
-            out.append(ConverterStep(j, stamp, law, energy, energy_stamp, self.battery()))
+        join = self._join
+        while (inputs := join.take()) is not None:
+            command, state = inputs
+            out.append(self.step(join.next - 1, command, state))
         return out
+
+    def step(
+        self, j: int, command: Command, state: tuple[FloatArray, int] | None
+    ) -> ConverterStep:
+        """Law j from command j, after block j − 1's state ran the chain.
+
+        ``state`` is block j − 1's samples (N × ``STATE_CHANNELS``) and their spacing (ns),
+        None for j = 0. The per-block work of the node and the reference loop, once their
+        join has the block's inputs.
+        """
+        energy = None
+        energy_stamp = 0
+        stamp = 0
+        if state is not None:
+            samples, sample_ns = state
+            energy = self.chain.process_block(
+                samples[:, _DAMPER_VELOCITY], samples[:, _ACTUATOR_FORCE], sample_ns * 1e-9
+            )
+            assert self._join.grid is not None
+            stamp = j * self._join.grid.block_ns
+            energy_stamp = stamp - self._join.grid.block_ns
+            if self._pending is not None:
+                self.chain.reconfigure(self._pending)
+                self._pending = None
+        law = self.chain.law_for(command)
+        return _converter_step(j, stamp, law, energy, energy_stamp, self.battery())
+
+
+def _converter_step(
+    j: int,
+    stamp_ns: int,
+    law: ActuatorLaw,
+    energy: BlockEnergy | None,
+    energy_stamp_ns: int,
+    battery: cdr.BatteryReading,
+) -> ConverterStep:
+    """A ConverterStep without the frozen dataclass's __init__ (one __setattr__ a field)."""
+    obj = object.__new__(ConverterStep)
+    obj.__dict__.update(
+        j=j,
+        stamp_ns=stamp_ns,
+        law=law,
+        energy=energy,
+        energy_stamp_ns=energy_stamp_ns,
+        battery=battery,
+    )
+    return obj
+
+
+def _battery_reading(*values: float | int) -> cdr.BatteryReading:
+    """A BatteryReading from its field values in order, without its frozen __init__."""
+    obj = object.__new__(cdr.BatteryReading)
+    obj.__dict__.update(zip(_READING_FIELDS, values, strict=True))
+    return obj
+
+
+_READING_FIELDS = tuple(f.name for f in dataclasses.fields(cdr.BatteryReading))

@@ -369,6 +369,28 @@ class HarvestController:
         body = np.asarray(body_acc_mps2)
         if body.size != times.size:
             raise ControllerError(f"{body.size} body samples for {times.size} sample times")
+        return self.decide(float(times[-1]), body, wheel_acc_mps2, speed_mps, soc)
+
+    def decide(
+        self,
+        time_s: float,
+        body_acc_mps2: npt.ArrayLike,
+        wheel_acc_mps2: npt.ArrayLike,
+        speed_mps: float | npt.ArrayLike,
+        soc: float,
+    ) -> Command:
+        """:meth:`update` with the time of the decision instead of the block's sample times.
+
+        Args:
+            time_s: When the decision is made: the block's last sample time (s).
+            body_acc_mps2: Body vertical acceleration samples (m/s², gravity removed).
+            wheel_acc_mps2: Wheel vertical acceleration samples (m/s², as many).
+            speed_mps: Vehicle speed over the block (m/s), a number or per-sample values.
+            soc: Battery state of charge (0-1) as last reported.
+
+        Raises:
+            ControllerError: for a bad speed or SOC (the estimator refuses bad samples).
+        """
         speeds = np.asarray(speed_mps, dtype=np.float64)
         # np.mean is the (pairwise) sum over the count, as here
         speed = float(np.add.reduce(speeds, axis=None)) / speeds.size if speeds.size else math.nan
@@ -377,12 +399,10 @@ class HarvestController:
         if not (math.isfinite(soc) and 0.0 <= soc <= 1.0):
             raise ControllerError(f"soc must be in [0, 1], got {soc!r}")
         self._speed_mps = speed
-        estimate = self._estimator.update(body, wheel_acc_mps2, speed, self._in_force)
+        estimate = self._estimator.update(body_acc_mps2, wheel_acc_mps2, speed, self._in_force)
         fixed = self._fixed_mode
         if fixed is None:
-            mode = self._decider.update(
-                float(times[-1]), estimate.phi0_m3_per_rad, estimate.valid, soc
-            )
+            mode = self._decider.update(time_s, estimate.phi0_m3_per_rad, estimate.valid, soc)
         else:
             mode = fixed
         self._set_command(self._command_for(mode))

@@ -290,6 +290,7 @@ class RideFigures:
     actuator_power_w: float
 
 
+@functools.lru_cache(maxsize=256)
 def predict(
     vehicle: VehicleParams,
     mechanical_damping_ns_per_m: float,
@@ -301,7 +302,8 @@ def predict(
 ) -> RideFigures:
     """Stationary figures of a linear law on a road of Φ0 (m³/rad) at a speed (m/s), w = 2.
 
-    ``points`` log-spaced frequencies over the road band carry the spectral integrals.
+    ``points`` log-spaced frequencies over the road band carry the spectral integrals. The
+    figures of the last arguments are kept (per process, by their exact values).
 
     Raises:
         PlantError: if the law makes the car unstable.

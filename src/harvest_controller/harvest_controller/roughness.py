@@ -38,6 +38,7 @@ scipy code it was checked against is ``kernel="reference"``.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -138,6 +139,38 @@ def class_index_of(phi0: float) -> int:
     return CLASS_LETTERS.index(classify_phi0(phi0))
 
 
+@functools.lru_cache(maxsize=16)
+def _band_pass(order: int, band_hz: tuple[float, float], fs_hz: float) -> FloatArray:
+    """The estimator's Butterworth band-pass as second-order sections (kept: copy to own)."""
+    sos: FloatArray = signal.butter(order, band_hz, btype="bandpass", fs=fs_hz, output="sos")
+    return sos
+
+
+@functools.lru_cache(maxsize=256)
+def _unit_variance(
+    vehicle: VehicleParams,
+    mechanical_damping_ns_per_m: float,
+    dt_s: float,
+    params: RoughnessParams,
+    speed_mps: float,
+    law: LinearLaw,
+) -> float:
+    """:meth:`RoughnessEstimator.unit_variance` of these exact arguments, kept per process.
+
+    A study's or a sweep's runs of one car share it; the exact speed is the key, so that
+    what a run gets does not depend on the runs before it.
+    """
+    loop = ClosedLoop(vehicle, mechanical_damping_ns_per_m, law)
+    omega = frequency_grid(speed_mps, params.road_band_rad_per_m, math.pi / dt_s)
+    # The sampled car: the road is a straight line between samples (the integrator's
+    # first-order hold), the accelerations take the road sample itself.
+    h = loop.road_response(TOTAL_FORCE, omega, hold_dt_s=dt_s)
+    sos = _band_pass(params.filter_order, params.band_hz, 1.0 / dt_s)
+    _, hbp = signal.sosfreqz(sos, worN=omega * dt_s)
+    psd = road_psd_per_phi0(omega, speed_mps, params.waviness, params.road_band_rad_per_m)
+    return float(np.trapezoid(np.abs(hbp) ** 2 * np.abs(h) ** 2 * psd, omega))
+
+
 class RoughnessEstimator:
     """Sliding-window estimate of Φ0 from body and wheel accelerometer blocks."""
 
@@ -177,13 +210,7 @@ class RoughnessEstimator:
         self.vehicle = vehicle
         self.mechanical_damping_ns_per_m = float(mechanical_damping_ns_per_m)
         self.dt_s = float(dt_s)
-        self._sos = signal.butter(
-            self.params.filter_order,
-            self.params.band_hz,
-            btype="bandpass",
-            fs=1.0 / dt_s,
-            output="sos",
-        )
+        self._sos = _band_pass(self.params.filter_order, self.params.band_hz, 1.0 / dt_s).copy()
         self._window_n = max(1, round(self.params.window_s / dt_s))
         self._settle_n = round(self.params.settle_s / dt_s)
         self._cache: dict[tuple[float, ...], float] = {}
@@ -218,15 +245,14 @@ class RoughnessEstimator:
         cached = self._cache.get(key)
         if cached is not None:
             return cached
-        loop = ClosedLoop(self.vehicle, self.mechanical_damping_ns_per_m, law)
-        p = self.params
-        omega = frequency_grid(speed_mps, p.road_band_rad_per_m, math.pi / self.dt_s)
-        # The sampled car: the road is a straight line between samples (the integrator's
-        # first-order hold), the accelerations take the road sample itself.
-        h = loop.road_response(TOTAL_FORCE, omega, hold_dt_s=self.dt_s)
-        _, hbp = signal.sosfreqz(self._sos, worN=omega * self.dt_s)
-        psd = road_psd_per_phi0(omega, speed_mps, p.waviness, p.road_band_rad_per_m)
-        value = float(np.trapezoid(np.abs(hbp) ** 2 * np.abs(h) ** 2 * psd, omega))
+        value = _unit_variance(
+            self.vehicle,
+            self.mechanical_damping_ns_per_m,
+            self.dt_s,
+            self.params,
+            float(speed_mps),
+            law,
+        )
         if len(self._cache) > 256:
             self._cache.clear()
         self._cache[key] = value

@@ -5,6 +5,12 @@ The node (:mod:`harvest_controller.node`) and the reference loop
 :class:`ControllerStage`. The controller is designed for the car's vehicle and the
 converter's chain (:meth:`ControllerStage.set_car`, :meth:`ControllerStage.set_chain`);
 the command for block 0 goes out once both are known (:meth:`ControllerStage.start`).
+
+Two doors into the join: :meth:`ControllerStage.put_state` takes a state block as it
+arrives on the wire and checks its size and grid; :meth:`ControllerStage.take_state` takes
+the samples the reference loop's car wrote on the run's own timing, which cannot fail
+those checks. Both then go through the same join and the same
+:meth:`ControllerStage.step`.
 """
 
 from __future__ import annotations
@@ -12,15 +18,24 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import numpy as np
+import numpy.typing as npt
+
 from boost_converter_node.params import PowerChainParams
 from harvest_controller.config import for_plant
 from harvest_controller.controller import ControllerParams, HarvestController
 from harvest_controller.roughness import RoughnessEstimate
 from quarter_car_node.config import CarConfig
-from regen_graph.contract import BATTERY_TOPIC, STATE_TOPIC, Block
+from regen_graph.contract import BATTERY_TOPIC, STATE_CHANNELS, STATE_TOPIC, Block
 from regen_graph.kernels import COMPILED, Kernel
-from regen_graph.lockstep import BlockGrid, BlockRefused, Join
+from regen_graph.lockstep import BlockGrid, BlockRefused, Join, Timing
 from regen_graph.wire import Command
+
+FloatArray = npt.NDArray[np.float64]
+
+_BODY = STATE_CHANNELS.index("body_acceleration_mps2")
+_WHEEL = STATE_CHANNELS.index("wheel_acceleration_mps2")
+_SPEED = STATE_CHANNELS.index("speed_mps")
 
 
 @dataclass(frozen=True)
@@ -48,6 +63,8 @@ class ControllerStage:
         car: The car it controls (or later, :meth:`set_car`).
         chain: The converter's chain (or later, :meth:`set_chain`).
         kernel: The roughness estimator's kernel (:mod:`regen_graph.kernels`).
+        timing: The run's timing when the caller knows it (else the first state block
+            tells it).
     """
 
     def __init__(
@@ -56,6 +73,7 @@ class ControllerStage:
         car: CarConfig | None = None,
         chain: PowerChainParams | None = None,
         kernel: Kernel = COMPILED,
+        timing: Timing | None = None,
     ) -> None:
         self.params = params
         self.kernel = kernel
@@ -66,6 +84,8 @@ class ControllerStage:
         self._rebuild = False
         self._shape: tuple[int, int] | None = None  # samples per block, sample spacing (ns)
         self._join = Join({STATE_TOPIC: 0, BATTERY_TOPIC: 0})
+        if timing is not None:
+            self._set_shape((timing.samples, timing.dt_ns))
 
     @property
     def next_block(self) -> int:
@@ -104,6 +124,10 @@ class ControllerStage:
         self._rebuild = False
         return Decision(-1, 0, self.controller.initial_command(), None)
 
+    def _set_shape(self, shape: tuple[int, int]) -> None:
+        self._shape = shape
+        self._join.set_grid(BlockGrid(shape[0] * shape[1]))
+
     def put_state(self, block: Block) -> list[Decision]:
         """Take state block k (channels ``STATE_CHANNELS``); returns the decisions now made.
 
@@ -113,8 +137,7 @@ class ControllerStage:
         """
         shape = (len(block.times_ns), block.sample_ns)
         if self._shape is None:
-            self._shape = shape
-            self._join.set_grid(BlockGrid(block.end_ns - block.start_ns))
+            self._set_shape(shape)
         elif shape != self._shape:
             raise BlockRefused(
                 STATE_TOPIC,
@@ -125,7 +148,19 @@ class ControllerStage:
             )
         assert self._join.grid is not None
         k = self._join.grid.check_block(STATE_TOPIC, block.start_ns, block.end_ns)
-        self._join.put(STATE_TOPIC, block.start_ns, k, block)
+        self._join.put(STATE_TOPIC, block.start_ns, k, block.data)
+        return self._advance()
+
+    def take_state(self, stamp_ns: int, samples: FloatArray) -> list[Decision]:
+        """Take the samples (N × ``STATE_CHANNELS``) of the state block at ``stamp_ns``.
+
+        As the reference loop's car wrote them, on the run's timing (given to the
+        constructor). They are taken as they are: samples of the run's own car on its own
+        grid cannot fail the checks of :meth:`put_state`, which the node applies to what
+        arrives on the wire. The join still refuses a stamp off the grid, a repeat or one
+        ahead.
+        """
+        self._join.put_stamped(STATE_TOPIC, stamp_ns, samples)
         return self._advance()
 
     def put_soc(self, stamp_ns: int, soc: float) -> list[Decision]:
@@ -144,20 +179,37 @@ class ControllerStage:
         out: list[Decision] = []
         if self.controller is None:
             return out  # nothing can be decided before the command for block 0
-        for k, inputs in self._join.ready():
-            block: Block = inputs[STATE_TOPIC]
-            dt_s = block.sample_ns * 1e-9
-            speed = block.column("speed_mps")
-            if self._rebuild or abs(dt_s - self._dt_s) > 1e-12:
-                self.controller = self._build(dt_s, float(speed[0]))
-                self._dt_s = dt_s
-                self._rebuild = False
-            command = self.controller.update(
-                block.times_ns * 1e-9,
-                block.column("body_acceleration_mps2"),
-                block.column("wheel_acceleration_mps2"),
-                speed,
-                inputs[BATTERY_TOPIC],
-            )
-            out.append(Decision(k, block.end_ns, command, self.controller.roughness))
+        join = self._join
+        while (inputs := join.take()) is not None:
+            samples, soc = inputs
+            out.append(self.step(join.next - 1, samples, soc))
         return out
+
+    def step(self, k: int, samples: FloatArray, soc: float) -> Decision:
+        """Decide on state block k (N × ``STATE_CHANNELS``) and the SOC reported at t_k.
+
+        The per-block work of the node and the reference loop, once their join has the
+        block's inputs.
+        """
+        assert self.controller is not None and self._shape is not None
+        n, sample_ns = self._shape
+        dt_s = sample_ns * 1e-9
+        speed = samples[:, _SPEED]
+        if self._rebuild or abs(dt_s - self._dt_s) > 1e-12:
+            self.controller = self._build(dt_s, float(speed[0]))
+            self._dt_s = dt_s
+            self._rebuild = False
+        end_ns = (k + 1) * n * sample_ns
+        command = self.controller.decide(
+            end_ns * 1e-9, samples[:, _BODY], samples[:, _WHEEL], speed, soc
+        )
+        return _decision(k, end_ns, command, self.controller.roughness)
+
+
+def _decision(
+    k: int, stamp_ns: int, command: Command, estimate: RoughnessEstimate | None
+) -> Decision:
+    """A Decision without the frozen dataclass's __init__ (one object.__setattr__ a field)."""
+    obj = object.__new__(Decision)
+    obj.__dict__.update(k=k, stamp_ns=stamp_ns, command=command, estimate=estimate)
+    return obj

@@ -216,11 +216,55 @@ def step_block(
     return OK
 
 
+@kernel
+def step_into(
+    x: FloatArray,
+    y0_start: float,
+    road: FloatArray,
+    tables: FloatArray,
+    law: FloatArray,
+    linear: bool,
+    car: FloatArray,
+    steps_start: int,
+    rows: FloatArray,
+    columns: npt.NDArray[np.int64],
+    out: FloatArray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`step_block` into ``rows``, then its rows into the columns of a sample table.
+
+    Args:
+        x: As :func:`step_block`.
+        y0_start: As :func:`step_block`.
+        road: As :func:`step_block`.
+        tables: As :func:`step_block`.
+        law: As :func:`step_block`.
+        linear: As :func:`step_block`.
+        car: As :func:`step_block`.
+        steps_start: As :func:`step_block`.
+        rows: Its work and output rows (``ROWS`` × n).
+        columns: For each row of ``CHANNELS``, the column of ``out`` it goes to (< 0: none).
+        out: The samples (n × columns), e.g. a block of a run's state table.
+
+    Returns:
+        ``OK``, or ``NON_FINITE_ROAD`` (nothing done).
+    """
+    status = step_block(x, y0_start, road, tables, law, linear, car, steps_start, rows)
+    if status != OK:
+        return status
+    n = road.size
+    for r in range(ROWS):
+        c = columns[r]
+        if c >= 0:
+            for i in range(n):
+                out[i, c] = rows[r, i]
+    return OK
+
+
 _PRELOADED = False
 
 
 def preload() -> None:
-    """Compile or load :func:`step_block` for contiguous and strided roads, once a process.
+    """Compile or load the block steps for contiguous and strided roads, once a process.
 
     A core calls it when it is built, so that numba's cache load (or a compilation) happens
     before the loop starts rather than in its first block (a paced run would then catch up).
@@ -231,6 +275,11 @@ def preload() -> None:
     tables = np.zeros((3, 28))
     law = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.inf])
     car = np.ones(CAR_VALUES)
+    columns = np.full(ROWS, -1, dtype=np.int64)
     for samples in (np.zeros(2), np.zeros((2, 2))[:, 0]):  # contiguous, strided
-        step_block(np.zeros(4), 0.0, samples, tables, law, True, car, 0, np.empty((ROWS, 2)))
+        rows = np.empty((ROWS, 2))
+        step_block(np.zeros(4), 0.0, samples, tables, law, True, car, 0, rows)
+        step_into(
+            np.zeros(4), 0.0, samples, tables, law, True, car, 0, rows, columns, np.empty((2, 1))
+        )
     _PRELOADED = True

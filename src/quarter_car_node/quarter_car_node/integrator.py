@@ -366,6 +366,22 @@ _PROPERTY_ROW = {
 """The rows that are channels (properties) of a BlockResult, for :meth:`BlockResult.as_array`."""
 
 
+def _channel_columns(channels: Sequence[str]) -> npt.NDArray[np.int64]:
+    """The column of each row of the compiled step in a table of ``channels`` (−1: none).
+
+    The rows are ``car_kernel.CHANNELS``.
+
+    Raises:
+        IntegratorError: a channel that is not a :class:`BlockResult` property.
+    """
+    columns = np.full(car_kernel.ROWS, -1, dtype=np.int64)
+    for j, name in enumerate(channels):
+        if name not in _PROPERTY_ROW:
+            raise IntegratorError(f"a quarter-car result has no channel {name!r}")
+        columns[_PROPERTY_ROW[name]] = j
+    return columns
+
+
 def _block_result(**values: Any) -> BlockResult:
     """A BlockResult from all its field values, without the frozen dataclass's __init__.
 
@@ -439,6 +455,9 @@ class QuarterCar:
         self._x = np.zeros(4)
         self._y0 = 0.0
         self._steps = 0
+        # step_into: its work rows, and the column of each kernel row by channel layout
+        self._rows = np.empty((car_kernel.ROWS, 0))
+        self._columns: dict[tuple[str, ...], npt.NDArray[np.int64]] = {}
 
     # ---------------------------------------------------------------- state
 
@@ -565,9 +584,60 @@ class QuarterCar:
             force_n=law.force(states) if n else np.zeros(0),
         )
 
-    def _step_compiled(self, road: FloatArray, law: ActuatorLaw) -> BlockResult:
-        n = road.size
-        rows = np.empty((car_kernel.ROWS, n))
+    def step_into(
+        self, road_y0: npt.ArrayLike, law: ActuatorLaw, out: FloatArray, channels: Sequence[str]
+    ) -> None:
+        """:meth:`step_block`, its channels written into the columns of a sample table.
+
+        The same samples as :meth:`step_block`'s channels, to the bit, without a result
+        object: the compiled step writes them straight into ``out`` (a caller's buffer,
+        e.g. a block of a run's preallocated table).
+
+        Args:
+            road_y0: Road elevation samples (m), shape (N,).
+            law: The actuator force law for this block.
+            out: The table to fill, shape (N, C), C >= len(channels); columns beyond the
+                channels are left as they are.
+            channels: The channel (a :class:`BlockResult` property) of each of the first
+                columns.
+
+        Raises:
+            IntegratorError: if the road samples are not a finite 1-D array, ``out`` has
+                another shape, or a channel does not exist.
+        """
+        road = np.asarray(road_y0, dtype=np.float64)
+        key = channels if isinstance(channels, tuple) else tuple(channels)
+        columns = self._columns.get(key)
+        if columns is None:
+            columns = self._columns[key] = _channel_columns(key)
+        if road.ndim != 1 or out.ndim != 2 or out.shape[0] != road.size or out.shape[1] < len(key):
+            raise IntegratorError(
+                f"road_y0 must be 1-D (got shape {road.shape}) and out of shape (N, >= "
+                f"{len(key)}) for its N samples (got {out.shape})"
+            )
+        if self.kernel != COMPILED:
+            result = self.step_block(road, law)
+            for j, name in enumerate(key):
+                out[:, j] = result.channel(name)
+            return
+        tables, values, linear = self._law_tables(law)
+        status = car_kernel.step_into(
+            self._x,
+            self._y0,
+            road,
+            tables,
+            values,
+            linear,
+            self._car,
+            self._steps,
+            self._work(road.size),
+            columns,
+            out,
+        )
+        self._stepped(road, status)
+
+    def _law_tables(self, law: ActuatorLaw) -> tuple[FloatArray, FloatArray, bool]:
+        """The compiled step's tables and values of a law (kept while the law holds)."""
         last, tables, values, linear = self._last_law
         if law is not last:  # (the converter hands over the same law while it holds)
             tables = self._step_tables(law)
@@ -576,16 +646,32 @@ class QuarterCar:
             )
             linear = law.is_linear
             self._last_law = (law, tables, values, linear)
-        status = car_kernel.step_block(
-            self._x, self._y0, road, tables, values, linear, self._car, self._steps, rows
-        )
+        return tables, values, linear
+
+    def _work(self, n: int) -> FloatArray:
+        """The compiled step's rows for blocks of n samples (reused from block to block)."""
+        if self._rows.shape[1] != n:
+            self._rows = np.empty((car_kernel.ROWS, n))
+        return self._rows
+
+    def _stepped(self, road: FloatArray, status: int) -> None:
+        """After a compiled step: refuse a non-finite road, else advance the clock."""
         if status != car_kernel.OK:
             raise IntegratorError(
                 f"road_y0 must be a 1-D array of finite elevations (m), got shape {road.shape}"
             )
+        n = road.size
         if n:
             self._y0 = float(road[-1])
         self._steps += n
+
+    def _step_compiled(self, road: FloatArray, law: ActuatorLaw) -> BlockResult:
+        rows = np.empty((car_kernel.ROWS, road.size))
+        tables, values, linear = self._law_tables(law)
+        status = car_kernel.step_block(
+            self._x, self._y0, road, tables, values, linear, self._car, self._steps, rows
+        )
+        self._stepped(road, status)
         return _block_result(
             vehicle=self.vehicle,
             mechanical_damping_ns_per_m=self.mechanical_damping_ns_per_m,

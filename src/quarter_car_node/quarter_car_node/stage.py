@@ -4,6 +4,11 @@ The node (:mod:`quarter_car_node.node`) and the reference loop
 (:mod:`regen_suspension.closed_loop`) both run the car through :class:`CarStage`, so
 they join its inputs and step it the same way. The physics time step is the road's: the
 first road block gives it (and the block size every later block must have).
+
+Two doors into the join: :meth:`CarStage.put_road` takes a road block as it arrives on
+the wire and checks it (spacing, size, grid); :meth:`CarStage.take_road` takes the road
+samples the reference loop made itself on its own grid, which cannot fail those checks.
+Both then go through the same join and the same :meth:`CarStage.step`.
 """
 
 from __future__ import annotations
@@ -15,12 +20,18 @@ import numpy.typing as npt
 
 from quarter_car_node.config import CarConfig
 from quarter_car_node.integrator import QuarterCar
-from regen_graph.contract import LAW_TOPIC, ROAD_TOPIC, STATE_CHANNELS, Block
+from regen_graph.contract import LAW_TOPIC, ROAD_CHANNELS, ROAD_TOPIC, STATE_CHANNELS, Block
 from regen_graph.kernels import COMPILED, Kernel
 from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, BlockGrid, BlockRefused, Join, Timing
 from regen_graph.wire import ActuatorLaw
 
 FloatArray = npt.NDArray[np.float64]
+
+CAR_CHANNELS = STATE_CHANNELS[:-1]
+"""The state channels the car computes; the last, ``speed_mps``, is the road's."""
+_SPEED = STATE_CHANNELS.index("speed_mps")
+_ROAD_ELEVATION = ROAD_CHANNELS.index("elevation_m")
+_ROAD_SPEED = ROAD_CHANNELS.index("speed_mps")
 
 
 @dataclass(frozen=True)
@@ -51,16 +62,30 @@ class CarStage:
     Args:
         config: The car.
         kernel: The integrator's kernel (:mod:`regen_graph.kernels`).
+        timing: The run's timing when the caller knows it (else the first road block
+            tells it).
+        out: The run's state table (blocks·N × ``STATE_CHANNELS``) when the caller keeps
+            one: block k's samples are written into its rows k·N … (k+1)·N − 1 and
+            handed out as that view; None: a new array per block.
     """
 
-    def __init__(self, config: CarConfig, kernel: Kernel = COMPILED) -> None:
+    def __init__(
+        self,
+        config: CarConfig,
+        kernel: Kernel = COMPILED,
+        timing: Timing | None = None,
+        out: FloatArray | None = None,
+    ) -> None:
         self.config = config
         self.kernel = kernel
         self.timing: Timing | None = None
         self._car: QuarterCar | None = None
         self._pending: CarConfig | None = None
+        self._out = out
         # The road runs up to W blocks ahead; the law is that of the block computed next.
         self._join = Join({ROAD_TOPIC: MAX_LOOKAHEAD_BLOCKS - 1, LAW_TOPIC: 0})
+        if timing is not None:
+            self._set_timing(timing)
 
     @property
     def next_block(self) -> int:
@@ -76,6 +101,13 @@ class CarStage:
         """Take another vehicle from the next block on (the car's state is kept)."""
         self._pending = config
 
+    def _set_timing(self, timing: Timing) -> None:
+        self.timing = timing
+        self._join.set_grid(timing.grid)
+        self._car = QuarterCar(
+            self.config.vehicle, timing.dt_s, self.config.mechanical_damping_ns_per_m, self.kernel
+        )
+
     def put_road(self, block: Block) -> list[CarBlock]:
         """Take road block k (channels ``ROAD_CHANNELS``); returns the blocks now computed.
 
@@ -87,14 +119,7 @@ class CarStage:
         if dt <= 0 or np.any(np.diff(block.times_ns) != dt):
             raise BlockRefused(ROAD_TOPIC, block.start_ns, None, "samples not evenly spaced")
         if self.timing is None:
-            self.timing = Timing(dt, len(block.times_ns))
-            self._join.set_grid(self.timing.grid)
-            self._car = QuarterCar(
-                self.config.vehicle,
-                self.timing.dt_s,
-                self.config.mechanical_damping_ns_per_m,
-                self.kernel,
-            )
+            self._set_timing(Timing(dt, len(block.times_ns)))
         elif (dt, len(block.times_ns)) != (self.timing.dt_ns, self.timing.samples):
             raise BlockRefused(
                 ROAD_TOPIC,
@@ -103,9 +128,22 @@ class CarStage:
                 f"{len(block.times_ns)} samples of {dt} ns, the run's blocks have "
                 f"{self.timing.samples} of {self.timing.dt_ns} ns",
             )
+        assert self.timing is not None
         k = self.timing.grid.check_block(ROAD_TOPIC, block.start_ns, block.end_ns)
         road = (block.column("elevation_m").copy(), block.column("speed_mps").copy())
         self._join.put(ROAD_TOPIC, block.start_ns, k, road)
+        return self._advance()
+
+    def take_road(self, stamp_ns: int, samples: FloatArray) -> list[CarBlock]:
+        """Take the road samples (N × ``ROAD_CHANNELS``) of the block at ``stamp_ns``.
+
+        As the reference loop makes them, on its own timing (given to the constructor).
+        They are taken as they are: samples made on the run's grid cannot fail the checks
+        of :meth:`put_road`, which the node applies to what arrives on the wire. The join
+        still refuses a stamp off the grid, a repeat or one too far ahead.
+        """
+        road = (samples[:, _ROAD_ELEVATION], samples[:, _ROAD_SPEED])
+        self._join.put_stamped(ROAD_TOPIC, stamp_ns, road)
         return self._advance()
 
     def put_law(self, stamp_ns: int, law: ActuatorLaw) -> list[CarBlock]:
@@ -115,17 +153,37 @@ class CarStage:
 
     def _advance(self) -> list[CarBlock]:
         out = []
-        for k, inputs in self._join.ready():
-            assert self._car is not None and self.timing is not None
-            if self._pending is not None:
-                c = self._pending
-                car = QuarterCar(
-                    c.vehicle, self.timing.dt_s, c.mechanical_damping_ns_per_m, self.kernel
-                )
-                car.reset(self._car.state, self._car.road_y0_m)
-                self._car, self.config, self._pending = car, c, None
-            elevation, speed = inputs[ROAD_TOPIC]
-            result = self._car.step_block(elevation, inputs[LAW_TOPIC])
-            samples = np.column_stack((result.as_array(STATE_CHANNELS[:-1]), speed))
-            out.append(CarBlock(k, self.timing.grid.start_ns(k), self.timing.dt_ns, samples))
+        join = self._join
+        while (inputs := join.take()) is not None:
+            (elevation, speed), law = inputs
+            out.append(self.step(join.next - 1, elevation, speed, law))
         return out
+
+    def step(self, k: int, elevation: FloatArray, speed: FloatArray, law: ActuatorLaw) -> CarBlock:
+        """Compute block k from its road (elevation (m) and speed (m/s) per sample) and law.
+
+        The per-block work of the node and the reference loop, once their join has the
+        block's inputs.
+        """
+        t = self.timing
+        assert self._car is not None and t is not None
+        if self._pending is not None:
+            c = self._pending
+            car = QuarterCar(c.vehicle, t.dt_s, c.mechanical_damping_ns_per_m, self.kernel)
+            car.reset(self._car.state, self._car.road_y0_m)
+            self._car, self.config, self._pending = car, c, None
+        n = t.samples
+        if self._out is None:
+            samples = np.empty((n, len(STATE_CHANNELS)))
+        else:
+            samples = self._out[k * n : (k + 1) * n]
+        self._car.step_into(elevation, law, samples, CAR_CHANNELS)
+        samples[:, _SPEED] = speed
+        return _car_block(k, k * t.block_ns, t.dt_ns, samples)
+
+
+def _car_block(k: int, start_ns: int, dt_ns: int, samples: FloatArray) -> CarBlock:
+    """A CarBlock without the frozen dataclass's __init__ (one object.__setattr__ a field)."""
+    obj = object.__new__(CarBlock)
+    obj.__dict__.update(k=k, start_ns=start_ns, dt_ns=dt_ns, samples=samples)
+    return obj

@@ -72,12 +72,15 @@ class Mode(enum.IntEnum):
     @property
     def label(self) -> str:
         """Lower-case name used on ``/harvest/mode`` and in parameters."""
-        return self.name.lower()
+        return _MODE_LABELS[self]
 
     @classmethod
     def from_label(cls, label: str) -> Mode:
         """Parse a mode name (``passive``, ``regenerative``/``regen``, ``active``)."""
         return parse_label(cls, label, "mode", aliases={"regen": "regenerative"})
+
+
+_MODE_LABELS = {m: m.name.lower() for m in Mode}
 
 
 # --------------------------------------------------------------------------- loop topics

@@ -248,6 +248,10 @@ class SendWindow:
 class Join:
     """A node's inputs keyed by block; hands out the blocks whose inputs are all in, in order.
 
+    Taking a message and handing out a block cost O(1) (a count of the inputs the next
+    block still lacks), so that the reference loop, which runs every block through the
+    joins of the four stages, pays little for them.
+
     Args:
         horizons: Input name → how many blocks beyond the one the node waits for it may
             be (0: at most that block).
@@ -268,9 +272,20 @@ class Join:
         self.next = first
         self.grid = grid
         self._have: dict[str, dict[int, Any]] = {name: {} for name in self.horizons}
+        self._inputs = tuple(self._have.values())  # in the order of ``horizons``
         self._early: list[tuple[str, int, Any]] = []
         for name, values in (given or {}).items():
             self._have[name].update(values)
+        self._missing = self._count_missing()
+
+    def _count_missing(self) -> int:
+        """The inputs block ``next`` still lacks."""
+        k = self.next
+        missing = 0
+        for have in self._inputs:
+            if k not in have:
+                missing += 1
+        return missing
 
     def set_grid(self, grid: BlockGrid) -> None:
         """Take the block grid, and place what came before it.
@@ -321,15 +336,27 @@ class Join:
                 name, stamp_ns, k, "a second message for the same block (a second publisher?)"
             )
         have[k] = value
+        if k == self.next:
+            self._missing -= 1
 
     def has(self, name: str, k: int) -> bool:
         """True when input ``name`` of block k is in (and not handed out yet)."""
         return k in self._have[name]
 
+    def take(self) -> tuple[Any, ...] | None:
+        """The next block's inputs, in the order of ``horizons``, once all are in (else None).
+
+        The block is handed out: ``next`` moves on to the one after it.
+        """
+        if self._missing:
+            return None
+        k = self.next
+        values = tuple([have.pop(k) for have in self._inputs])
+        self.next = k + 1
+        self._missing = self._count_missing()
+        return values
+
     def ready(self) -> Iterator[tuple[int, dict[str, Any]]]:
         """Hand out (k, {input: value}) for every complete block from the next one, in order."""
-        while all(self.next in have for have in self._have.values()):
-            k = self.next
-            values = {name: have.pop(k) for name, have in self._have.items()}
-            self.next = k + 1
-            yield k, values
+        while (values := self.take()) is not None:
+            yield self.next - 1, dict(zip(self.horizons, values, strict=True))

@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+_sum = np.add.reduce
+
 
 @dataclass
 class RunTotals:
@@ -46,9 +48,10 @@ class RunTotals:
         self, damper_power_w: npt.NDArray[np.float64], actuator_power_w: npt.NDArray[np.float64]
     ) -> None:
         """Take one state block's damper power and actuator power samples (W)."""
-        self._damper_sum_w += float(np.sum(damper_power_w))
+        # (np.add.reduce is np.sum's reduction without its argument handling)
+        self._damper_sum_w += float(_sum(damper_power_w))
         self._damper_square_sum_w2 += float(np.dot(damper_power_w, damper_power_w))
-        self._actuator_sum_w += float(np.sum(actuator_power_w))
+        self._actuator_sum_w += float(_sum(actuator_power_w))
         self.samples += len(damper_power_w)
         self.state_blocks += 1
 

@@ -1,9 +1,8 @@
 """The reference closed loop: road, car, controller and power chain in lockstep, without ROS.
 
 The graph's four nodes are thin wrappers over the stages of their packages (the join of
-their inputs and the call of their core); this loop runs the same stages, joined by the
-same lockstep (:mod:`regen_graph.lockstep`), and passes every block and record through
-the same CDR codec (:mod:`regen_graph.cdr`) as the graph, only without the middleware.
+their inputs and the per-block step of their core); this loop runs the same stages,
+joined by the same lockstep (:mod:`regen_graph.lockstep`), only without the middleware.
 So it computes what the graph computes, block by block (a test holds the graph,
 composed and in separate processes, to it), and its totals come from the same
 :class:`~regen_graph.totals.RunTotals`. The order it amounts to::
@@ -18,17 +17,27 @@ composed and in separate processes, to it), and its totals come from the same
                                                           (the battery is now after block k)
         law_k+1 = chain.law_for(cmd_k+1)
 
-The SOC the controller sees at block k is the one the battery reported at the start of
-block k (its initial SOC for k = 0) as ``/battery/state`` carries it (a float32). No rclpy
-is imported here (a test checks it in a fresh interpreter). Everything is deterministic: a
-scenario gives the same result to the bit.
+What travels is what the graph's codec (:mod:`regen_graph.cdr`) would deliver, without
+the bytes: a block's CDR is its table of float64 copied byte for byte and its stamp is on
+the block grid, so each stage gets the samples as they are with the block's stamp; the
+records (commands, laws, converter state) carry float64 values, which the codec passes
+unchanged; the SOC the controller sees at block k is the one the battery reported at the
+start of block k (its initial SOC for k = 0) as ``/battery/state`` carries it (a float32).
+The car writes each block straight into the run's state table, where the controller and
+the converter read it (no copies). The stages' doors for the loop (``take_road``,
+``take_state``) skip the checks that what the loop made itself cannot fail (spacing, size
+and span on the grid; the finiteness the decoder checks): the nodes' doors (``put_road``,
+``put_state``, after ``decode_block``) keep them, and both go through the same join.
+
+No rclpy is imported here (a test checks it in a fresh interpreter). Everything is
+deterministic: a scenario gives the same result to the bit.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -49,13 +58,7 @@ from quarter_car_node.iso2631 import weighted_rms
 from quarter_car_node.stage import CarBlock, CarStage
 from quarter_car_node.vehicle import DEFAULT_MECHANICAL_DAMPING_NS_PER_M, VehicleParams
 from regen_graph import cdr
-from regen_graph.contract import (
-    CONVERTER_CHANNELS,
-    ROAD_CHANNELS,
-    STATE_CHANNELS,
-    Block,
-    Mode,
-)
+from regen_graph.contract import CONVERTER_CHANNELS, ROAD_CHANNELS, STATE_CHANNELS, Mode
 from regen_graph.kernels import COMPILED, Kernel
 from regen_graph.lockstep import Timing
 from regen_graph.totals import RunTotals
@@ -430,76 +433,82 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
     """
     sc = scenario
     timing = sc.timing
-    n, blocks = timing.samples, sc.blocks
-    road = RoadStage(sc.road_source(), timing, sc.lookahead_blocks, blocks)
-    car = CarStage(sc.car_config(), kernel)
-    controller = ControllerStage(
-        sc.controller_params(), sc.car_config(), sc.chain_params(), kernel
-    )
-    converter = ConverterStage(sc.chain_params(), kernel)
-    totals = RunTotals(timing.block_ns * 1e-9)
+    n, blocks, block_ns = timing.samples, sc.blocks, timing.block_ns
     rec = _Record(blocks, n)
-    queue: deque[Callable[[], None]] = deque()
+    road = RoadStage(sc.road_source(), timing, sc.lookahead_blocks, blocks)
+    # The car writes each block into the run's state table; the controller and the
+    # converter read it there (views, no copies).
+    car = CarStage(sc.car_config(), kernel, timing, out=rec.state)
+    controller = ControllerStage(
+        sc.controller_params(), sc.car_config(), sc.chain_params(), kernel, timing
+    )
+    converter = ConverterStage(sc.chain_params(), kernel, timing)
+    totals = RunTotals(block_ns * 1e-9)
+    damper_power, actuator_power = _DAMPER_POWER, _ACTUATOR_POWER
+    # The law goes from the converter to the road (its ack) and the car; the loop hands
+    # it over here rather than from the converter's step, which would otherwise call the
+    # car's next block from within this one, and so on down the run.
+    laws: deque[ConverterStep] = deque()
+    last_road: list[FloatArray] = []
 
-    def later(
-        then: Callable[[list[Any]], None], put: Callable[..., list[Any]], *args: Any
-    ) -> None:
-        """Deliver ``args`` to a stage's ``put`` in turn, and its outputs to ``then``."""
-        queue.append(lambda: then(put(*args)))
-
-    def pump() -> None:
+    def send_due() -> None:
         for k in road.due():
-            start = timing.grid.start_ns(k)
-            block = _wire_block(start, timing.dt_ns, ROAD_CHANNELS, road.send(k))
-            rec.distance_m = float(block.column("distance_m")[-1])
-            later(on_state, car.put_road, block)
+            samples = road.send(k)
+            last_road[:] = (samples,)
+            for b in car.take_road(k * block_ns, samples):
+                on_state(b)
 
-    def on_state(computed: list[CarBlock]) -> None:
-        for b in computed:
-            state = _wire_block(b.start_ns, b.dt_ns, STATE_CHANNELS, b.samples)
-            rec.take_state(b.k, state)
-            totals.add_state(state.column("damper_power_w"), state.column("actuator_power_w"))
-            later(on_decisions, controller.put_state, state)
-            later(on_steps, converter.put_state, state)
+    def on_state(b: CarBlock) -> None:
+        samples = b.samples
+        totals.add_state(samples[:, damper_power], samples[:, actuator_power])
+        for d in controller.take_state(b.start_ns, samples):
+            on_decision(d)
+        for s in converter.take_state(b.start_ns, samples):
+            on_step(s)
 
-    def on_decisions(decisions: list[Decision]) -> None:
-        for d in decisions:
-            rec.take_decision(d)
-            totals.add_mode(d.command.mode.label)
-            later(on_steps, converter.put_command, d.stamp_ns, d.command)
+    def on_decision(d: Decision) -> None:
+        rec.take_decision(d)
+        totals.add_mode(d.command.mode.label)
+        for s in converter.put_command(d.stamp_ns, d.command):
+            on_step(s)
 
-    def on_steps(steps: list[ConverterStep]) -> None:
-        for s in steps:
-            if s.energy is not None:
-                values = s.energy.as_values()
-                totals.add_converter(values[_HARVESTED])
-                rec.converter[s.j - 1] = values
-                soc = _wire_soc(s.battery)
-                rec.soc[s.j - 1] = soc
-                totals.add_soc(soc)
-                later(on_decisions, controller.put_soc, s.stamp_ns, soc)
-            if s.j < blocks:
-                rec.force_limit_n[s.j] = s.law.force_limit_n
-            if road.take_law(s.stamp_ns) is not None:
-                pump()
-            later(on_state, car.put_law, s.stamp_ns, s.law)
+    def on_step(s: ConverterStep) -> None:
+        if s.energy is not None:
+            values = s.energy.as_values()
+            totals.add_converter(values[_HARVESTED])
+            rec.converter[s.j - 1] = values
+            soc = _wire_soc(s.battery)
+            rec.soc[s.j - 1] = soc
+            totals.add_soc(soc)
+            for d in controller.put_soc(s.stamp_ns, soc):
+                on_decision(d)
+        if s.j < blocks:
+            rec.force_limit_n[s.j] = s.law.force_limit_n
+        laws.append(s)
 
-    # What the nodes publish at start: the command for block 0, the battery's first report.
+    # What the nodes publish at start: the command for block 0, the battery's first report,
+    # the road's first W blocks.
     start = controller.start()
     assert start is not None
-    on_decisions([start])
-    later(on_decisions, controller.put_soc, 0, _wire_soc(converter.battery()))
-    pump()
+    on_decision(start)
+    for d in controller.put_soc(0, _wire_soc(converter.battery())):
+        on_decision(d)
+    send_due()
     while not road.done:
-        if not queue:
+        if not laws:
             raise ClosedLoopError(f"the loop stalled at block {road.window.acked + 1}")
-        queue.popleft()()
+        s = laws.popleft()
+        if road.take_law(s.stamp_ns) is not None:
+            send_due()
+        for b in car.put_law(s.stamp_ns, s.law):
+            on_state(b)
     totals_energy = converter.chain.totals
+    times_s = np.asarray(_sample_times_ns(timing.dt_ns, 0, blocks * n) * 1e-9, dtype=np.float64)
     return ClosedLoopResult(
         scenario=sc,
-        time_s=rec.time_s,
+        time_s=times_s,
         state=rec.state,
-        block_end_s=rec.block_end_s,
+        block_end_s=times_s[n - 1 :: n].copy(),
         mode=rec.mode,
         soc=rec.soc,
         converter=rec.converter,
@@ -507,25 +516,20 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
         class_estimate=rec.classes,
         estimate_valid=rec.valid,
         force_limit_n=rec.force_limit_n,
-        distance_m=rec.distance_m,
+        distance_m=float(last_road[0][-1, _DISTANCE]),
         energy_balance_error_j=float(totals_energy.balance_error_j),
         totals=totals,
     )
 
 
-def _wire_block(
-    start_ns: int, dt_ns: int, channels: tuple[str, ...], samples: FloatArray
-) -> Block:
-    """A block as a subscriber decodes it from the graph's CDR (``cdr.write_block``).
+def _sample_times_ns(dt_ns: int, first: int, count: int) -> npt.NDArray[np.int64]:
+    """The times (ns) of samples first + 1 … first + count of a run, as a block carries them.
 
-    The CDR of a block is its table of float64 (the time offsets, then the samples) copied
-    byte for byte, so the table is the block decoded; building it here is exact and skips
-    the bytes (``tests/unit/test_closed_loop.py`` holds it to the codec's round trip).
+    A block starting at sample s holds the times t_s + (i + 1)·dt, i < N (its stamp plus
+    the offsets its table carries, :func:`regen_graph.cdr.write_block`): sample s + i + 1
+    of the run at (s + i + 1)·dt.
     """
-    table = np.empty((samples.shape[0], len(channels) + 1))
-    table[:, 0] = np.arange(1, samples.shape[0] + 1, dtype=np.float64) * dt_ns
-    table[:, 1:] = samples
-    return Block.from_table(start_ns, channels, table)
+    return np.arange(first + 1, first + count + 1, dtype=np.int64) * dt_ns
 
 
 def _wire_soc(battery: cdr.BatteryReading) -> float:
@@ -538,16 +542,16 @@ def _wire_soc(battery: cdr.BatteryReading) -> float:
 
 
 _HARVESTED = CONVERTER_CHANNELS.index("harvested_power_w")
+_DAMPER_POWER = STATE_CHANNELS.index("damper_power_w")
+_ACTUATOR_POWER = STATE_CHANNELS.index("actuator_power_w")
+_DISTANCE = ROAD_CHANNELS.index("distance_m")
 
 
 class _Record:
     """The per-sample and per-block arrays of a run, filled as the blocks come."""
 
     def __init__(self, blocks: int, samples: int) -> None:
-        self.samples = samples
-        self.time_s = np.empty(blocks * samples)
         self.state = np.empty((blocks * samples, len(STATE_CHANNELS)))
-        self.block_end_s = np.empty(blocks)
         self.mode = np.empty(blocks, dtype=np.int64)
         self.soc = np.empty(blocks)
         self.converter = np.empty((blocks, len(CONVERTER_CHANNELS)))
@@ -555,13 +559,6 @@ class _Record:
         self.classes = np.empty(blocks, dtype=np.int64)
         self.valid = np.empty(blocks, dtype=bool)
         self.force_limit_n = np.empty(blocks)
-        self.distance_m = 0.0
-
-    def take_state(self, k: int, state: Block) -> None:
-        rows = slice(k * self.samples, (k + 1) * self.samples)
-        self.time_s[rows] = state.times_ns * 1e-9
-        self.state[rows] = state.data
-        self.block_end_s[k] = state.end_ns * 1e-9
 
     def take_decision(self, d: Decision) -> None:
         if d.k + 1 < self.mode.size:
