@@ -25,7 +25,7 @@ import math
 import operator
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -182,7 +182,32 @@ class BlockEnergy:
 
     def as_values(self) -> list[float]:
         """Values in the order of ``graph.CONVERTER_CHANNELS`` (the mode as its code)."""
+        kernel: _KernelValues | None = self.__dict__.get("_kernel")
+        if kernel is not None:
+            values, mode, emulated = kernel[:3]
+            m = chain_kernel.MEANS
+            return [
+                float(int(mode)),
+                values[m + DUTY],
+                float(emulated),
+                *values[m + MACHINE_CURRENT : m + UNMET],
+            ]
         return [float(int(self.mode)), *map(float, _CHANNEL_VALUES(self))]
+
+    if not TYPE_CHECKING:  # (mypy keeps checking the fields by name)
+
+        def __getattr__(self, name: str) -> Any:
+            """A field of a block the compiled kernel made, built when first read.
+
+            Such a block keeps the kernel's values (``_kernel``) and builds its fields from
+            them, as the eager path would, the first time one is read (its ``as_values``
+            needs none of them).
+            """
+            kernel = self.__dict__.get("_kernel")
+            if kernel is None or name not in _BLOCK_FIELD_SET:
+                raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+            self.__dict__.update(zip(_BLOCK_FIELDS, _kernel_fields(*kernel), strict=True))
+            return self.__dict__[name]
 
 
 assert CONVERTER_CHANNELS[0] == "mode"
@@ -210,6 +235,7 @@ class PowerChain:
         self._idle_duty = 0.0
         self._velocity_rms = 0.0
         self._totals = EnergyTotals()
+        self._running = np.zeros(chain_kernel.TOTAL_VALUES)  # the compiled path's totals
         # Derived from self.params (rebuilt whenever it is another object): the flow
         # kernels' constants, emulation ranges by target damping, the last dt checked.
         self._constants = ChainConstants(self.params)
@@ -238,6 +264,8 @@ class PowerChain:
     @property
     def totals(self) -> EnergyTotals:
         """Running energy totals (J)."""
+        if self.kernel == COMPILED:  # (the kernel keeps them)
+            return _from_values(EnergyTotals, _TOTAL_FIELDS, self._running.tolist())
         return self._totals
 
     @property
@@ -291,6 +319,7 @@ class PowerChain:
         self._idle_duty = 0.0
         self._velocity_rms = 0.0
         self._totals = EnergyTotals()
+        self._running[:] = 0.0
 
     # ------------------------------------------------------------------ law
 
@@ -404,6 +433,27 @@ class PowerChain:
 
     # ------------------------------------------------------------------ block
 
+    def _process_compiled(self, v: Array, f: Array, dt_s: float) -> BlockEnergy:
+        """:meth:`process_block` on the compiled kernel, which also does its arithmetic.
+
+        The kernel computes the flows, their sums and means, the block's energies, the
+        running totals and the RMS velocity in the order the reference path takes them
+        (below), so that this is only the battery's count and the result objects.
+        """
+        n = v.size
+        work = self._run_kernel(v, f, dt_s, self._running)
+        values = work.sums.tolist()
+        total_current = values[BATTERY_CURRENT]
+        if math.isfinite(total_current):
+            self.battery.update_from_sum(total_current, n, dt_s)
+        else:
+            self.battery.update(work.rows[BATTERY_CURRENT], dt_s)  # raises on non-finite
+        self._velocity_rms = values[chain_kernel.VELOCITY_RMS]
+        # The block's fields are built from the kernel's values when first read.
+        block = object.__new__(BlockEnergy)
+        block.__dict__["_kernel"] = (values, self._mode, self._emulated, n, dt_s)
+        return block
+
     def sample_flows(self, velocity_mps: Array, force_n: Array) -> SampleFlows:
         """Per-sample flows of the averaged model in the current mode (no state change).
 
@@ -419,15 +469,20 @@ class PowerChain:
         )
         c = self._chain_constants()
         if self.kernel == COMPILED:
-            work = self._run_kernel(v.reshape(-1), f.reshape(-1))
+            # (a scratch total and any step: the flows do not depend on them)
+            work = self._run_kernel(
+                v.reshape(-1), f.reshape(-1), 1.0, np.zeros(chain_kernel.TOTAL_VALUES)
+            )
             return flows_from_rows(
                 work.rows.copy(), work.synchronous.copy(), work.feasible.copy(), v.shape
             )
         rows, synchronous, feasible = self._rows(c, v.reshape(-1), f.reshape(-1), None)
         return flows_from_rows(rows, synchronous, feasible, v.shape)
 
-    def _run_kernel(self, v: Array, f: Array) -> _KernelWork:
+    def _run_kernel(self, v: Array, f: Array, dt_s: float, totals: Array) -> _KernelWork:
         """The compiled block step over v and f (1-D, as many); its results in the work.
+
+        ``totals`` (``chain_kernel.TOTAL_VALUES``) is advanced by the block's energies.
 
         Raises:
             PowerChainError: on non-finite samples.
@@ -446,9 +501,11 @@ class PowerChain:
             self.params.converter_enabled,
             self._idle_duty,
             self.params.battery.current_limit_a,
+            dt_s,
             work.arrays,
             work.masks,
             work.sums,
+            totals,
         )
         if status != chain_kernel.OK:
             raise PowerChainError("damper velocity and actuator force samples must be finite")
@@ -553,29 +610,20 @@ class PowerChain:
             )
             self._dt_checked = dt_s
         if compiled:
-            work = self._run_kernel(v, f)
-            rows = work.rows
-            sums = work.sums.tolist()
-            means = sums[chain_kernel.MEANS :]
-            total_current = sums[BATTERY_CURRENT]
-            sum_v2 = sums[chain_kernel.SUM_V2]
-            n_sync = int(sums[chain_kernel.SYNCHRONOUS])
-            n_feasible = int(sums[chain_kernel.FEASIBLE])
-            n_limit = int(sums[chain_kernel.BATTERY_LIMIT])
-        else:
-            rows, synchronous, feasible = self._rows(c, v, f, c.workspace(n))
-            # One reduction for all the means (np.mean is the sum over n, as here).
-            row_sums = np.add.reduce(rows, axis=1)
-            means = (row_sums / n).tolist()
-            total_current = float(row_sums[BATTERY_CURRENT])
-            sum_v2 = float(np.add.reduce(np.multiply(v, v)))
-            n_sync = _count(synchronous, n)
-            n_feasible = _count(feasible, n)
-            n_limit = int(
-                _count_nonzero(
-                    np.greater(np.absolute(rows[BATTERY_CURRENT]), p.battery.current_limit_a)
-                )
+            return self._process_compiled(v, f, dt_s)
+        rows, synchronous, feasible = self._rows(c, v, f, c.workspace(n))
+        # One reduction for all the means (np.mean is the sum over n, as here).
+        row_sums = np.add.reduce(rows, axis=1)
+        means = (row_sums / n).tolist()
+        total_current = float(row_sums[BATTERY_CURRENT])
+        sum_v2 = float(np.add.reduce(np.multiply(v, v)))
+        n_sync = _count(synchronous, n)
+        n_feasible = _count(feasible, n)
+        n_limit = int(
+            _count_nonzero(
+                np.greater(np.absolute(rows[BATTERY_CURRENT]), p.battery.current_limit_a)
             )
+        )
         duration = n * dt_s
         # EnergyTotals' fields in order: the duration, then the mean powers times it.
         energy_values = (duration, *(means[row] * duration for row in _ENERGY_ROWS))
@@ -650,7 +698,38 @@ def _frozen(cls: type[_T], **values: Any) -> _T:
 _TOTAL_FIELDS = tuple(f.name for f in fields(EnergyTotals))
 _ENERGY_ROWS = (MECHANICAL, COIL, RECTIFIER, SWITCH, CONVERTER, BATTERY_INTERNAL, HARVESTED, UNMET)
 """The rows (``flows.ROWS``) whose means times the duration are EnergyTotals' energies."""
+assert _ENERGY_ROWS == chain_kernel.ENERGY_ROWS and len(_TOTAL_FIELDS) == len(_ENERGY_ROWS) + 1
 _BLOCK_FIELDS = tuple(f.name for f in fields(BlockEnergy))
+_BLOCK_FIELD_SET = frozenset(_BLOCK_FIELDS)
+_KernelValues = tuple[list[float], Mode, float, int, float]
+"""What a block of the compiled kernel keeps: the kernel's ``sums`` (a list), the mode,
+the emulated damping, the samples and the sample period."""
+
+
+def _kernel_fields(
+    values: list[float], mode: Mode, emulated: float, n: int, dt_s: float
+) -> tuple[Any, ...]:
+    """BlockEnergy's field values in order from the compiled kernel's ``sums``.
+
+    The mode, the duty, the damping, then the means of the machine current to the battery
+    current as ROWS has them; the samples and the period; the block's energies and the
+    running totals after it (EnergyTotals); the counts.
+    """
+    k = chain_kernel
+    means = values[k.MEANS : k.ENERGY]
+    return (
+        mode,
+        means[DUTY],
+        emulated,
+        *means[MACHINE_CURRENT:UNMET],
+        n,
+        dt_s,
+        _from_values(EnergyTotals, _TOTAL_FIELDS, values[k.ENERGY : k.TOTALS]),
+        _from_values(EnergyTotals, _TOTAL_FIELDS, values[k.TOTALS : k.VELOCITY_RMS]),
+        int(values[k.SYNCHRONOUS]),
+        n - int(values[k.FEASIBLE]),
+        int(values[k.BATTERY_LIMIT]),
+    )
 
 
 def _from_values(cls: type[_T], names: Sequence[str], values: Sequence[Any]) -> _T:

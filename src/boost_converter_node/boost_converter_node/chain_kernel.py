@@ -112,9 +112,28 @@ BoolArray = npt.NDArray[np.bool_]
 FLOW_ROWS = 12
 
 SUM_V2, SYNCHRONOUS, FEASIBLE, BATTERY_LIMIT, MEANS = range(FLOW_ROWS, FLOW_ROWS + 5)
-SUMS = MEANS + FLOW_ROWS
+ENERGY_ROWS = (
+    _MECHANICAL,
+    _COIL,
+    _RECTIFIER,
+    _SWITCH,
+    _CONVERTER,
+    _BATTERY_INTERNAL,
+    _HARVESTED,
+    _UNMET,
+)
+"""The rows whose block means times the block's duration are its energies (J): the
+fields of ``chain.EnergyTotals`` after the duration, in order."""
+TOTAL_VALUES = 1 + len(ENERGY_ROWS)
+"""An ``EnergyTotals``' values: the duration, then the energies."""
+ENERGY = MEANS + FLOW_ROWS
+TOTALS = ENERGY + TOTAL_VALUES
+VELOCITY_RMS = TOTALS + TOTAL_VALUES
+SUMS = VELOCITY_RMS + 1
 """Entries of the ``sums`` output after the twelve row sums: Σv², the counts (as floats),
-the twelve means (each sum over n, as ``np.mean`` takes it); and its size."""
+the twelve means (each sum over n, as ``np.mean`` takes it), the block's energies
+(``TOTAL_VALUES``: its duration n·dt, then each mean times it), the running totals after
+the block (the same layout), the RMS damper velocity; and its size."""
 
 OK, NON_FINITE = 0, 1
 """Return codes of :func:`process_block`."""
@@ -660,13 +679,17 @@ def process_block(
     converter: bool,
     idle_duty: float,
     current_limit_a: float,
+    dt_s: float,
     arrays: FloatArray,
     masks: BoolArray,
     sums: FloatArray,
+    totals: FloatArray,
 ) -> int:  # pragma: no cover - compiled
-    """The flows of one block (PowerChain._rows) and their sums.
+    """The flows of one block (PowerChain._rows), their sums, energies and running totals.
 
-    (Few arguments: each array costs the call about 0.1 µs to hand over.)
+    (Few arguments: each array costs the call about 0.1 µs to hand over.) The energies,
+    the totals and the RMS velocity are ``PowerChain.process_block``'s Python arithmetic
+    (n·dt, mean × duration, total + energy, √(Σv²/n)), in its order.
 
     Args:
         c: The chain's constants (:func:`chain_constants`).
@@ -676,11 +699,14 @@ def process_block(
         converter: The boost converter is on.
         idle_duty: The converter's duty where no force is made.
         current_limit_a: The battery's current limit (A).
+        dt_s: Sample period (s).
         arrays: ``ARRAY_ROWS`` × n: the flows (``FLOW_ROWS`` rows, on return), then work
             rows (``FLOW_ROWS``, then ``WORK_ROWS`` + 1).
         masks: 2 × n: the samples on the synchronous path, and those their path realises
             (feasible), on return.
         sums: ``SUMS`` values, on return.
+        totals: The running totals (``TOTAL_VALUES``), advanced by the block in place
+            unless a battery current is not finite (the battery refuses such a block).
 
     Returns:
         ``OK``, or ``NON_FINITE`` (a non-finite sample: nothing done).
@@ -743,6 +769,7 @@ def process_block(
     n_sync = 0
     n_feasible = 0
     n_limit = 0
+    finite_current = True
     for i in range(n):
         if synchronous[i]:
             n_sync += 1
@@ -750,9 +777,20 @@ def process_block(
             n_feasible += 1
         if abs(rows[_BATTERY_CURRENT, i]) > current_limit_a:
             n_limit += 1
+        if not np.isfinite(rows[_BATTERY_CURRENT, i]):
+            finite_current = False
     sums[SYNCHRONOUS] = n_sync
     sums[FEASIBLE] = n_feasible
     sums[BATTERY_LIMIT] = n_limit
+    duration = n * dt_s
+    sums[ENERGY] = duration
+    for j in range(len(ENERGY_ROWS)):
+        sums[ENERGY + 1 + j] = sums[MEANS + ENERGY_ROWS[j]] * duration
+    for j in range(TOTAL_VALUES):
+        sums[TOTALS + j] = totals[j] + sums[ENERGY + j]
+        if finite_current:  # (else the battery refuses the block: the totals stay)
+            totals[j] = sums[TOTALS + j]
+    sums[VELOCITY_RMS] = np.sqrt(sums[SUM_V2] / n)
     return OK
 
 
@@ -772,7 +810,7 @@ def preload(c: FloatArray) -> None:
         return
     for samples in (np.zeros(2), np.zeros((2, 2))[:, 0]):  # contiguous, strided
         process_block(
-            c, samples, samples, False, True, 0.0, 1.0, np.empty((ARRAY_ROWS, 2)),
-            np.empty((2, 2), dtype=np.bool_), np.empty(SUMS),
+            c, samples, samples, False, True, 0.0, 1.0, 1e-3, np.empty((ARRAY_ROWS, 2)),
+            np.empty((2, 2), dtype=np.bool_), np.empty(SUMS), np.zeros(TOTAL_VALUES),
         )  # fmt: skip
     _PRELOADED = True

@@ -11,7 +11,7 @@ from command j.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -32,9 +32,10 @@ _ACTUATOR_FORCE = STATE_CHANNELS.index("actuator_force_n")
 _TECHNOLOGY = {"nimh": cdr.TECHNOLOGY_NIMH, "li_ion": cdr.TECHNOLOGY_LION}
 
 
-@dataclass(frozen=True)
-class ConverterStep:
+class ConverterStep(NamedTuple):
     """The law for block j, and what block j−1 did to the battery.
+
+    A named tuple: cheap to make, once a block.
 
     Attributes:
         j: The block the law is for.
@@ -172,28 +173,7 @@ class ConverterStage:
                 self.chain.reconfigure(self._pending)
                 self._pending = None
         law = self.chain.law_for(command)
-        return _converter_step(j, stamp, law, energy, energy_stamp, self.battery())
-
-
-def _converter_step(
-    j: int,
-    stamp_ns: int,
-    law: ActuatorLaw,
-    energy: BlockEnergy | None,
-    energy_stamp_ns: int,
-    battery: cdr.BatteryReading,
-) -> ConverterStep:
-    """A ConverterStep without the frozen dataclass's __init__ (one __setattr__ a field)."""
-    obj = object.__new__(ConverterStep)
-    obj.__dict__.update(
-        j=j,
-        stamp_ns=stamp_ns,
-        law=law,
-        energy=energy,
-        energy_stamp_ns=energy_stamp_ns,
-        battery=battery,
-    )
-    return obj
+        return ConverterStep(j, stamp, law, energy, energy_stamp, self.battery())
 
 
 def _battery_reading(*values: float | int) -> cdr.BatteryReading:

@@ -16,7 +16,7 @@ those checks. Both then go through the same join and the same
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -38,9 +38,8 @@ _WHEEL = STATE_CHANNELS.index("wheel_acceleration_mps2")
 _SPEED = STATE_CHANNELS.index("speed_mps")
 
 
-@dataclass(frozen=True)
-class Decision:
-    """A command and what it was decided on.
+class Decision(NamedTuple):
+    """A command and what it was decided on (a named tuple: cheap to make, once a block).
 
     Attributes:
         k: The state block decided on (−1: the command for block 0, before any).
@@ -203,13 +202,4 @@ class ControllerStage:
         command = self.controller.decide(
             end_ns * 1e-9, samples[:, _BODY], samples[:, _WHEEL], speed, soc
         )
-        return _decision(k, end_ns, command, self.controller.roughness)
-
-
-def _decision(
-    k: int, stamp_ns: int, command: Command, estimate: RoughnessEstimate | None
-) -> Decision:
-    """A Decision without the frozen dataclass's __init__ (one object.__setattr__ a field)."""
-    obj = object.__new__(Decision)
-    obj.__dict__.update(k=k, stamp_ns=stamp_ns, command=command, estimate=estimate)
-    return obj
+        return Decision(k, end_ns, command, self.controller.roughness)

@@ -13,7 +13,7 @@ Both then go through the same join and the same :meth:`CarStage.step`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -34,9 +34,8 @@ _ROAD_ELEVATION = ROAD_CHANNELS.index("elevation_m")
 _ROAD_SPEED = ROAD_CHANNELS.index("speed_mps")
 
 
-@dataclass(frozen=True)
-class CarBlock:
-    """One computed block.
+class CarBlock(NamedTuple):
+    """One computed block (a named tuple: cheap to make, once a block).
 
     Attributes:
         k: Block index.
@@ -179,11 +178,4 @@ class CarStage:
             samples = self._out[k * n : (k + 1) * n]
         self._car.step_into(elevation, law, samples, CAR_CHANNELS)
         samples[:, _SPEED] = speed
-        return _car_block(k, k * t.block_ns, t.dt_ns, samples)
-
-
-def _car_block(k: int, start_ns: int, dt_ns: int, samples: FloatArray) -> CarBlock:
-    """A CarBlock without the frozen dataclass's __init__ (one object.__setattr__ a field)."""
-    obj = object.__new__(CarBlock)
-    obj.__dict__.update(k=k, start_ns=start_ns, dt_ns=dt_ns, samples=samples)
-    return obj
+        return CarBlock(k, k * t.block_ns, t.dt_ns, samples)

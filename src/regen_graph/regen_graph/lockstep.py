@@ -215,7 +215,8 @@ class SendWindow:
 
     def mark_sent(self, k: int) -> None:
         """Block k went out (the first one of :meth:`due`)."""
-        if k != self.sent or k not in self.due():
+        limit = self.acked + 1 + self.lookahead
+        if k != self.sent or k >= limit or (self.n_blocks is not None and k >= self.n_blocks):
             raise ValueError(f"block {k} is not the next one due ({self.due()})")
         self.sent += 1
 
@@ -310,7 +311,10 @@ class Join:
                     name, stamp_ns, None, "too many messages before the block size is known"
                 )
             return
-        self.put(name, stamp_ns, self.grid.index(name, stamp_ns), value)
+        k, rest = divmod(stamp_ns, self.grid.block_ns)
+        if rest or k < 0:
+            self.grid.index(name, stamp_ns)  # raises: off the grid
+        self.put(name, stamp_ns, k, value)
 
     def put(self, name: str, stamp_ns: int, k: int, value: Any) -> None:
         """Take input ``name`` of block k.

@@ -434,17 +434,23 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
     sc = scenario
     timing = sc.timing
     n, blocks, block_ns = timing.samples, sc.blocks, timing.block_ns
-    rec = _Record(blocks, n)
+    state = np.empty((blocks * n, len(STATE_CHANNELS)))
     road = RoadStage(sc.road_source(), timing, sc.lookahead_blocks, blocks)
     # The car writes each block into the run's state table; the controller and the
     # converter read it there (views, no copies).
-    car = CarStage(sc.car_config(), kernel, timing, out=rec.state)
+    car = CarStage(sc.car_config(), kernel, timing, out=state)
     controller = ControllerStage(
         sc.controller_params(), sc.car_config(), sc.chain_params(), kernel, timing
     )
     converter = ConverterStage(sc.chain_params(), kernel, timing)
     totals = RunTotals(block_ns * 1e-9)
     damper_power, actuator_power = _DAMPER_POWER, _ACTUATOR_POWER
+    # The per-block records, in block order (made arrays at the end).
+    modes: list[int] = []  # of the command in force over block 0, 1, ... (one too many)
+    estimates: list[tuple[float, int, bool]] = []  # after block 0, 1, ...
+    records: list[list[float]] = []  # the converter's, of block 0, 1, ...
+    socs: list[float] = []  # after block 0, 1, ...
+    limits: list[float] = []  # of the law for block 0, 1, ... (one too many)
     # The law goes from the converter to the road (its ack) and the car; the loop hands
     # it over here rather than from the converter's step, which would otherwise call the
     # car's next block from within this one, and so on down the run.
@@ -467,23 +473,26 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
             on_step(s)
 
     def on_decision(d: Decision) -> None:
-        rec.take_decision(d)
-        totals.add_mode(d.command.mode.label)
-        for s in converter.put_command(d.stamp_ns, d.command):
+        command = d.command
+        modes.append(int(command.mode))
+        est = d.estimate
+        if est is not None:
+            estimates.append((est.phi0_m3_per_rad, est.class_index, est.valid))
+        totals.add_mode(command.mode.label)
+        for s in converter.put_command(d.stamp_ns, command):
             on_step(s)
 
     def on_step(s: ConverterStep) -> None:
         if s.energy is not None:
             values = s.energy.as_values()
             totals.add_converter(values[_HARVESTED])
-            rec.converter[s.j - 1] = values
+            records.append(values)
             soc = _wire_soc(s.battery)
-            rec.soc[s.j - 1] = soc
+            socs.append(soc)
             totals.add_soc(soc)
             for d in controller.put_soc(s.stamp_ns, soc):
                 on_decision(d)
-        if s.j < blocks:
-            rec.force_limit_n[s.j] = s.law.force_limit_n
+        limits.append(s.law.force_limit_n)
         laws.append(s)
 
     # What the nodes publish at start: the command for block 0, the battery's first report,
@@ -502,22 +511,23 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
             send_due()
         for b in car.put_law(s.stamp_ns, s.law):
             on_state(b)
-    totals_energy = converter.chain.totals
+    assert len(records) == len(estimates) == blocks and len(modes) == len(limits) == blocks + 1
+    phi0s, classes, valid = zip(*estimates, strict=True)
     times_s = np.asarray(_sample_times_ns(timing.dt_ns, 0, blocks * n) * 1e-9, dtype=np.float64)
     return ClosedLoopResult(
         scenario=sc,
         time_s=times_s,
-        state=rec.state,
+        state=state,
         block_end_s=times_s[n - 1 :: n].copy(),
-        mode=rec.mode,
-        soc=rec.soc,
-        converter=rec.converter,
-        phi0_estimate=rec.phi0,
-        class_estimate=rec.classes,
-        estimate_valid=rec.valid,
-        force_limit_n=rec.force_limit_n,
+        mode=np.array(modes[:blocks], dtype=np.int64),
+        soc=np.array(socs),
+        converter=np.array(records),
+        phi0_estimate=np.array(phi0s, dtype=np.float64),
+        class_estimate=np.array(classes, dtype=np.int64),
+        estimate_valid=np.array(valid, dtype=bool),
+        force_limit_n=np.array(limits[:blocks]),
         distance_m=float(last_road[0][-1, _DISTANCE]),
-        energy_balance_error_j=float(totals_energy.balance_error_j),
+        energy_balance_error_j=float(converter.chain.totals.balance_error_j),
         totals=totals,
     )
 
@@ -545,28 +555,6 @@ _HARVESTED = CONVERTER_CHANNELS.index("harvested_power_w")
 _DAMPER_POWER = STATE_CHANNELS.index("damper_power_w")
 _ACTUATOR_POWER = STATE_CHANNELS.index("actuator_power_w")
 _DISTANCE = ROAD_CHANNELS.index("distance_m")
-
-
-class _Record:
-    """The per-sample and per-block arrays of a run, filled as the blocks come."""
-
-    def __init__(self, blocks: int, samples: int) -> None:
-        self.state = np.empty((blocks * samples, len(STATE_CHANNELS)))
-        self.mode = np.empty(blocks, dtype=np.int64)
-        self.soc = np.empty(blocks)
-        self.converter = np.empty((blocks, len(CONVERTER_CHANNELS)))
-        self.phi0 = np.empty(blocks)
-        self.classes = np.empty(blocks, dtype=np.int64)
-        self.valid = np.empty(blocks, dtype=bool)
-        self.force_limit_n = np.empty(blocks)
-
-    def take_decision(self, d: Decision) -> None:
-        if d.k + 1 < self.mode.size:
-            self.mode[d.k + 1] = int(d.command.mode)
-        if d.estimate is not None:
-            self.phi0[d.k] = d.estimate.phi0_m3_per_rad
-            self.classes[d.k] = d.estimate.class_index
-            self.valid[d.k] = d.estimate.valid
 
 
 def run_many(scenarios: Sequence[ClosedLoopScenario], workers: int = 1) -> list[ClosedLoopResult]:
