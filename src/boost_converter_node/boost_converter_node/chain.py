@@ -248,6 +248,10 @@ class PowerChain:
         # The last passive or regenerative law: (command, params, law, emulated damping,
         # idle duty), given again for the same command object.
         self._held_law: tuple[Command, PowerChainParams, ActuatorLaw, float, float] | None = None
+        # The active laws by gains (their force limit replaced block by block), and the
+        # battery force limit's terms of the params they were computed for.
+        self._active_laws: dict[tuple[float, float, float, float], ActuatorLaw] = {}
+        self._force_limit_terms: tuple[PowerChainParams | None, float, float] = (None, 0.0, 0.0)
 
     # ------------------------------------------------------------------ state
 
@@ -338,15 +342,10 @@ class PowerChain:
             The force limit (N).
         """
         v = self._velocity_rms if velocity_mps is None else abs(float(velocity_mps))
-        p = self.params
-        bat = p.battery
-        r = bat.internal_resistance_ohm
-        if p.converter_enabled:
-            r += p.boost.inductor_resistance_ohm + p.boost.switch_resistance_ohm
-        i_lim = min(bat.current_limit_a, bat.open_circuit_voltage_v / (2.0 * r))
-        p_avail = bat.open_circuit_voltage_v * i_lim - r * i_lim * i_lim
-        k = p.machine.machine_constant_n_per_a
-        a = (p.machine.coil_resistance_ohm + 2.0 * p.rectifier.switch_resistance_ohm) / (k * k)
+        params, a, p_avail = self._force_limit_terms
+        if params is not self.params:
+            a, p_avail = _force_limit_terms(self.params)
+            self._force_limit_terms = (self.params, a, p_avail)
         return (-v + math.sqrt(v * v + 4.0 * a * p_avail)) / (2.0 * a)
 
     def law_for(self, command: Command) -> ActuatorLaw:
@@ -396,10 +395,13 @@ class PowerChain:
                 )
         else:
             self._emulated = 0.0
-            law = ActuatorLaw(
-                gains=command.gains,
-                force_limit_n=min(limit, self.battery_force_limit_n()),
-            )
+            gains = command.gains
+            base = self._active_laws.get(gains)
+            if base is None:
+                if len(self._active_laws) >= 64:
+                    self._active_laws.clear()
+                base = self._active_laws[gains] = ActuatorLaw(gains=gains)
+            law = base.with_force_limit(min(limit, self.battery_force_limit_n()))
         self._mode = command.mode
         self._law = law
         # (an active law depends on the last block's damper velocity too)
@@ -660,6 +662,23 @@ class PowerChain:
                 n_limit,
             ),
         )
+
+
+def _force_limit_terms(p: PowerChainParams) -> tuple[float, float]:
+    """The terms of :meth:`PowerChain.battery_force_limit_n` that only the chain sets.
+
+    Returns:
+        (R_m/K² (Ω per (N/A)²), the power available at the battery's current limit (W)).
+    """
+    bat = p.battery
+    r = bat.internal_resistance_ohm
+    if p.converter_enabled:
+        r += p.boost.inductor_resistance_ohm + p.boost.switch_resistance_ohm
+    i_lim = min(bat.current_limit_a, bat.open_circuit_voltage_v / (2.0 * r))
+    p_avail = bat.open_circuit_voltage_v * i_lim - r * i_lim * i_lim
+    k = p.machine.machine_constant_n_per_a
+    a = (p.machine.coil_resistance_ohm + 2.0 * p.rectifier.switch_resistance_ohm) / (k * k)
+    return a, p_avail
 
 
 class _KernelWork:

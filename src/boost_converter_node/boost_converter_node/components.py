@@ -322,6 +322,14 @@ class Battery:
         """Energy put into the OCV since the start, ∫ OCV·I dt (J), clipped charge excluded."""
         return self._stored_j
 
+    def reading(self) -> tuple[float, float, float, float, float]:
+        """(terminal voltage (V), current (A), charge (A·h), capacity (A·h), SOC) now.
+
+        The properties of the same names, in one call (the converter reports them every
+        block).
+        """
+        return self.voltage_v, self._current_a, self._charge_ah, self.capacity_ah, self.percentage
+
     def update(self, current_a: npt.ArrayLike, dt_s: float) -> float:
         """Count the charge of current samples, each held for dt_s.
 

@@ -10,8 +10,7 @@ from command j.
 
 from __future__ import annotations
 
-import dataclasses
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -94,28 +93,34 @@ class ConverterStage:
     def battery(self) -> cdr.BatteryReading:
         """The battery now, as ``/battery/state`` reports it."""
         c = self.chain
-        b = c.battery
-        current = b.current_a
-        return _battery_reading(
-            b.voltage_v,
-            current,
-            b.charge_ah,
-            b.capacity_ah,
-            b.percentage,
-            (
-                cdr.STATUS_CHARGING
-                if current > 0.0
-                else cdr.STATUS_DISCHARGING
-                if current < 0.0
-                else cdr.STATUS_NOT_CHARGING
-            ),
-            _TECHNOLOGY.get(c.params.battery.chemistry, cdr.TECHNOLOGY_UNKNOWN),
+        voltage, current, charge, capacity, soc = c.battery.reading()
+        # BatteryReading's fields, without its frozen __init__ (once a block)
+        reading = object.__new__(cdr.BatteryReading)
+        object.__setattr__(
+            reading,
+            "__dict__",
+            {
+                "voltage_v": voltage,
+                "current_a": current,
+                "charge_ah": charge,
+                "capacity_ah": capacity,
+                "percentage": soc,
+                "status": (
+                    cdr.STATUS_CHARGING
+                    if current > 0.0
+                    else cdr.STATUS_DISCHARGING
+                    if current < 0.0
+                    else cdr.STATUS_NOT_CHARGING
+                ),
+                "technology": _TECHNOLOGY.get(c.params.battery.chemistry, cdr.TECHNOLOGY_UNKNOWN),
+            },
         )
+        return reading
 
     def put_command(self, stamp_ns: int, command: Command) -> list[ConverterStep]:
         """Take the command for the block starting at ``stamp_ns``; returns the steps made."""
-        self._join.put_stamped(COMMAND_TOPIC, stamp_ns, command)
-        return self._advance()
+        inputs = self._join.offer(COMMAND_TOPIC, stamp_ns, command)
+        return [] if inputs is None else self._advance(inputs)
 
     def put_state(self, block: Block) -> list[ConverterStep]:
         """Take state block k (channels ``STATE_CHANNELS``); returns the steps made."""
@@ -138,15 +143,19 @@ class ConverterStage:
         grid = self._join.grid
         assert grid is not None, "take_state needs the timing given to the constructor"
         k = grid.index(STATE_TOPIC, stamp_ns)
-        self._join.put(STATE_TOPIC, stamp_ns, k + 1, (samples, self._dt_ns))
-        return self._advance()
+        inputs = self._join.offer(STATE_TOPIC, stamp_ns, (samples, self._dt_ns), k + 1)
+        return [] if inputs is None else self._advance(inputs)
 
-    def _advance(self) -> list[ConverterStep]:
+    def _advance(self, inputs: tuple[Any, ...] | None = None) -> list[ConverterStep]:
+        """Step the block ``inputs`` complete (if given) and every complete one after it."""
         out = []
         join = self._join
-        while (inputs := join.take()) is not None:
+        if inputs is None:
+            inputs = join.take()
+        while inputs is not None:
             command, state = inputs
             out.append(self.step(join.next - 1, command, state))
+            inputs = join.take()
         return out
 
     def step(
@@ -174,13 +183,3 @@ class ConverterStage:
                 self._pending = None
         law = self.chain.law_for(command)
         return ConverterStep(j, stamp, law, energy, energy_stamp, self.battery())
-
-
-def _battery_reading(*values: float | int) -> cdr.BatteryReading:
-    """A BatteryReading from its field values in order, without its frozen __init__."""
-    obj = object.__new__(cdr.BatteryReading)
-    obj.__dict__.update(zip(_READING_FIELDS, values, strict=True))
-    return obj
-
-
-_READING_FIELDS = tuple(f.name for f in dataclasses.fields(cdr.BatteryReading))

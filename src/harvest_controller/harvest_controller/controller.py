@@ -203,7 +203,7 @@ class HarvestController:
         # (the converter then keeps its law); the linear law of the command in force.
         self._fixed_mode = p.strategy.fixed_mode
         self._commands: dict[tuple[Mode, Preference], Command] = {}
-        self._command = self._command_for(self._start_mode())
+        self._command, self._base = self._command_for(self._start_mode())
         self._in_force = linear_law_of(self._command)
         self._linear_laws: dict[tuple[Mode, float, Gains], LinearLaw] = {}
         self._updates = 0
@@ -269,23 +269,29 @@ class HarvestController:
             sigma = p.force_velocity_sigmas * self._damper_velocity_rms(gains, est.phi0_m3_per_rad)
         return min(p.chain.machine.force_limit_n, self._chain.battery_force_limit_n(sigma))
 
-    def _command_for(self, mode: Mode) -> Command:
+    def _command_for(self, mode: Mode) -> tuple[Command, Command]:
+        """The command for a mode, and the one it is made from.
+
+        They are the same but for an active command, made from the preference's own with
+        the force limit of the block's prediction.
+        """
         pref = self._decider.preference
-        if mode is Mode.ACTIVE:
-            g = self._active[pref]
-            return Command(mode, 0.0, *g, force_limit_n=self._active_force_limit(g))
         command = self._commands.get((mode, pref))
         if command is None:
             limit = self.params.chain.machine.force_limit_n
             if mode is Mode.PASSIVE:
                 command = Command(mode, force_limit_n=limit)
-            else:
+            elif mode is Mode.REGENERATIVE:
                 command = Command(mode, self._regen[pref], force_limit_n=limit)
+            else:
+                command = Command(mode, 0.0, *self._active[pref], force_limit_n=limit)
             self._commands[(mode, pref)] = command
-        return command
+        if mode is Mode.ACTIVE:
+            return command.with_force_limit(self._active_force_limit(command.gains)), command
+        return command, command
 
-    def _set_command(self, command: Command) -> None:
-        if command is not self._command:
+    def _set_command(self, command: Command, base: Command) -> None:
+        if base is not self._base:
             # (an active command changes its force limit, not its law, from block to block)
             key = (command.mode, command.target_damping_ns_per_m, command.gains)
             law = self._linear_laws.get(key)
@@ -294,6 +300,7 @@ class HarvestController:
                     self._linear_laws.clear()
                 law = self._linear_laws[key] = linear_law_of(command)
             self._in_force = law
+            self._base = base
         self._command = command
 
     def initial_command(self) -> Command:
@@ -405,6 +412,6 @@ class HarvestController:
             mode = self._decider.update(time_s, estimate.phi0_m3_per_rad, estimate.valid, soc)
         else:
             mode = fixed
-        self._set_command(self._command_for(mode))
+        self._set_command(*self._command_for(mode))
         self._updates += 1
         return self._command

@@ -208,6 +208,7 @@ class RoughnessEstimator:
                 f"frequency ({0.9 * nyquist:g} Hz at dt = {dt_s} s)"
             )
         self.vehicle = vehicle
+        self._m1, self._m2 = float(vehicle.m1), float(vehicle.m2)  # (for the kernel)
         self.mechanical_damping_ns_per_m = float(mechanical_damping_ns_per_m)
         self.dt_s = float(dt_s)
         self._sos = _band_pass(self.params.filter_order, self.params.band_hz, 1.0 / dt_s).copy()
@@ -338,8 +339,8 @@ class RoughnessEstimator:
             self._zi,
             a1,
             a2,
-            self.vehicle.m1,
-            self.vehicle.m2,
+            self._m1,
+            self._m2,
             self._settle_n,
             unit,
             counted,
@@ -352,7 +353,12 @@ class RoughnessEstimator:
         phi0, samples, changed = io[roughness_kernel.PHI0 :].tolist()
         if changed:
             total = int(samples)
-            self._estimate = RoughnessEstimate(
-                phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s
+            # RoughnessEstimate's fields in order, without its frozen __init__ (once a block)
+            estimate = self._estimate = object.__new__(RoughnessEstimate)
+            estimate.__dict__.update(
+                phi0_m3_per_rad=phi0,
+                class_index=class_index_of(phi0),
+                valid=total >= self._window_n,
+                window_s=total * self.dt_s,
             )
         return self._estimate

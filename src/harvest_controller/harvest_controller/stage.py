@@ -16,7 +16,7 @@ those checks. Both then go through the same join and the same
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -159,13 +159,18 @@ class ControllerStage:
         arrives on the wire. The join still refuses a stamp off the grid, a repeat or one
         ahead.
         """
-        self._join.put_stamped(STATE_TOPIC, stamp_ns, samples)
-        return self._advance()
+        return self._offer(STATE_TOPIC, stamp_ns, samples)
 
     def put_soc(self, stamp_ns: int, soc: float) -> list[Decision]:
         """Take the state of charge the battery reported at ``stamp_ns``."""
-        self._join.put_stamped(BATTERY_TOPIC, stamp_ns, min(max(soc, 0.0), 1.0))
-        return self._advance()
+        return self._offer(BATTERY_TOPIC, stamp_ns, min(max(soc, 0.0), 1.0))
+
+    def _offer(self, name: str, stamp_ns: int, value: object) -> list[Decision]:
+        if self.controller is None:  # nothing can be decided before the command for block 0
+            self._join.put_stamped(name, stamp_ns, value)
+            return []
+        inputs = self._join.offer(name, stamp_ns, value)
+        return [] if inputs is None else self._advance(inputs)
 
     def _build(self, dt_s: float, speed_mps: float) -> HarvestController:
         assert self.car is not None and self.chain is not None
@@ -174,14 +179,18 @@ class ControllerStage:
             dataclasses.replace(params, dt_s=dt_s, speed_mps=speed_mps), self.kernel
         )
 
-    def _advance(self) -> list[Decision]:
+    def _advance(self, inputs: tuple[Any, ...] | None = None) -> list[Decision]:
+        """Decide on the block ``inputs`` complete (if given) and every complete one after."""
         out: list[Decision] = []
         if self.controller is None:
             return out  # nothing can be decided before the command for block 0
         join = self._join
-        while (inputs := join.take()) is not None:
+        if inputs is None:
+            inputs = join.take()
+        while inputs is not None:
             samples, soc = inputs
             out.append(self.step(join.next - 1, samples, soc))
+            inputs = join.take()
         return out
 
     def step(self, k: int, samples: FloatArray, soc: float) -> Decision:

@@ -455,9 +455,9 @@ class QuarterCar:
         self._x = np.zeros(4)
         self._y0 = 0.0
         self._steps = 0
-        # step_into: its work rows, and the column of each kernel row by channel layout
+        # step_into: its work rows, and the last channel layout with each kernel row's column
         self._rows = np.empty((car_kernel.ROWS, 0))
-        self._columns: dict[tuple[str, ...], npt.NDArray[np.int64]] = {}
+        self._columns: tuple[Sequence[str] | None, npt.NDArray[np.int64]] = (None, np.empty(0, dtype=np.int64))
 
     # ---------------------------------------------------------------- state
 
@@ -606,21 +606,27 @@ class QuarterCar:
                 another shape, or a channel does not exist.
         """
         road = np.asarray(road_y0, dtype=np.float64)
-        key = channels if isinstance(channels, tuple) else tuple(channels)
-        columns = self._columns.get(key)
-        if columns is None:
-            columns = self._columns[key] = _channel_columns(key)
-        if road.ndim != 1 or out.ndim != 2 or out.shape[0] != road.size or out.shape[1] < len(key):
+        known, columns = self._columns
+        if channels is not known:  # (a caller hands the same layout block after block)
+            columns = _channel_columns(channels)
+            self._columns = (channels, columns)
+        shape = out.shape
+        if road.ndim != 1 or len(shape) != 2 or shape[0] != road.size or shape[1] < len(channels):
             raise IntegratorError(
                 f"road_y0 must be 1-D (got shape {road.shape}) and out of shape (N, >= "
-                f"{len(key)}) for its N samples (got {out.shape})"
+                f"{len(channels)}) for its N samples (got {shape})"
             )
         if self.kernel != COMPILED:
             result = self.step_block(road, law)
-            for j, name in enumerate(key):
+            for j, name in enumerate(channels):
                 out[:, j] = result.channel(name)
             return
-        tables, values, linear = self._law_tables(law)
+        last, tables, values, linear = self._last_law
+        if law is not last:
+            tables, values, linear = self._law_tables(law)
+        rows = self._rows
+        if rows.shape[1] != shape[0]:
+            rows = self._work(shape[0])
         status = car_kernel.step_into(
             self._x,
             self._y0,
@@ -630,7 +636,7 @@ class QuarterCar:
             linear,
             self._car,
             self._steps,
-            self._work(road.size),
+            rows,
             columns,
             out,
         )
@@ -640,10 +646,21 @@ class QuarterCar:
         """The compiled step's tables and values of a law (kept while the law holds)."""
         last, tables, values, linear = self._last_law
         if law is not last:  # (the converter hands over the same law while it holds)
-            tables = self._step_tables(law)
-            values = np.array(
-                (*law.gains, law.damping_ns_per_m, law.dead_band_mps, law.force_limit_n)
-            )
+            if (
+                last is not None
+                and law.gains is last.gains
+                and law.damping_ns_per_m == last.damping_ns_per_m
+                and law.dead_band_mps == last.dead_band_mps
+            ):
+                # Only the force limit changed (an active law, block by block): the same
+                # tables, which do not depend on it.
+                values = values.copy()
+                values[6] = law.force_limit_n
+            else:
+                tables = self._step_tables(law)
+                values = np.array(
+                    (*law.gains, law.damping_ns_per_m, law.dead_band_mps, law.force_limit_n)
+                )
             linear = law.is_linear
             self._last_law = (law, tables, values, linear)
         return tables, values, linear

@@ -13,7 +13,7 @@ Both then go through the same join and the same :meth:`CarStage.step`.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -142,20 +142,24 @@ class CarStage:
         still refuses a stamp off the grid, a repeat or one too far ahead.
         """
         road = (samples[:, _ROAD_ELEVATION], samples[:, _ROAD_SPEED])
-        self._join.put_stamped(ROAD_TOPIC, stamp_ns, road)
-        return self._advance()
+        inputs = self._join.offer(ROAD_TOPIC, stamp_ns, road)
+        return [] if inputs is None else self._advance(inputs)
 
     def put_law(self, stamp_ns: int, law: ActuatorLaw) -> list[CarBlock]:
         """Take the law of the block starting at ``stamp_ns``; returns the blocks computed."""
-        self._join.put_stamped(LAW_TOPIC, stamp_ns, law)
-        return self._advance()
+        inputs = self._join.offer(LAW_TOPIC, stamp_ns, law)
+        return [] if inputs is None else self._advance(inputs)
 
-    def _advance(self) -> list[CarBlock]:
+    def _advance(self, inputs: tuple[Any, ...] | None = None) -> list[CarBlock]:
+        """Step the block ``inputs`` complete (if given) and every complete one after it."""
         out = []
         join = self._join
-        while (inputs := join.take()) is not None:
+        if inputs is None:
+            inputs = join.take()
+        while inputs is not None:
             (elevation, speed), law = inputs
             out.append(self.step(join.next - 1, elevation, speed, law))
+            inputs = join.take()
         return out
 
     def step(self, k: int, elevation: FloatArray, speed: FloatArray, law: ActuatorLaw) -> CarBlock:
@@ -172,10 +176,8 @@ class CarStage:
             car.reset(self._car.state, self._car.road_y0_m)
             self._car, self.config, self._pending = car, c, None
         n = t.samples
-        if self._out is None:
-            samples = np.empty((n, len(STATE_CHANNELS)))
-        else:
-            samples = self._out[k * n : (k + 1) * n]
+        out = self._out
+        samples = np.empty((n, len(STATE_CHANNELS))) if out is None else out[k * n : k * n + n]
         self._car.step_into(elevation, law, samples, CAR_CHANNELS)
         samples[:, _SPEED] = speed
         return CarBlock(k, k * t.block_ns, t.dt_ns, samples)

@@ -72,7 +72,7 @@ class Mode(enum.IntEnum):
     @property
     def label(self) -> str:
         """Lower-case name used on ``/harvest/mode`` and in parameters."""
-        return _MODE_LABELS[self]
+        return _MODE_LABELS[self]  # (by the code: an enum's hash is Python code)
 
     @classmethod
     def from_label(cls, label: str) -> Mode:
@@ -80,7 +80,8 @@ class Mode(enum.IntEnum):
         return parse_label(cls, label, "mode", aliases={"regen": "regenerative"})
 
 
-_MODE_LABELS = {m: m.name.lower() for m in Mode}
+_MODE_LABELS = tuple(m.name.lower() for m in Mode)
+assert all(_MODE_LABELS[m] == m.name.lower() for m in Mode)  # the codes are 0, 1, 2
 
 
 # --------------------------------------------------------------------------- loop topics

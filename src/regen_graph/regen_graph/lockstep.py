@@ -29,6 +29,7 @@ the node refuses it and the run ends (see docs/design.md).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -112,17 +113,19 @@ class Timing:
             )
         return cls(round(dt_ns), round(n))
 
-    @property
+    # (kept once computed: the stages read them every block)
+
+    @functools.cached_property
     def dt_s(self) -> float:
         """Physics time step (s)."""
         return self.dt_ns / NS_PER_S
 
-    @property
+    @functools.cached_property
     def block_ns(self) -> int:
         """Duration of a block (ns)."""
         return self.dt_ns * self.samples
 
-    @property
+    @functools.cached_property
     def grid(self) -> BlockGrid:
         """The block grid."""
         return BlockGrid(self.block_ns)
@@ -316,6 +319,38 @@ class Join:
             self.grid.index(name, stamp_ns)  # raises: off the grid
         self.put(name, stamp_ns, k, value)
 
+    def offer(
+        self, name: str, stamp_ns: int, value: Any, k: int | None = None
+    ) -> tuple[Any, ...] | None:
+        """Take an input, then hand out the next block if its inputs are now all in.
+
+        :meth:`put` at block k (by default the block of the stamp on the grid, as
+        :meth:`put_stamped`), then :meth:`take`. Each message of a node goes this way: one
+        call, and for the block the node waits for (the usual case) a few comparisons and
+        a dict entry.
+
+        Returns:
+            The next block's inputs, in the order of ``horizons``, or None.
+
+        Raises:
+            BlockRefused: as :meth:`put` and :meth:`put_stamped`.
+        """
+        if k is None and self.grid is not None:
+            k, rest = divmod(stamp_ns, self.grid.block_ns)
+            if rest:
+                k = None  # (put_stamped refuses it)
+        if k == self.next:
+            have = self._have[name]
+            if k not in have:
+                have[k] = value
+                self._missing -= 1
+                return None if self._missing else self.take()
+        if k is None:
+            self.put_stamped(name, stamp_ns, value)
+        else:
+            self.put(name, stamp_ns, k, value)  # (and its refusals)
+        return self.take()
+
     def put(self, name: str, stamp_ns: int, k: int, value: Any) -> None:
         """Take input ``name`` of block k.
 
@@ -355,7 +390,11 @@ class Join:
         if self._missing:
             return None
         k = self.next
-        values = tuple([have.pop(k) for have in self._inputs])
+        inputs = self._inputs
+        if len(inputs) == 2:  # (every node's join: the common case spelt out)
+            values: tuple[Any, ...] = (inputs[0].pop(k), inputs[1].pop(k))
+        else:
+            values = tuple([have.pop(k) for have in inputs])
         self.next = k + 1
         self._missing = self._count_missing()
         return values

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -55,6 +56,23 @@ def _from_wire(
 
 class ActuatorLawError(ValueError):
     """An actuator law with a non-physical value."""
+
+
+_Record = TypeVar("_Record", "ActuatorLaw", "Command")
+
+
+def _with_force_limit(record: _Record, force_limit_n: float, error: type[ValueError]) -> _Record:
+    """A copy of a (checked) law or command with another force limit, the limit checked.
+
+    The copy skips the frozen dataclass's __init__ and its checks of the other values,
+    which are the record's own.
+    """
+    if not (force_limit_n > 0.0) or math.isnan(force_limit_n):
+        raise error(f"force_limit_n must be > 0 (inf for none), got {force_limit_n!r}")
+    copy = object.__new__(type(record))
+    copy.__dict__.update(record.__dict__)
+    copy.__dict__["force_limit_n"] = force_limit_n
+    return copy
 
 
 @dataclass(frozen=True)
@@ -96,6 +114,17 @@ class ActuatorLaw:
     def ideal_damper(cls, damping_ns_per_m: float) -> ActuatorLaw:
         """An ideal electric damper F = c·v_d."""
         return cls(damping_ns_per_m=damping_ns_per_m)
+
+    def with_force_limit(self, force_limit_n: float) -> ActuatorLaw:
+        """This law with another force limit (N, > 0; inf for none).
+
+        Only the limit is checked (the rest was when this law was made): a law whose
+        limit follows a measurement block by block costs one copy a block.
+
+        Raises:
+            ActuatorLawError: a limit that is not > 0.
+        """
+        return _with_force_limit(self, force_limit_n, ActuatorLawError)
 
     @property
     def is_linear(self) -> bool:
@@ -176,6 +205,16 @@ class Command:
             raise CommandError(
                 f"force_limit_n must be > 0 (inf for none), got {self.force_limit_n!r}"
             )
+
+    def with_force_limit(self, force_limit_n: float) -> Command:
+        """This command with another force limit (N, > 0; inf for none).
+
+        Only the limit is checked (the rest was when this command was made).
+
+        Raises:
+            CommandError: a limit that is not > 0.
+        """
+        return _with_force_limit(self, force_limit_n, CommandError)
 
     @property
     def gains(self) -> tuple[float, float, float, float]:

@@ -513,7 +513,8 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
             on_state(b)
     assert len(records) == len(estimates) == blocks and len(modes) == len(limits) == blocks + 1
     phi0s, classes, valid = zip(*estimates, strict=True)
-    times_s = np.asarray(_sample_times_ns(timing.dt_ns, 0, blocks * n) * 1e-9, dtype=np.float64)
+    times_s = _sample_times_ns(timing.dt_ns, 0, blocks * n)
+    times_s *= 1e-9
     return ClosedLoopResult(
         scenario=sc,
         time_s=times_s,
@@ -532,14 +533,17 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
     )
 
 
-def _sample_times_ns(dt_ns: int, first: int, count: int) -> npt.NDArray[np.int64]:
+def _sample_times_ns(dt_ns: int, first: int, count: int) -> FloatArray:
     """The times (ns) of samples first + 1 … first + count of a run, as a block carries them.
 
     A block starting at sample s holds the times t_s + (i + 1)·dt, i < N (its stamp plus
     the offsets its table carries, :func:`regen_graph.cdr.write_block`): sample s + i + 1
-    of the run at (s + i + 1)·dt.
+    of the run at (s + i + 1)·dt. As float64, which holds these whole numbers exactly
+    (below 2⁵³ ns, 104 days), so that the seconds are ``times_ns * 1e-9`` of the integers.
     """
-    return np.arange(first + 1, first + count + 1, dtype=np.int64) * dt_ns
+    times = np.arange(first + 1, first + count + 1, dtype=np.float64)
+    times *= dt_ns
+    return times
 
 
 def _wire_soc(battery: cdr.BatteryReading) -> float:
