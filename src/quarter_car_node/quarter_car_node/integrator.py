@@ -457,7 +457,10 @@ class QuarterCar:
         self._steps = 0
         # step_into: its work rows, and the last channel layout with each kernel row's column
         self._rows = np.empty((car_kernel.ROWS, 0))
-        self._columns: tuple[Sequence[str] | None, npt.NDArray[np.int64]] = (None, np.empty(0, dtype=np.int64))
+        self._columns: tuple[Sequence[str] | None, npt.NDArray[np.int64]] = (
+            None,
+            np.empty(0, dtype=np.int64),
+        )
 
     # ---------------------------------------------------------------- state
 
