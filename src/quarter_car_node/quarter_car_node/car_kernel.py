@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from regen_graph.kernels import kernel, maximum, minimum
+from regen_graph.kernels import kernel, maximum, minimum, pairwise_sum
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -229,8 +229,13 @@ def step_into(
     rows: FloatArray,
     columns: npt.NDArray[np.int64],
     out: FloatArray,
+    sums: FloatArray,
 ) -> int:  # pragma: no cover - compiled
     """:func:`step_block` into ``rows``, then its rows into the columns of a sample table.
+
+    With each column's sum, as ``np.add.reduce`` takes it (the samples in order, numpy's
+    pairwise summation: :func:`regen_graph.kernels.pairwise_sum`), for a caller that keeps
+    totals.
 
     Args:
         x: As :func:`step_block`.
@@ -244,6 +249,7 @@ def step_into(
         rows: Its work and output rows (``ROWS`` × n).
         columns: For each row of ``CHANNELS``, the column of ``out`` it goes to (< 0: none).
         out: The samples (n × columns), e.g. a block of a run's state table.
+        sums: The sum of each column of ``out`` the rows fill (the others are left).
 
     Returns:
         ``OK``, or ``NON_FINITE_ROAD`` (nothing done).
@@ -257,6 +263,7 @@ def step_into(
         if c >= 0:
             for i in range(n):
                 out[i, c] = rows[r, i]
+            sums[c] = pairwise_sum(rows[r], n)
     return OK
 
 
@@ -280,6 +287,7 @@ def preload() -> None:
         rows = np.empty((ROWS, 2))
         step_block(np.zeros(4), 0.0, samples, tables, law, True, car, 0, rows)
         step_into(
-            np.zeros(4), 0.0, samples, tables, law, True, car, 0, rows, columns, np.empty((2, 1))
-        )
+            np.zeros(4), 0.0, samples, tables, law, True, car, 0, rows, columns,
+            np.empty((2, 1)), np.empty(1),
+        )  # fmt: skip
     _PRELOADED = True

@@ -457,6 +457,7 @@ class QuarterCar:
         self._steps = 0
         # step_into: its work rows, and the last channel layout with each kernel row's column
         self._rows = np.empty((car_kernel.ROWS, 0))
+        self._sums = np.empty(car_kernel.ROWS)  # (the sums nobody asked for)
         self._columns: tuple[Sequence[str] | None, npt.NDArray[np.int64]] = (
             None,
             np.empty(0, dtype=np.int64),
@@ -588,13 +589,19 @@ class QuarterCar:
         )
 
     def step_into(
-        self, road_y0: npt.ArrayLike, law: ActuatorLaw, out: FloatArray, channels: Sequence[str]
+        self,
+        road_y0: npt.ArrayLike,
+        law: ActuatorLaw,
+        out: FloatArray,
+        channels: Sequence[str],
+        sums: FloatArray | None = None,
     ) -> None:
         """:meth:`step_block`, its channels written into the columns of a sample table.
 
         The same samples as :meth:`step_block`'s channels, to the bit, without a result
         object: the compiled step writes them straight into ``out`` (a caller's buffer,
-        e.g. a block of a run's preallocated table).
+        e.g. a block of a run's preallocated table), and each channel's sum over the block
+        into ``sums``, as ``np.add.reduce`` takes it, to the bit.
 
         Args:
             road_y0: Road elevation samples (m), shape (N,).
@@ -603,6 +610,7 @@ class QuarterCar:
                 channels are left as they are.
             channels: The channel (a :class:`BlockResult` property) of each of the first
                 columns.
+            sums: Where the channels' sums go (len(channels) or more), if given.
 
         Raises:
             IntegratorError: if the road samples are not a finite 1-D array, ``out`` has
@@ -614,15 +622,23 @@ class QuarterCar:
             columns = _channel_columns(channels)
             self._columns = (channels, columns)
         shape = out.shape
-        if road.ndim != 1 or len(shape) != 2 or shape[0] != road.size or shape[1] < len(channels):
+        if (
+            road.ndim != 1
+            or len(shape) != 2
+            or shape[0] != road.size
+            or shape[1] < len(channels)
+            or (sums is not None and sums.shape[0] < len(channels))
+        ):
             raise IntegratorError(
-                f"road_y0 must be 1-D (got shape {road.shape}) and out of shape (N, >= "
-                f"{len(channels)}) for its N samples (got {shape})"
+                f"road_y0 must be 1-D (got shape {road.shape}), out of shape (N, >= "
+                f"{len(channels)}) for its N samples (got {shape}) and sums as long"
             )
         if self.kernel != COMPILED:
             result = self.step_block(road, law)
             for j, name in enumerate(channels):
                 out[:, j] = result.channel(name)
+                if sums is not None:
+                    sums[j] = np.add.reduce(out[:, j])
             return
         last, tables, values, linear = self._last_law
         if law is not last:
@@ -642,6 +658,7 @@ class QuarterCar:
             rows,
             columns,
             out,
+            self._sums if sums is None else sums,
         )
         self._stepped(road, status)
 

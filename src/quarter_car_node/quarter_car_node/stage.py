@@ -42,12 +42,15 @@ class CarBlock(NamedTuple):
         start_ns: Its start t_k (ns).
         dt_ns: Physics time step (ns).
         samples: Every physics sample, shape (N, len(STATE_CHANNELS)).
+        sums: Each of the car's channels (``CAR_CHANNELS``) summed over the block, as
+            ``np.add.reduce`` sums a column of ``samples`` (for the run's totals).
     """
 
     k: int
     start_ns: int
     dt_ns: int
     samples: FloatArray
+    sums: FloatArray
 
     @property
     def end_ns(self) -> int:
@@ -178,6 +181,7 @@ class CarStage:
         n = t.samples
         out = self._out
         samples = np.empty((n, len(STATE_CHANNELS))) if out is None else out[k * n : k * n + n]
-        self._car.step_into(elevation, law, samples, CAR_CHANNELS)
+        sums = np.empty(len(CAR_CHANNELS))
+        self._car.step_into(elevation, law, samples, CAR_CHANNELS, sums)
         samples[:, _SPEED] = speed
-        return CarBlock(k, k * t.block_ns, t.dt_ns, samples)
+        return CarBlock(k, k * t.block_ns, t.dt_ns, samples, sums)

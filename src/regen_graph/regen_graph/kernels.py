@@ -100,6 +100,80 @@ def minimum(a: float, b: float) -> float:  # pragma: no cover - compiled
     return a if (a <= b or np.isnan(a)) else b
 
 
+@kernel
+def _pairwise_leaf(
+    a: npt.NDArray[np.float64], lo: int, n: int
+) -> float:  # pragma: no cover - compiled
+    """Sum of at most 128 elements as numpy adds them: eight accumulators, then the rest."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    m = n - n % 8
+    while i < m:
+        j = lo + i
+        r0 += a[j]
+        r1 += a[j + 1]
+        r2 += a[j + 2]
+        r3 += a[j + 3]
+        r4 += a[j + 4]
+        r5 += a[j + 5]
+        r6 += a[j + 6]
+        r7 += a[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@kernel
+def pairwise_sum(a: npt.NDArray[np.float64], n: int) -> float:  # pragma: no cover - compiled
+    """Sum of a[:n] as ``np.add.reduce`` adds it (numpy's ``pairwise_sum_DOUBLE``).
+
+    Above 128 elements numpy adds the sums of two halves (the first a multiple of 8
+    long), recursively; here the same tree is walked with a stack (a recursive kernel
+    crashes when numba loads it from its cache: numba issue 6061).
+    """
+    if n <= 128:
+        return _pairwise_leaf(a, 0, n)
+    depth = 64  # halving from 2**63 elements
+    los = np.empty(depth, dtype=np.int64)
+    ns = np.empty(depth, dtype=np.int64)
+    stage = np.empty(depth, dtype=np.int64)
+    values = np.empty(depth)
+    top = 0
+    los[0], ns[0], stage[0] = 0, n, 0
+    count = 0  # values on their stack
+    while top >= 0:
+        lo, m = los[top], ns[top]
+        if m <= 128:
+            values[count] = _pairwise_leaf(a, lo, m)
+            count += 1
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        if stage[top] == 0:
+            stage[top] = 1
+            top += 1
+            los[top], ns[top], stage[top] = lo, half, 0
+        elif stage[top] == 1:
+            stage[top] = 2
+            top += 1
+            los[top], ns[top], stage[top] = lo + half, m - half, 0
+        else:
+            count -= 1
+            values[count - 1] = values[count - 1] + values[count]
+            top -= 1
+    return values[0]
+
+
 class _CompileNotice(event.Listener):
     """Says once per process, on stderr, that a kernel is being compiled (a cold cache).
 

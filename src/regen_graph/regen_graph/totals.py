@@ -49,10 +49,26 @@ class RunTotals:
     ) -> None:
         """Take one state block's damper power and actuator power samples (W)."""
         # (np.add.reduce is np.sum's reduction without its argument handling)
-        self._damper_sum_w += float(_sum(damper_power_w))
-        self._damper_square_sum_w2 += float(np.dot(damper_power_w, damper_power_w))
-        self._actuator_sum_w += float(_sum(actuator_power_w))
-        self.samples += len(damper_power_w)
+        self.add_state_sums(
+            float(_sum(damper_power_w)),
+            float(np.dot(damper_power_w, damper_power_w)),
+            float(_sum(actuator_power_w)),
+            len(damper_power_w),
+        )
+
+    def add_state_sums(
+        self, damper_sum_w: float, damper_square_sum_w2: float, actuator_sum_w: float, samples: int
+    ) -> None:
+        """Take one state block as its sums over ``samples`` samples.
+
+        The sums of the damper power (W), of its square (W²) and of the actuator power
+        (W): :meth:`add_state` for a caller that has the sums already (as ``np.sum`` and
+        ``np.dot`` take them, for the same totals to the bit).
+        """
+        self._damper_sum_w += damper_sum_w
+        self._damper_square_sum_w2 += damper_square_sum_w2
+        self._actuator_sum_w += actuator_sum_w
+        self.samples += samples
         self.state_blocks += 1
 
     def add_converter(self, harvested_power_w: float) -> None:

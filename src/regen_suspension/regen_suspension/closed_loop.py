@@ -466,7 +466,12 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
 
     def on_state(b: CarBlock) -> None:
         samples = b.samples
-        totals.add_state(samples[:, damper_power], samples[:, actuator_power])
+        # RunTotals.add_state, with the sums the car's kernel took as numpy does
+        power = samples[:, damper_power]
+        sums = b.sums
+        totals.add_state_sums(
+            float(sums[damper_power]), float(np.dot(power, power)), float(sums[actuator_power]), n
+        )
         for d in controller.take_state(b.start_ns, samples):
             on_decision(d)
         for s in converter.take_state(b.start_ns, samples):
