@@ -65,6 +65,17 @@ def direct_damping_ns_per_m(params: PowerChainParams) -> float:
     return k * k / (params.loop_resistance_ohm + params.battery.internal_resistance_ohm)
 
 
+def largest_damping_ns_per_m(params: PowerChainParams) -> float:
+    """The most damping any law of this chain carries (N·s/m).
+
+    c_max with the converter (a target above is clamped to it), else the damping of the
+    bridge straight on the battery.
+    """
+    if params.converter_enabled:
+        return max_emulated_damping_ns_per_m(params)
+    return direct_damping_ns_per_m(params)
+
+
 def direct_dead_band_mps(params: PowerChainParams) -> float:
     """Dead zone of the bridge straight on the battery, (OCV + 2·V_f)/K (m/s)."""
     return (

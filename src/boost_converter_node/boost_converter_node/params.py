@@ -14,12 +14,17 @@ from boost_converter_node.components import (
     DiodeParams,
     MachineParams,
     RectifierParams,
+    check_frequency_for_step,
 )
 from boost_converter_node.errors import PowerChainError, require_positive
 from boost_converter_node.switched import ChainCircuit
 
 MIN_PERIODS_PER_SAMPLE = 2.0
 """The averaged model needs at least this many PWM periods per physics sample."""
+
+FLOAT32_MAX = 3.4028234663852886e38
+"""The largest float32: ``sensor_msgs/BatteryState`` carries voltage, current, charge and
+capacity as float32, so the battery's must be below it."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +64,103 @@ class PowerChainParams:
                 f"converter_enabled must be true or false, got {self.converter_enabled!r}"
             )
         require_positive("min_periods_per_sample", self.min_periods_per_sample)
+        self._check_derived()
+
+    def _check_derived(self) -> None:
+        """Refuse a chain whose derived quantities overflow (each is computed every block).
+
+        Every value is in range on its own, but the model multiplies them: the force
+        limit K·I_max, the short-circuit damping K²/R_coil (the bound of every emulated
+        damping), the dead band (OCV + 2·V_f)/K of the bridge on the battery, the
+        battery's largest power OCV²/(4·R_b) and the energy it holds, OCV·capacity. If
+        one of them is not a finite double the averaged model computes inf and NaN (seen:
+        ``machine_constant_n_per_a = 1e308`` ended the run at block 1 on non-finite
+        battery currents). The battery's voltage range OCV ± R_b·I_max, its current
+        limit and capacity go out on ``/battery/state`` as float32.
+        """
+        m, b = self.machine, self.battery
+        k, ocv = m.machine_constant_n_per_a, b.open_circuit_voltage_v
+        derived = (
+            (
+                "the force limit K·I_max",
+                k * m.current_limit_a,
+                math.inf,
+                ("machine_constant_n_per_a", "machine_current_limit_a"),
+            ),
+            (
+                "the short-circuit damping K²/R_coil",
+                k * k / m.coil_resistance_ohm,
+                math.inf,
+                ("machine_constant_n_per_a", "coil_resistance_ohm"),
+            ),
+            (
+                "the dead band (OCV + 2·V_f)/K",
+                (ocv + self.rectifier.drop_v) / k,
+                math.inf,
+                (
+                    "battery_open_circuit_voltage_v",
+                    "diode_forward_voltage_v",
+                    "machine_constant_n_per_a",
+                ),
+            ),
+            (
+                "the battery's largest power OCV²/(4·R_b)",
+                ocv * ocv / (4.0 * b.internal_resistance_ohm),
+                math.inf,
+                ("battery_open_circuit_voltage_v", "battery_internal_resistance_ohm"),
+            ),
+            (
+                "the battery's energy OCV·capacity",
+                ocv * b.capacity_ah * 3600.0,
+                math.inf,
+                ("battery_open_circuit_voltage_v", "battery_capacity_ah"),
+            ),
+            (
+                "the battery's highest voltage OCV + R_b·I_max",
+                ocv + b.internal_resistance_ohm * b.current_limit_a,
+                FLOAT32_MAX,
+                (
+                    "battery_open_circuit_voltage_v",
+                    "battery_internal_resistance_ohm",
+                    "battery_current_limit_a",
+                ),
+            ),
+            (
+                "the battery's current limit",
+                b.current_limit_a,
+                FLOAT32_MAX,
+                ("battery_current_limit_a",),
+            ),
+            ("the battery's capacity", b.capacity_ah, FLOAT32_MAX, ("battery_capacity_ah",)),
+        )
+        for what, value, limit, names in derived:
+            if not (math.isfinite(value) and abs(value) < limit):
+                flat = self.as_flat()
+                given = ", ".join(f"{n} = {flat[n]:g}" for n in names)
+                bound = (
+                    "a finite double"
+                    if math.isinf(limit)
+                    else f"below {limit:.4g} (a float32 on /battery/state)"
+                )
+                raise PowerChainError(
+                    f"{given} make {what} {value:g}; it must be {bound}: give a machine "
+                    "and a battery of a car"
+                )
+
+    def check_time_step(self, dt_s: float) -> None:
+        """Refuse a sample period the averaged model cannot use (the state blocks' spacing).
+
+        Raises:
+            PowerChainError: with the converter, fewer than ``min_periods_per_sample``
+                PWM periods in one sample (the model averages over whole periods).
+        """
+        if self.converter_enabled:
+            check_frequency_for_step(
+                self.switching_frequency_hz,
+                dt_s,
+                self.min_periods_per_sample,
+                "the averaged model",
+            )
 
     @property
     def switching_frequency_hz(self) -> float:

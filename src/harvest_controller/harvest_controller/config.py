@@ -11,15 +11,19 @@ converter's limits, which those nodes publish (``/suspension/vehicle``,
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from typing import Any
 
+from boost_converter_node.emulation import largest_damping_ns_per_m
 from boost_converter_node.params import PowerChainParams
 from harvest_controller.controller import ControllerParams, Strategy
 from harvest_controller.decision import DecisionParams, Preference
 from harvest_controller.roughness import RoughnessParams
-from quarter_car_node.config import CarConfig
-from regen_graph.parameters import ParamSpec, resolve
+from quarter_car_node.config import CarConfig, check_law
+from regen_graph.lockstep import Timing
+from regen_graph.parameters import ParameterError, ParamSpec, resolve
+from regen_graph.wire import ActuatorLaw
 
 _C = ControllerParams()
 _D = _C.decision
@@ -140,3 +144,66 @@ def for_plant(
         mechanical_damping_ns_per_m=car.mechanical_damping_ns_per_m,
         chain=chain,
     )
+
+
+class PlantError(ParameterError):
+    """A car, a power chain and a timing that do not make a plant the graph can simulate."""
+
+
+def check_plant(
+    car: CarConfig,
+    chain: PowerChainParams,
+    roughness: RoughnessParams | None = None,
+    timing: Timing | None = None,
+) -> None:
+    """Refuse a car and a chain that cannot be simulated together (at the run's timing).
+
+    The rules that need both (each node checks its own values alone):
+
+    * The averaged chain treats the machine current as quasi-static: it leaves out the
+      coil's inductance. The current follows the EMF with the time constant
+      L_coil/R, R = K²/c the loop's resistance at damping c, so the force is right only
+      below the corner R/(2π·L_coil); at the most damping the chain gives (the smallest
+      R) that corner must lie above the car's wheel hop, the fastest motion the machine
+      damps (the default chain: 159 Hz against 11.3 Hz). Below it the model's force at the
+      wheel hop is more than 30 % off (1/√2 at the corner) and nothing says so.
+    * With the timing: the car applies the chain's strongest law once per physics step
+      (:func:`quarter_car_node.config.check_law`), the converter averages whole PWM periods
+      over each state sample (:meth:`PowerChainParams.check_time_step`) and the
+      controller's roughness band stays below the state samples' Nyquist frequency
+      (:meth:`RoughnessParams.check_sample_interval`); the state samples are
+      ``state_decimation`` physics steps apart.
+
+    Raises:
+        PlantError: the rule that fails, naming the parameters.
+    """
+    k = chain.machine.machine_constant_n_per_a
+    c_max = largest_damping_ns_per_m(chain)
+    wheel_hz = car.vehicle.natural_frequencies_hz[1]
+    if c_max > 0.0:
+        corner_hz = k * k / c_max / (2.0 * math.pi * chain.machine.coil_inductance_h)
+        if not corner_hz > wheel_hz:
+            raise PlantError(
+                f"coil_inductance_h = {chain.machine.coil_inductance_h:g} H puts the machine's "
+                f"electrical corner at {corner_hz:.4g} Hz (at its most damping, "
+                f"{c_max:.4g} N·s/m), not above the wheel hop at {wheel_hz:.4g} Hz: the "
+                "averaged chain leaves the coil's inductance out and would give the wrong "
+                f"force there; allowed coil_inductance_h < "
+                f"{k * k / c_max / (2.0 * math.pi * wheel_hz):.3g} H"
+            )
+    if timing is None:
+        return
+    law = ActuatorLaw(damping_ns_per_m=c_max, force_limit_n=chain.machine.force_limit_n)
+    reason = check_law(car, timing.dt_s, law)
+    if reason is not None:
+        raise PlantError(f"the chain's most damping law: {reason}")
+    state_dt = timing.dt_s * car.state_decimation
+    where = (
+        f"state samples every {state_dt * 1e3:g} ms (physics_rate_hz = "
+        f"{1.0 / timing.dt_s:g}, state_decimation = {car.state_decimation})"
+    )
+    try:
+        chain.check_time_step(state_dt)
+        (roughness or RoughnessParams()).check_sample_interval(state_dt)
+    except ValueError as exc:
+        raise PlantError(f"{where}: {exc}") from None

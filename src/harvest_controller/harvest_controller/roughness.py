@@ -99,6 +99,22 @@ class RoughnessParams:
                 f"road_band_rad_per_m must be 0 < low < high (rad/m), got {(a, b)!r}"
             )
 
+    def check_sample_interval(self, dt_s: float) -> None:
+        """Refuse accelerometer samples too far apart for the pass band.
+
+        Raises:
+            RoughnessError: dt_s not > 0, or the band's high edge not below 0.9 × the
+                Nyquist frequency 1/(2·dt_s) (the band-pass filter needs room below it).
+        """
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise RoughnessError(f"dt_s must be > 0 s, got {dt_s!r}")
+        nyquist = 0.5 / dt_s
+        if self.band_hz[1] >= 0.9 * nyquist:
+            raise RoughnessError(
+                f"band_hz high edge {self.band_hz[1]} Hz must be below 0.9 × the Nyquist "
+                f"frequency ({0.9 * nyquist:g} Hz at dt = {dt_s} s)"
+            )
+
 
 @dataclass(frozen=True)
 class RoughnessEstimate:
@@ -155,14 +171,7 @@ class RoughnessEstimator:
             RoughnessError: for a bad time step or a band above the Nyquist frequency.
         """
         self.params = params or RoughnessParams()
-        if not (math.isfinite(dt_s) and dt_s > 0.0):
-            raise RoughnessError(f"dt_s must be > 0 s, got {dt_s!r}")
-        nyquist = 0.5 / dt_s
-        if self.params.band_hz[1] >= 0.9 * nyquist:
-            raise RoughnessError(
-                f"band_hz high edge {self.params.band_hz[1]} Hz must be below 0.9 × the Nyquist "
-                f"frequency ({0.9 * nyquist:g} Hz at dt = {dt_s} s)"
-            )
+        self.params.check_sample_interval(dt_s)
         self.vehicle = vehicle
         self.mechanical_damping_ns_per_m = float(mechanical_damping_ns_per_m)
         self.dt_s = float(dt_s)

@@ -13,7 +13,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from boost_converter_node.params import PowerChainParams
-from harvest_controller.config import for_plant
+from harvest_controller.config import check_plant, for_plant
 from harvest_controller.controller import ControllerParams, HarvestController
 from harvest_controller.roughness import RoughnessEstimate
 from quarter_car_node.config import CarConfig
@@ -62,6 +62,7 @@ class ControllerStage:
         self._rebuild = False
         self._shape: tuple[int, int] | None = None  # samples per block, sample spacing (ns)
         self._join = Join({STATE_TOPIC: 0, BATTERY_TOPIC: 0})
+        self._plant_checked = False  # the car and the chain together (check_plant)
 
     @property
     def next_block(self) -> int:
@@ -77,11 +78,13 @@ class ControllerStage:
         """Design for this car (from the next block on, the estimator restarting)."""
         self.car = car
         self._rebuild = True
+        self._plant_checked = False
 
     def set_chain(self, chain: PowerChainParams) -> None:
         """Respect this chain (from the next block on)."""
         self.chain = chain
         self._rebuild = True
+        self._plant_checked = False
 
     def reconfigure(self, params: ControllerParams) -> None:
         """Take another configuration: a new preference at once, anything else between blocks."""
@@ -105,8 +108,15 @@ class ControllerStage:
 
         Raises:
             BlockRefused: a block of another size than the first, off the grid, a repeat,
-                or ahead of the block the controller waits for.
+                or ahead of the block the controller waits for; a car and a chain that
+                cannot be simulated together (:func:`~harvest_controller.config.check_plant`).
         """
+        if not self._plant_checked and self.car is not None and self.chain is not None:
+            try:
+                check_plant(self.car, self.chain, self.params.roughness)
+            except ValueError as exc:
+                raise BlockRefused(STATE_TOPIC, block.start_ns, None, str(exc)) from None
+            self._plant_checked = True
         shape = (len(block.times_ns), block.sample_ns)
         if self._shape is None:
             self._shape = shape

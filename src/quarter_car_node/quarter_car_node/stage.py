@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from quarter_car_node.config import CarConfig
+from quarter_car_node.config import CarConfig, check_law, check_timing
 from quarter_car_node.integrator import QuarterCar
 from regen_graph.contract import LAW_TOPIC, ROAD_TOPIC, STATE_CHANNELS, Block
 from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, BlockGrid, BlockRefused, Join, Timing
@@ -56,6 +56,7 @@ class CarStage:
         self.timing: Timing | None = None
         self._car: QuarterCar | None = None
         self._pending: CarConfig | None = None
+        self._law_checked: ActuatorLaw | None = None
         # The road runs up to W blocks ahead; the law is that of the block computed next.
         self._join = Join({ROAD_TOPIC: MAX_LOOKAHEAD_BLOCKS - 1, LAW_TOPIC: 0})
 
@@ -73,18 +74,34 @@ class CarStage:
         """Take another vehicle from the next block on (the car's state is kept)."""
         self._pending = config
 
+    def check(self, config: CarConfig) -> None:
+        """Refuse a configuration the run's timing cannot simulate (once the road told it).
+
+        Raises:
+            ParameterError: see :func:`~quarter_car_node.config.check_timing`.
+        """
+        if self.timing is not None:
+            check_timing(config, self.timing)
+
     def put_road(self, block: Block) -> list[CarBlock]:
         """Take road block k (channels ``ROAD_CHANNELS``); returns the blocks now computed.
 
         Raises:
             BlockRefused: unevenly spaced samples, another time step or size than the
-                first block's, a stamp off the block grid, a repeat, or one too far ahead.
+                first block's, a stamp off the block grid, a repeat, or one too far ahead;
+                a first block whose time step cannot simulate the car (or whose size the
+                decimation does not divide); a law the car cannot apply at its step.
         """
         dt = block.sample_ns
         if dt <= 0 or np.any(np.diff(block.times_ns) != dt):
             raise BlockRefused(ROAD_TOPIC, block.start_ns, None, "samples not evenly spaced")
         if self.timing is None:
-            self.timing = Timing(dt, len(block.times_ns))
+            timing = Timing(dt, len(block.times_ns))
+            try:
+                check_timing(self.config, timing)
+            except ValueError as exc:
+                raise BlockRefused(ROAD_TOPIC, block.start_ns, None, str(exc)) from None
+            self.timing = timing
             self._join.set_grid(self.timing.grid)
             self._car = QuarterCar(
                 self.config.vehicle, self.timing.dt_s, self.config.mechanical_damping_ns_per_m
@@ -113,11 +130,24 @@ class CarStage:
             assert self._car is not None and self.timing is not None
             if self._pending is not None:
                 c = self._pending
+                self._pending = None
+                try:  # accepted by the node without the timing: the run cannot take it
+                    check_timing(c, self.timing)
+                except ValueError as exc:
+                    start = self.timing.grid.start_ns(k)
+                    raise BlockRefused("its new parameters", start, k, str(exc)) from None
                 car = QuarterCar(c.vehicle, self.timing.dt_s, c.mechanical_damping_ns_per_m)
                 car.reset(self._car.state, self._car.road_y0_m)
-                self._car, self.config, self._pending = car, c, None
+                self._car, self.config = car, c
+                self._law_checked = None
             elevation, speed = inputs[ROAD_TOPIC]
-            result = self._car.step_block(elevation, inputs[LAW_TOPIC])
+            law: ActuatorLaw = inputs[LAW_TOPIC]
+            if law != self._law_checked:
+                reason = check_law(self.config, self.timing.dt_s, law)
+                if reason is not None:
+                    raise BlockRefused(LAW_TOPIC, self.timing.grid.start_ns(k), k, reason)
+                self._law_checked = law
+            result = self._car.step_block(elevation, law)
             samples = np.column_stack((result.as_array(STATE_CHANNELS[:-1]), speed))
             out.append(CarBlock(k, self.timing.grid.start_ns(k), self.timing.dt_ns, samples))
         return out

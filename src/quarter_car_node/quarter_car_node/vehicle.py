@@ -62,6 +62,23 @@ class VehicleParams:
         """Static tyre load (m1 + m2)·g (N)."""
         return (self.m1 + self.m2) * GRAVITY_MPS2
 
+    @property
+    def natural_frequencies_hz(self) -> tuple[float, float]:
+        """Undamped natural frequencies (body, wheel hop) of the two masses on their springs (Hz).
+
+        The roots ω² of m1·m2·ω⁴ − (k1·m2 + (k1 + k2)·m1)·ω² + k1·k2 = 0, taken so that
+        nothing overflows before the result does (inf when the frequency is not a double).
+        """
+        a = self.k1 / self.m1 + (self.k1 + self.k2) / self.m2  # sum of the roots ω²
+        b = (self.k1 / self.m1) * (self.k2 / self.m2)  # their product
+        if not (math.isfinite(a) and math.isfinite(b)):
+            return (math.inf, math.inf) if not math.isfinite(b) else (0.0, math.inf)
+        # high root a/2·(1 + √(1 − 4b/a²)), 4b/a² in [0, 1]; the low one is b over it.
+        ratio = min(4.0 * (b / a) / a, 1.0)
+        high = 0.5 * a * (1.0 + math.sqrt(1.0 - ratio))
+        low = b / high
+        return (math.sqrt(low) / (2.0 * math.pi), math.sqrt(high) / (2.0 * math.pi))
+
     def with_damping(self, c1: float) -> VehicleParams:
         """Return a copy with another suspension damping c1 (N·s/m)."""
         return VehicleParams(**{**asdict(self), "c1": c1})

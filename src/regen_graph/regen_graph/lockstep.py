@@ -37,6 +37,10 @@ from typing import Any
 MAX_LOOKAHEAD_BLOCKS = 100
 """The most blocks the road may send ahead of the loop's progress (``lookahead_blocks``)."""
 
+MAX_PHYSICS_RATE_HZ = 100_000.0
+"""The highest physics rate a run may have (``physics_rate_hz``): a step of 10 µs. A car
+whose natural frequencies lie above its Nyquist frequency cannot be simulated at all."""
+
 MAX_EARLY_MESSAGES = 16
 """Messages an input may hold before the node knows the block size (see :class:`Join`)."""
 

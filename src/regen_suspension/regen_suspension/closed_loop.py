@@ -152,6 +152,11 @@ class ClosedLoopScenario:
             )
         if self.initial_soc is not None and not (0.0 <= self.initial_soc <= 1.0):
             raise ClosedLoopError(f"initial_soc must be in [0, 1], got {self.initial_soc!r}")
+        # What the nodes check at their first block: the car at the physics step, the car
+        # and the chain together.
+        car = self.car_config()
+        car_config.check_timing(car, self.timing)
+        controller_config.check_plant(car, self.chain_params(), self.roughness, self.timing)
 
     @property
     def phi0_m3_per_rad(self) -> float:
@@ -231,6 +236,8 @@ def scenario_from_params(params: Mapping[str, Mapping[str, Any]]) -> ClosedLoopS
     spec = road.spec
     if road.n_blocks is None:
         raise ClosedLoopError("the reference loop needs a finite duration (duration > 0)")
+    car_config.check_timing(car, road.timing)  # the decimation too
+    controller_config.check_plant(car, chain, ctl.roughness, road.timing)
     return ClosedLoopScenario(
         road_class=None,
         phi0=spec.phi0,

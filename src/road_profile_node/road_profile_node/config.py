@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, Timing
+from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, MAX_PHYSICS_RATE_HZ, Timing
 from regen_graph.parameters import ParamSpec, resolve
 from road_profile_node.drive import (
     DriveError,
@@ -259,7 +259,7 @@ PARAMS: tuple[ParamSpec, ...] = (
         "Physics sample rate of the road and the car",
         "Hz",
         low=10.0,
-        high=100000.0,
+        high=MAX_PHYSICS_RATE_HZ,
         read_only=True,
     ),
     ParamSpec(
