@@ -53,6 +53,7 @@ from regen_graph.contract import (
     COMMAND_CHANNELS,
     CONVERTER_CHANNELS,
     LAW_CHANNELS,
+    NODE_NAMES,
     ROAD_CHANNELS,
     STATE_CHANNELS,
     Block,
@@ -214,30 +215,64 @@ class ClosedLoopScenario:
         return RoadBlockSource(spec, self.seed, t.dt_s, t.samples, speed, self.schedule)
 
 
+@dataclass(frozen=True)
+class NodeConfigs:
+    """The configurations of the four nodes of one set of parameters."""
+
+    road: road_config.RoadConfig
+    car: CarConfig
+    controller: ControllerParams
+    chain: PowerChainParams
+
+
+def node_configs(params: Mapping[str, Mapping[str, Any]]) -> NodeConfigs:
+    """Every node's configuration of these parameters ({node name: {name: value}}), checked.
+
+    Each node's parameters go through its package's own ``from_params`` (the defaults of
+    a missing name are the node's); then what the nodes check at their first block: the
+    car at the road's physics step and blocks, the car and the chain together. So a set
+    the graph cannot run is refused before anything starts.
+
+    Raises:
+        ClosedLoopError: an unknown node, or the node(s) and the reason they refuse it.
+    """
+    unknown = sorted(set(params) - set(NODE_NAMES))
+    if unknown:
+        raise ClosedLoopError(f"no node named {', '.join(unknown)} in the graph")
+    built: dict[str, Any] = {}
+    for node, module in zip(
+        NODE_NAMES, (road_config, car_config, controller_config, chain_config), strict=True
+    ):
+        try:
+            built[node] = module.from_params(params.get(node, {}))
+        except (ValueError, TypeError) as exc:  # TypeError: a value of another type
+            raise ClosedLoopError(f"{node}: {exc}") from None
+    road, car = built["road_profile_node"], built["quarter_car_node"]
+    ctl, chain = built["harvest_controller"], built["boost_converter_node"]
+    try:
+        car_config.check_timing(car, road.timing)
+    except ValueError as exc:
+        raise ClosedLoopError(f"quarter_car_node: {exc}") from None
+    try:
+        controller_config.check_plant(car, chain, ctl.roughness, road.timing)
+    except ValueError as exc:
+        raise ClosedLoopError(f"quarter_car_node and boost_converter_node: {exc}") from None
+    return NodeConfigs(road, car, ctl, chain)
+
+
 def scenario_from_params(params: Mapping[str, Mapping[str, Any]]) -> ClosedLoopScenario:
     """The scenario the graph runs with these node parameters ({node name: {name: value}}).
 
-    Each node's parameters go through its package's own ``from_params`` (the defaults of
-    a missing name are the node's), so the reference loop runs what the nodes would.
+    The reference loop runs what the nodes would (:func:`node_configs`).
 
     Raises:
         ValueError: an unknown node or parameter, or a value a node would refuse.
     """
-    unknown = sorted(
-        set(params)
-        - {"road_profile_node", "quarter_car_node", "harvest_controller", "boost_converter_node"}
-    )
-    if unknown:
-        raise ClosedLoopError(f"no node named {', '.join(unknown)} in the graph")
-    road = road_config.from_params(params.get("road_profile_node", {}))
-    car = car_config.from_params(params.get("quarter_car_node", {}))
-    ctl = controller_config.from_params(params.get("harvest_controller", {}))
-    chain = chain_config.from_params(params.get("boost_converter_node", {}))
+    c = node_configs(params)
+    road, car, ctl, chain = c.road, c.car, c.controller, c.chain
     spec = road.spec
     if road.n_blocks is None:
         raise ClosedLoopError("the reference loop needs a finite duration (duration > 0)")
-    car_config.check_timing(car, road.timing)  # the decimation too
-    controller_config.check_plant(car, chain, ctl.roughness, road.timing)
     return ClosedLoopScenario(
         road_class=None,
         phi0=spec.phi0,

@@ -104,8 +104,13 @@ def _compose(text: str, where: str) -> yaml.Node | None:
                     "params file"
                 )
         return yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.MarkedYAMLError as exc:  # one line: the problem and where it is
+        mark = exc.problem_mark
+        at = f", line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = exc.problem or exc.context or "unreadable"
+        raise ParamsFileError(f"{where} is not valid YAML{at}: {problem}") from None
     except yaml.YAMLError as exc:
-        raise ParamsFileError(f"{where} is not valid YAML: {exc}") from None
+        raise ParamsFileError(f"{where} is not valid YAML: {' '.join(str(exc).split())}") from None
 
 
 def _out_of_range(text: str, number: float) -> bool:

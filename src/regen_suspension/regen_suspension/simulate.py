@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -25,7 +26,12 @@ from rclpy.node import Node
 
 from regen_graph import graph, stop
 from regen_suspension.bag import BagError
-from regen_suspension.params import ParamsFileError, effective_params, write_params_file
+from regen_suspension.params import (
+    ParamsFileError,
+    effective_params,
+    parse_value,
+    write_params_file,
+)
 from regen_suspension.summary import Summary, SummaryCollector
 
 
@@ -60,6 +66,17 @@ def ensure_local_discovery(env: dict[str, str] | None = None) -> dict[str, str]:
     target = os.environ if env is None else env
     target.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return dict(target)
+
+
+def _wall_seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed a finite number of seconds >= 0")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -135,7 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--timeout",
-        type=float,
+        type=_wall_seconds,
         default=0.0,
         help="give up after this many wall seconds (0: 60 s + 10× sim time)",
     )
@@ -144,8 +161,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
-    import yaml
-
     o: dict[str, dict[str, Any]] = {n: {} for n in graph.NODE_NAMES}
     road = o["road_profile_node"]
     if args.road_class is not None:
@@ -181,11 +196,21 @@ def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
                 f"error: --set {item!r}: {node} has no parameter {param!r}; it has "
                 f"{', '.join(sorted(_node_specs(node)))}"
             )
-        parsed = yaml.safe_load(value)
-        if isinstance(spec.default, float) and isinstance(parsed, int):
+        parsed = parse_value(value, f"--set {item!r}")  # as rcl reads it from the file
+        if isinstance(spec.default, float) and type(parsed) is int:
             parsed = float(parsed)  # YAML reads 50 as an integer; the parameter is a double
         o[node][param] = parsed
     return o
+
+
+def _write_overrides(out: Path | None, overrides: dict[str, dict[str, Any]]) -> Path:
+    """The command line's overrides as a params file in ``out`` (default: a new temp dir)."""
+    out_dir = out if out is not None else Path(tempfile.mkdtemp(prefix="regen_simulate_"))
+    target = out_dir / "params_overrides.yaml"
+    try:
+        return write_params_file(target, overrides)
+    except OSError as exc:
+        raise SimulationError(f"cannot write {target} (--out): {exc.strerror or exc}") from None
 
 
 def _node_specs(node: str) -> dict[str, Any]:
@@ -197,13 +222,18 @@ def _node_specs(node: str) -> dict[str, Any]:
 
 
 def _road_timing(files: Sequence[Path]) -> tuple[int, int]:
-    """(number of blocks, block duration ns) of the run described by ``files``."""
-    from road_profile_node import config
+    """(number of blocks, block duration ns) of the run described by ``files``.
+
+    Every node's parameters are checked first, alone and together, as the nodes and the
+    reference loop check them (:func:`~regen_suspension.closed_loop.node_configs`): a
+    set the graph cannot run is refused before any node starts.
+    """
+    from regen_suspension.closed_loop import node_configs
 
     try:
-        road = config.from_params(effective_params(files, "road_profile_node"))
+        road = node_configs({n: effective_params(files, n) for n in graph.NODE_NAMES}).road
     except ValueError as exc:
-        raise SimulationError(f"road_profile_node: {exc}") from exc
+        raise SimulationError(str(exc)) from exc
     if road.n_blocks is None:
         raise SimulationError("simulate needs a finite duration (road_profile_node.duration > 0)")
     return road.n_blocks, road.timing.block_ns
@@ -232,6 +262,26 @@ def _ended_child(children: Sequence[subprocess.Popen[bytes]]) -> SimulationError
     return None
 
 
+def _stalled(
+    collector: SummaryCollector, children: Sequence[subprocess.Popen[bytes]]
+) -> SimulationError | None:
+    """A node process that is stopped (SIGSTOP, a debugger), or a node gone silent or stuck."""
+    for child in children:
+        try:  # Linux: the state is the field after the command name's parenthesis
+            state = Path(f"/proc/{child.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            continue
+        if state in ("T", "t"):
+            cmd = child.args
+            name = Path(str(cmd[0] if isinstance(cmd, (list, tuple)) else cmd)).name
+            return SimulationError(
+                f"node process {name} (pid {child.pid}) is stopped "
+                "(SIGSTOP or a debugger): the run waits for it"
+            )
+    reason = collector.stall()
+    return None if reason is None else SimulationError(reason)
+
+
 def _spin_until_done(
     executor: rclpy.executors.Executor,
     collector: SummaryCollector,
@@ -250,7 +300,7 @@ def _spin_until_done(
         if not quiet and now - last_print > 2.0:
             print(f"\r[simulate] {100 * collector.progress:5.1f} %", end="", file=sys.stderr)
             last_print = now
-        if (ended := _ended_child(children)) is not None:
+        if (ended := _ended_child(children) or _stalled(collector, children)) is not None:
             return ended
         if now - t0 > timeout_s:
             return SimulationError(
@@ -520,8 +570,7 @@ def simulate(
     files = [Path(f) for f in args.params_file or []]
     for f in files:
         effective_params([f], "road_profile_node")  # reads and checks the layout
-    out_dir = args.out or Path(tempfile.mkdtemp(prefix="regen_simulate_"))
-    files.append(write_params_file(out_dir / "params_overrides.yaml", _overrides(args)))
+    files.append(_write_overrides(args.out, _overrides(args)))
     if args.replay_road is not None:
         if args.processes != "composed":
             raise SimulationError(
@@ -538,13 +587,20 @@ def simulate(
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one scenario; returns the exit code."""
     from regen_graph.node_support import StartupParameterError
+    from regen_suspension.rerun_bridge import RerunBridgeError
 
     recording_error: str | None = None
     try:
         summary, args = simulate(sys.argv[1:] if argv is None else argv)
     except RecordingFailed as exc:
         summary, args, recording_error = exc.summary, exc.run_args, str(exc)
-    except (ParamsFileError, SimulationError, StartupParameterError, BagError) as exc:
+    except (
+        ParamsFileError,
+        SimulationError,
+        StartupParameterError,
+        BagError,
+        RerunBridgeError,
+    ) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except SimulationInterrupted as exc:

@@ -26,6 +26,15 @@ from regen_graph.totals import RunTotals
 
 _HARVESTED = graph.CONVERTER_CHANNELS.index("harvested_power_w")
 
+SILENT_NODE_S = 10.0
+"""A graph node heard on ``/diagnostics`` (every node publishes there each second of wall
+time, from a steady-clock timer in its executor) and then silent this long is stopped
+or frozen: its executor no longer runs."""
+
+NO_PROGRESS_S = 30.0
+"""The loop has stalled when no node has reported a later sim time for this long (or ten
+times the wall time a block has taken so far, when that is longer: a paced run)."""
+
 
 @dataclass
 class Summary:
@@ -72,6 +81,13 @@ class Summary:
         )
 
 
+def _count(text: str | None) -> int | None:
+    """A counter's value from a diagnostics key value (any other text: None)."""
+    if text is None or not text.isascii() or not text.isdigit():
+        return None
+    return int(text)
+
+
 class SummaryCollector(Node):
     """Accumulates the summary; ``done`` completes when the run is over.
 
@@ -93,6 +109,9 @@ class SummaryCollector(Node):
         self._wall0: float | None = None  # set by the first state block: start-up excluded
         self._wall_end: float | None = None
         self._first_k = 0
+        # Graph node → (wall time it was last heard, the sim time it reported).
+        self._heard: dict[str, tuple[float, int]] = {}
+        self._advanced = time.monotonic()  # when a node last reported a later sim time
         subscription(self, graph.SUSPENSION_STATE, self._on_state, raw=True)
         subscription(self, graph.CONVERTER_STATE, self._on_conv, raw=True)
         subscription(self, graph.BATTERY_STATE, self._on_battery, raw=True)
@@ -102,6 +121,7 @@ class SummaryCollector(Node):
     def start_clock(self) -> None:
         """Forget any earlier start: the wall time counts from the next first state block."""
         self._wall0 = None
+        self._advanced = time.monotonic()
 
     def _block_index(self, stamp_ns: int, last: int) -> int | None:
         k = stamp_ns // self.block_ns
@@ -150,14 +170,22 @@ class SummaryCollector(Node):
         self.totals.add_mode(msg.data)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
+        now = time.monotonic()
+        stamp = graph.from_time_msg(msg.header.stamp)
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             for key, table in (
                 ("messages_refused", self._node_refused),
                 ("messages_published", self._node_published),
             ):
-                if values.get(key, "").isdigit():
-                    table[status.name] = int(values[key])
+                count = _count(values.get(key))
+                if count is not None:
+                    table[status.name] = count
+            if status.name.rsplit("/", 1)[-1] in graph.NODE_NAMES:
+                last = self._heard.get(status.name)
+                if last is None or stamp > last[1]:
+                    self._advanced = now
+                self._heard[status.name] = (now, stamp)
             error = error_of(status)
             if error is not None and not self.done.done():
                 self._wall_end = time.monotonic()
@@ -168,6 +196,37 @@ class SummaryCollector(Node):
         if self._state_k >= last and self._conv_k >= last and not self.done.done():
             self._wall_end = time.monotonic()
             self.done.set_result(None)
+
+    def stall(self, now: float | None = None) -> str | None:
+        """Why the run is stuck, naming the node, or None while it moves.
+
+        A graph node heard once and then silent for :data:`SILENT_NODE_S` is stopped or
+        frozen; no node reporting a later sim time for :data:`NO_PROGRESS_S` is a stall,
+        and the node that is furthest behind is the one the loop waits on.
+        """
+        now = time.monotonic() if now is None else now
+        for name, (heard, stamp) in sorted(self._heard.items()):
+            if now - heard > SILENT_NODE_S:
+                return (
+                    f"{name.lstrip('/')} has published nothing on /diagnostics for "
+                    f"{now - heard:.0f} s (it does every second): it is stopped or frozen "
+                    f"at t = {stamp * 1e-9:.3f} s sim time, and the run waits for it"
+                )
+        per_block = 0.0
+        if self._wall0 is not None and self._state_k > self._first_k:
+            per_block = (now - self._wall0) / (self._state_k - self._first_k)
+        bound = max(NO_PROGRESS_S, 10.0 * per_block)
+        if self._heard and now - self._advanced > bound:
+            name, (_, stamp) = min(self._heard.items(), key=lambda item: item[1][1])
+            reached = ", ".join(
+                f"{n.lstrip('/')} {t * 1e-9:.3f} s" for n, (_, t) in sorted(self._heard.items())
+            )
+            return (
+                f"no node has moved on for {now - self._advanced:.0f} s: the run waits on "
+                f"{name.lstrip('/')}, furthest behind at t = {stamp * 1e-9:.3f} s sim time "
+                f"(reached: {reached})"
+            )
+        return None
 
     @property
     def progress(self) -> float:
