@@ -8,10 +8,36 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from regen_suspension.cli import os_error_text
+
+
+def _positive_seconds(text: str) -> float:
+    """An argparse type: a finite duration > 0 (s)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed a finite duration > 0 s")
+    return value
+
+
+def _positive_count(text: str) -> int:
+    """An argparse type: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed a whole number >= 1")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,11 +54,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", type=Path, help="write the measured numbers as JSON")
     p.add_argument(
-        "--duration", type=float, default=60.0, help="graph benchmark: simulated seconds per run"
+        "--duration",
+        type=_positive_seconds,
+        default=60.0,
+        help="graph benchmark: simulated seconds per run",
     )
     p.add_argument(
         "--runs",
-        type=int,
+        type=_positive_count,
         default=5,
         help="graph benchmark: runs per configuration, each row their median (default 5)",
     )
@@ -41,7 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the chosen benchmarks."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.json is not None:  # before the minutes of measuring, not after
+        parent = args.json.parent
+        if args.json.is_dir() or not parent.is_dir() or not os.access(parent, os.W_OK):
+            parser.error(f"argument --json: cannot write {args.json}")
     results: dict[str, Any] = {}
     if args.which in ("road", "all"):
         from regen_suspension import bench_road
@@ -54,13 +88,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.which in ("graph", "all"):
         from regen_suspension import bench_graph
 
-        results["graph"] = bench_graph.run(duration_s=args.duration, runs=args.runs)
+        try:
+            results["graph"] = bench_graph.run(duration_s=args.duration, runs=args.runs)
+        except ValueError as exc:  # a duration the scenario refuses (under one block)
+            print(f"benchmark: error: graph: {exc}", file=sys.stderr)
+            return 2
     if args.which in ("bag", "all"):
         from regen_suspension import bench_bag
 
         results["bag"] = bench_bag.run()
     if args.json is not None:
-        args.json.write_text(json.dumps(results, indent=2, default=float) + "\n")
+        try:
+            args.json.write_text(json.dumps(results, indent=2, default=float) + "\n")
+        except OSError as exc:
+            print(f"benchmark: error: {os_error_text(exc)}", file=sys.stderr)
+            return 1
     return 0
 
 

@@ -42,7 +42,6 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
-from rclpy.utilities import remove_ros_args
 
 from regen_graph import graph, stop
 from regen_suspension.bag import (
@@ -59,6 +58,7 @@ from regen_suspension.bag import (
     qos_profile_dict,
     recover_bag,
 )
+from regen_suspension.cli import user_args
 
 NODE_NAME = "recorder"
 IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events"})
@@ -474,7 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Record until Ctrl-C (or repair a bag with ``--recover``); returns the exit code."""
     full = list(sys.argv) if argv is None else ["record", *argv]
-    args = build_parser().parse_args(remove_ros_args(full)[1:])
+    args = build_parser().parse_args(user_args(full, "record"))
     if args.recover is not None:
         try:
             report = recover_bag(args.recover)

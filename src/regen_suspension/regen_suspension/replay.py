@@ -43,7 +43,6 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
-from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from regen_graph import graph, stop
@@ -56,6 +55,7 @@ from regen_suspension.bag import (
     leading_stamp_reader,
     parse_topic_list,
 )
+from regen_suspension.cli import user_args
 from regen_suspension.record import import_msg_type
 
 NODE_NAME = "replayer"
@@ -463,6 +463,25 @@ def road_timing(bag: Path | str | BagReader) -> tuple[int, int]:
 # --------------------------------------------------------------------------- CLI
 
 
+def _wall_seconds(text: str) -> float:
+    """An argparse type: a finite number of wall seconds >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value >= 0.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed a finite number of seconds >= 0")
+    return value
+
+
+def _positive_wall_seconds(text: str) -> float:
+    """An argparse type: a finite number of wall seconds > 0."""
+    value = _wall_seconds(text)
+    if value == 0.0:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed a finite number of seconds > 0")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``replay`` command line."""
     p = argparse.ArgumentParser(
@@ -496,21 +515,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-clock", action="store_true", help="do not publish /clock")
     p.add_argument(
         "--wait-subscribers",
-        type=float,
+        type=_wall_seconds,
         default=2.0,
         metavar="S",
         help="wait up to S wall seconds for subscribers before starting (default 2)",
     )
     p.add_argument(
         "--stall-timeout",
-        type=float,
+        type=_positive_wall_seconds,
         default=30.0,
         metavar="S",
         help="lockstep: give up when the car is silent this long (default 30 s)",
     )
     p.add_argument(
         "--linger",
-        type=float,
+        type=_wall_seconds,
         default=1.0,
         metavar="S",
         help="stay up S wall seconds after the last message so it is delivered (default 1)",
@@ -543,7 +562,7 @@ def bag_info(reader: BagReader) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Replay a bag; returns the exit code (1 on a bad bag or option, 3 if it stalled)."""
     full = list(sys.argv) if argv is None else ["replay", *argv]
-    args = build_parser().parse_args(remove_ros_args(full)[1:])
+    args = build_parser().parse_args(user_args(full, "replay"))
     try:
         reader = BagReader(args.bag)
     except BagError as exc:

@@ -6,6 +6,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from regen_suspension.cli import os_error_text
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The study command line: one subcommand per study."""
@@ -46,17 +48,21 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one study; returns the process exit code."""
     args = build_parser().parse_args(argv)
-    if args.study == "harvest":
-        from regen_suspension.study.harvest import main_harvest
+    try:
+        if args.study == "harvest":
+            from regen_suspension.study.harvest import main_harvest
 
-        return main_harvest(args)
-    if args.study == "circuits":
-        from regen_suspension.study.circuits import main_circuits
+            return main_harvest(args)
+        if args.study == "circuits":
+            from regen_suspension.study.circuits import main_circuits
 
-        return main_circuits(args)
-    from regen_suspension.study.control import main_control
+            return main_circuits(args)
+        from regen_suspension.study.control import main_control
 
-    return main_control(args)
+        return main_control(args)
+    except OSError as exc:  # an --out that cannot be made or written, a full disk
+        print(f"study {args.study}: error: {os_error_text(exc)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -175,6 +175,13 @@ def _cases(args: argparse.Namespace) -> tuple[list[str], list[float], list[str]]
         raise StudyArgumentError(f"--settle must be in [0, duration) s, got {args.settle!r}")
     if args.workers < 1:
         raise StudyArgumentError(f"--workers must be >= 1, got {args.workers!r}")
+    if not (math.isfinite(args.mechanical_damping) and args.mechanical_damping >= 0.0):
+        raise StudyArgumentError(
+            f"--mechanical-damping must be a finite damping >= 0 N·s/m, got "
+            f"{args.mechanical_damping!r}"
+        )
+    if not 0 <= args.seed < 2**32:
+        raise StudyArgumentError(f"--seed must be an integer in [0, 2³²), got {args.seed!r}")
     return classes, speeds, strategies
 
 

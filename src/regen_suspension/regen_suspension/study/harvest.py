@@ -76,6 +76,10 @@ CURVE_SPEEDS_KMH: tuple[float, ...] = tuple(float(v) for v in range(10, 121, 10)
 SPECTRUM_SPEEDS_KMH: tuple[float, ...] = (10.0, 60.0, 120.0)
 """Speeds of the spectrum-of-P figure (class C)."""
 MAX_D_OMEGA_RAD_PER_M: float = 0.01
+MAX_CELL_SAMPLES: int = 10_000_000
+"""The most road samples one cell holds, reps × length × SAMPLES_PER_M (ten times the
+default's). A cell keeps its roads, states and powers as float64 arrays of that many
+samples (about ten of them): 10⁷ samples is under 1 GB; 100 km × 10 reps would be 8 GB."""
 KMH: float = 1.0 / 3.6
 """One km/h in m/s."""
 
@@ -456,6 +460,13 @@ def run_harvest_study(
     speeds = parse_speeds(speeds_kmh)
     reps = check_reps(reps)
     length_m = check_length(length_m)
+    if reps * length_m * SAMPLES_PER_M > MAX_CELL_SAMPLES:
+        most_m = MAX_CELL_SAMPLES / SAMPLES_PER_M / reps
+        raise HarvestStudyError(
+            f"reps × length = {reps} × {length_m:g} m is {reps * length_m * SAMPLES_PER_M:.3g} "
+            f"road samples per cell at {SAMPLES_PER_M:g} per metre; at most "
+            f"{MAX_CELL_SAMPLES:.0e} fit in memory (a length up to {most_m:g} m)"
+        )
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise HarvestStudyError(f"seed must be a non-negative integer, got {seed!r}")
     n_workers = default_workers() if workers is None else int(workers)
