@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -73,9 +72,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.json is not None:  # before the minutes of measuring, not after
-        parent = args.json.parent
-        if args.json.is_dir() or not parent.is_dir() or not os.access(parent, os.W_OK):
-            parser.error(f"argument --json: cannot write {args.json}")
+        try:
+            with args.json.open("a"):
+                pass
+        except OSError as exc:
+            parser.error(f"argument --json: cannot write {os_error_text(exc)}")
     results: dict[str, Any] = {}
     if args.which in ("road", "all"):
         from regen_suspension import bench_road

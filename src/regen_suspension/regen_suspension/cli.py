@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import os
+from collections.abc import Mapping, Sequence
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+RCLError: type[RuntimeError] = _rclpy.RCLError
+"""What rcl raises through rclpy (bad ROS arguments, an environment it cannot start in)."""
 
 
 def os_error_text(exc: OSError) -> str:
@@ -26,8 +32,52 @@ def user_args(full: Sequence[str], prog: str) -> list[str]:
 
     try:
         return list(remove_ros_args(list(full)))[1:]
-    except Exception as exc:  # rclpy's RCLInvalidROSArgsError and RCLError
-        # rcl appends ", at <source file>:<line>" frames; the reason is before them.
-        reason = " ".join(str(exc).split(", at /")[0].split())
+    except RCLError as exc:  # and its RCLInvalidROSArgsError
+        reason = rcl_error_text(exc)
         argparse.ArgumentParser(prog=prog).exit(2, f"{prog}: error: bad ROS arguments: {reason}\n")
         raise  # not reached: exit raises SystemExit
+
+
+MAX_DOMAIN_ID = 232
+"""The largest ``ROS_DOMAIN_ID`` Fast DDS can use: its ports 7400 + 250·id + offsets must
+stay below 65536 (above it the participant is not created and nothing says why)."""
+
+
+def check_ros_environment(environ: Mapping[str, str] | None = None) -> None:
+    """Refuse a ``ROS_DOMAIN_ID`` rcl or Fast DDS would misread, before rclpy starts.
+
+    rcl reads it with strtoul: ``-1`` became the default domain 0 (the run joined
+    whatever else runs there), ``abc`` ends rclpy.init with an exception, 300 is taken
+    but Fast DDS cannot open its ports.
+
+    Raises:
+        SystemExit: exit code 1 and the reason on one line.
+    """
+    env = os.environ if environ is None else environ
+    text = env.get("ROS_DOMAIN_ID", "").strip()
+    if text and not (text.isascii() and text.isdigit() and int(text) <= MAX_DOMAIN_ID):
+        raise SystemExit(
+            f"error: ROS_DOMAIN_ID = {env['ROS_DOMAIN_ID']!r}: allowed a whole number 0 to "
+            f"{MAX_DOMAIN_ID} (Fast DDS's ports 7400 + 250 × id must stay below 65536)"
+        )
+
+
+def rcl_error_text(exc: BaseException) -> str:
+    """An rcl error as one line: the reason, without rcl's ``, at <file>:<line>`` frames."""
+    return " ".join(str(exc).split(", at /")[0].split())
+
+
+def init_ros(args: Sequence[str]) -> None:
+    """Start rclpy with the project's stop handling (:func:`regen_graph.stop.init`).
+
+    Raises:
+        SystemExit: rcl cannot start (a log directory it cannot create, a domain it
+            cannot use): exit code 1 and rcl's reason on one line.
+    """
+    from regen_graph import stop
+
+    check_ros_environment()
+    try:
+        stop.init(list(args))
+    except RCLError as exc:
+        raise SystemExit(f"error: rcl cannot start: {rcl_error_text(exc)}") from None

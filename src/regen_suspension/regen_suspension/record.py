@@ -58,7 +58,7 @@ from regen_suspension.bag import (
     qos_profile_dict,
     recover_bag,
 )
-from regen_suspension.cli import user_args
+from regen_suspension.cli import init_ros, user_args
 
 NODE_NAME = "recorder"
 IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events"})
@@ -496,7 +496,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = args.out if args.out is not None else Path(default_bag_name())
-    stop.init(full)
+    init_ros(full)
     node: Recorder | None = None
     code = 0
     try:

@@ -55,7 +55,7 @@ from regen_suspension.bag import (
     leading_stamp_reader,
     parse_topic_list,
 )
-from regen_suspension.cli import user_args
+from regen_suspension.cli import init_ros, user_args
 from regen_suspension.record import import_msg_type
 
 NODE_NAME = "replayer"
@@ -476,8 +476,11 @@ def _wall_seconds(text: str) -> float:
 
 def _positive_wall_seconds(text: str) -> float:
     """An argparse type: a finite number of wall seconds > 0."""
-    value = _wall_seconds(text)
-    if value == 0.0:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0.0):
         raise argparse.ArgumentTypeError(f"{text!r}: allowed a finite number of seconds > 0")
     return value
 
@@ -578,7 +581,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"warning: {p}; replaying what is readable", file=sys.stderr)
     if (loss := reader.loss_summary()) is not None:
         print(f"warning: {loss}", file=sys.stderr)
-    stop.init(full)
+    init_ros(full)
     node: Replayer | None = None
     code = 0
     try:

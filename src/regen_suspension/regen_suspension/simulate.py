@@ -26,6 +26,7 @@ from rclpy.node import Node
 
 from regen_graph import graph, stop
 from regen_suspension.bag import BagError
+from regen_suspension.cli import RCLError, check_ros_environment, rcl_error_text
 from regen_suspension.params import (
     ParamsFileError,
     effective_params,
@@ -566,6 +567,7 @@ def simulate(
             summary).
     """
     args = build_parser().parse_args(list(argv))
+    check_ros_environment()
     ensure_local_discovery()
     files = [Path(f) for f in args.params_file or []]
     for f in files:
@@ -602,6 +604,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         RerunBridgeError,
     ) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except RCLError as exc:  # rcl could not start (e.g. its log directory)
+        print(f"error: rcl cannot start: {rcl_error_text(exc)}", file=sys.stderr)
         return 1
     except SimulationInterrupted as exc:
         if exc.summary is None:
