@@ -157,7 +157,10 @@ def read_block(
     """
     if len(raw) < 28 or raw[:4] != ENCAPSULATION or raw[12:17] != _EMPTY_FRAME_ID:
         return None
-    layout = _block_layout(channels, int.from_bytes(raw[24:28], "little"))
+    width = int.from_bytes(raw[24:28], "little")
+    if 8 * (1 + len(channels)) * width > len(raw):  # more samples than the bytes hold
+        return None
+    layout = _block_layout(channels, width)
     end = layout.data_end
     if (
         not 0 <= len(raw) - end - 1 <= _MAX_TRAILING_PAD
@@ -333,12 +336,30 @@ def write_battery(stamp_ns: int, b: BatteryReading) -> bytes:
     return bytes(w.buf)
 
 
+@functools.lru_cache(maxsize=1)
+def _battery_tail() -> bytes:
+    """The bytes after the status bytes in :func:`write_battery`'s layout.
+
+    Empty cell arrays, empty location and serial number: the same for every reading.
+    """
+    return write_battery(0, BatteryReading(0.0, 0.0, 0.0, 0.0, 0.0, 0, 0))[
+        _PERCENTAGE_OFFSET + 8 :
+    ]
+
+
 def read_battery_percentage(raw: bytes) -> tuple[int, float] | None:
-    """(stamp ns, state of charge) of a battery state with an empty frame id, else None."""
+    """(stamp ns, state of charge) of a battery state in :func:`write_battery`'s layout.
+
+    Returns None for any other layout (a frame id, cell voltages, a location): the caller
+    then deserialises it the slow way, which checks the whole message.
+    """
+    tail = _PERCENTAGE_OFFSET + 8
+    end = tail + len(_battery_tail())
     if (
-        len(raw) < _PERCENTAGE_OFFSET + 4
+        not 0 <= len(raw) - end <= _MAX_TRAILING_PAD
         or raw[:4] != ENCAPSULATION
         or raw[12:17] != _EMPTY_FRAME_ID
+        or raw[tail:end] != _battery_tail()
     ):
         return None
     return read_stamp(raw), struct.unpack_from("<f", raw, _PERCENTAGE_OFFSET)[0]

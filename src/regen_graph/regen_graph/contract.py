@@ -182,6 +182,11 @@ NODE_NAMES: tuple[str, ...] = (
 )
 
 
+_MAX_OFFSET_NS = float(2**62)
+"""Sample time offsets are ns in a float64; beyond this their int64 sum with the stamp
+would overflow (146 years; a block spans a fraction of a second)."""
+
+
 class MessageContentError(ValueError):
     """A message that does not follow the contract (channels, sizes, non-finite values)."""
 
@@ -228,6 +233,8 @@ class Block:
             raise MessageContentError(f"non-finite values in channels {', '.join(bad)}")
         if table.shape[0] == 0:
             raise MessageContentError("a block needs at least one sample")
+        if np.any(np.abs(table[:, 0]) >= _MAX_OFFSET_NS):  # ns that int64 cannot hold
+            raise MessageContentError(f"{TIME_OFFSET_FIELD} beyond ±2⁶² ns")
         return cls(start_ns, start_ns + table[:, 0].astype(np.int64), channels, table[:, 1:])
 
     def column(self, name: str) -> npt.NDArray[np.float64]:

@@ -269,6 +269,20 @@ def from_duration_msg(d: Duration) -> int:
 # --------------------------------------------------------------------------- codecs
 
 
+def _deserialize(raw: bytes, msg_type: Any) -> Any:
+    """Deserialise bytes that are not the fast layout with rclpy; garbage is refused.
+
+    Any bytes can arrive (a publisher may publish serialised data directly): rclpy raises
+    RMWError, a RuntimeError the nodes' refusals would not catch.
+    """
+    try:
+        return deserialize_message(raw, msg_type)
+    except Exception as exc:  # rclpy's RMWError, and what its type support raises
+        raise MessageContentError(
+            f"not a {msg_type.__name__} ({len(raw)} bytes): {' '.join(str(exc).split())}"
+        ) from None
+
+
 def _samples(channels: Sequence[str], samples: npt.ArrayLike) -> npt.NDArray[np.float64]:
     data = np.asarray(samples, dtype=np.float64)
     if data.ndim != 2 or data.shape[1] != len(channels) or data.shape[0] == 0:
@@ -290,7 +304,7 @@ def decode_block(raw: bytes, expected: Sequence[str]) -> Block:
     channels = tuple(expected)
     fast = cdr.read_block(raw, channels)
     if fast is None:
-        return unpack_block(deserialize_message(raw, PointCloud2), channels)
+        return unpack_block(_deserialize(raw, PointCloud2), channels)
     return Block.from_table(fast[0], channels, fast[1])
 
 
@@ -348,7 +362,7 @@ def decode_record(raw: bytes, expected: Sequence[str]) -> tuple[int, tuple[float
     channels = tuple(expected)
     fast = cdr.read_record(raw, channels)
     if fast is None:
-        stamp, by_name = unpack_record(deserialize_message(raw, JointState), channels)
+        stamp, by_name = unpack_record(_deserialize(raw, JointState), channels)
         return stamp, tuple(by_name.values())
     _finite(channels, fast[1])
     return fast
@@ -400,7 +414,7 @@ def decode_battery(raw: bytes) -> tuple[int, float]:
     """(stamp ns, state of charge) of a serialised battery state; refuses a non-finite SOC."""
     fast = cdr.read_battery_percentage(raw)
     if fast is None:
-        msg = deserialize_message(raw, BatteryState)
+        msg = _deserialize(raw, BatteryState)
         fast = from_time_msg(msg.header.stamp), float(msg.percentage)
     if not math.isfinite(fast[1]):
         raise MessageContentError(f"non-finite state of charge {fast[1]!r}")
