@@ -157,13 +157,18 @@ def check_timing(config: CarConfig, timing: Timing) -> None:
 MAX_SATURATED_STEP_GAIN = 2.0
 """The most a saturated physics step may move the force law's linear part, in force limits.
 
-Over a step in which the law is saturated the car applies ±F_max for the whole step. If
-that step alone moves the law's linear part g·x + c_e·v_d by more than the 2·F_max
-between its limits, the next step is saturated the other way: the force chatters
-between +F_max and −F_max at the physics rate (a limit cycle the continuous law does
-not have, whose samples report power that is not there). Below 2 a saturated step
-always ends inside the limits, where the discretisation is exact. For a damper c_e the
-gain is c_e·dt·(1/m1 + 1/m2): at 1 ms on the default car, c_e up to 72 kN·s/m."""
+The law's linear part (gains and c_e) is inside the exact discretisation; what is
+explicit is the regime, decided from the state at the start of each step. Over a step
+in which the law is saturated the car applies ±F_max for the whole step. If that step
+alone can move the linear part g·x + c_e·v_d by more than the 2·F_max between the
+limits, a step that starts saturated one way can end beyond the other limit, and the
+regime taken for the whole step is wrong for most of it. Below 2 a saturated step ends
+at worst just inside the other limit, where the next step is exact. Measured (class C
+and D at 60 km/h, F_max 1 to 4 kN, dt = 1 ms against dt = 50 µs): every figure within
+0.5 % for a gain up to 2; the wheel acceleration RMS 0.5 to 2.4 % off at 2.5, 1 to 3 %
+at 3, 2 to 6 % at 4, 7 to 15 % at 6 and 70 % at 100, the mean powers up to 10 %. For a
+damper c_e the gain is c_e·dt·(1/m1 + 1/m2): at 1 ms on the default car, c_e up to
+72 kN·s/m (the default chain emulates at most 1.6 kN·s/m)."""
 
 
 def saturated_step_gain(config: CarConfig, dt_s: float, law: ActuatorLaw) -> float:
@@ -182,7 +187,7 @@ def saturated_step_gain(config: CarConfig, dt_s: float, law: ActuatorLaw) -> flo
 def check_law(config: CarConfig, dt_s: float, law: ActuatorLaw) -> str | None:
     """Why the car cannot apply ``law`` once per physics step ``dt_s``, or None.
 
-    Only a law with a force limit can chatter (see :data:`MAX_SATURATED_STEP_GAIN`).
+    Only a law with a force limit saturates (see :data:`MAX_SATURATED_STEP_GAIN`).
     """
     if math.isinf(law.force_limit_n):
         return None
@@ -195,7 +200,8 @@ def check_law(config: CarConfig, dt_s: float, law: ActuatorLaw) -> str | None:
         f"limit {law.force_limit_n:g} N) cannot be applied once per {dt_s * 1e3:g} ms step "
         f"on m1 = {v.m1:g} kg, m2 = {v.m2:g} kg: a saturated step moves its force by "
         f"{gain:.3g} force limits, more than the {MAX_SATURATED_STEP_GAIN:g} between them, "
-        "so it would chatter between its limits; the damping needs "
+        "so the force decided at a step's start would be wrong for most of it; the damping "
+        "needs "
         f"c·dt·(1/m1 + 1/m2) < {MAX_SATURATED_STEP_GAIN:g} (a higher physics_rate_hz, "
         "heavier masses or a weaker machine)"
     )

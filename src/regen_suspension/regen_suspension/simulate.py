@@ -554,17 +554,18 @@ def _stop_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
             child.wait()
 
 
-def simulate(
-    argv: Sequence[str], extra: Sequence[NodeFactory] = ()
-) -> tuple[Summary, argparse.Namespace]:
-    """Run one scenario from command-line arguments; ``extra`` nodes join this process.
+def prepare(argv: Sequence[str]) -> tuple[argparse.Namespace, list[Path], int, int]:
+    """Parse and check a command line, before anything starts.
+
+    Returns:
+        The parsed arguments, the params files the nodes get (the command line's
+        overrides last), the number of blocks and the block duration (ns).
 
     Raises:
+        SystemExit: a bad argument (argparse), a bad ``ROS_DOMAIN_ID`` or ``--set``.
         ParamsFileError: a params file is missing or malformed.
-        SimulationError: the run did not complete.
-        StartupParameterError: a node refused its parameters.
-        RecordingFailed: the run completed, its ``--record`` bag not (it carries the
-            summary).
+        SimulationError: parameters the graph cannot run, an --out it cannot write.
+        BagError: a --replay-road bag that cannot be read.
     """
     args = build_parser().parse_args(list(argv))
     check_ros_environment()
@@ -583,6 +584,22 @@ def simulate(
         n_blocks, block_ns = road_timing(args.replay_road)
     else:
         n_blocks, block_ns = _road_timing(files)
+    return args, files, n_blocks, block_ns
+
+
+def simulate(
+    argv: Sequence[str], extra: Sequence[NodeFactory] = ()
+) -> tuple[Summary, argparse.Namespace]:
+    """Run one scenario from command-line arguments; ``extra`` nodes join this process.
+
+    Raises:
+        ParamsFileError: a params file is missing or malformed.
+        SimulationError: the run did not complete.
+        StartupParameterError: a node refused its parameters.
+        RecordingFailed: the run completed, its ``--record`` bag not (it carries the
+            summary).
+    """
+    args, files, n_blocks, block_ns = prepare(argv)
     return run_graph(files, n_blocks, block_ns, args, extra), args
 
 
