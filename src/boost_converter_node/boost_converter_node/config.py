@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from boost_converter_node.params import FLAT_PARAMETERS, ParameterSpec, PowerChainParams
-from regen_graph.parameters import ParamSpec, resolve
+from regen_graph.parameters import ParamSpec, refusal, resolve
 
 _DEFAULTS = PowerChainParams().as_flat()
 
@@ -37,4 +37,7 @@ def from_params(values: Mapping[str, Any]) -> PowerChainParams:
     Raises:
         ValueError: an unknown name, a value out of range, a non-physical chain.
     """
-    return PowerChainParams.from_flat(resolve(PARAMS, values))
+    try:
+        return PowerChainParams.from_flat(resolve(PARAMS, values))
+    except ValueError as exc:
+        raise refusal(values, exc) from None

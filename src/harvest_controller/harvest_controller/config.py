@@ -22,7 +22,7 @@ from harvest_controller.decision import DecisionParams, Preference
 from harvest_controller.roughness import RoughnessParams
 from quarter_car_node.config import CarConfig, check_law
 from regen_graph.lockstep import Timing
-from regen_graph.parameters import ParameterError, ParamSpec, resolve
+from regen_graph.parameters import ParameterError, ParamSpec, refusal, resolve
 from regen_graph.wire import ActuatorLaw
 
 _C = ControllerParams()
@@ -116,6 +116,13 @@ def from_params(values: Mapping[str, Any]) -> ControllerParams:
             SOC floor above the ceiling).
     """
     p = resolve(PARAMS, values)
+    try:
+        return _controller_params(p)
+    except ValueError as exc:
+        raise refusal(values, exc) from None
+
+
+def _controller_params(p: Mapping[str, Any]) -> ControllerParams:
     return ControllerParams(
         strategy=Strategy.from_label(p["strategy"]),
         preference=Preference.from_label(p["preference"]),

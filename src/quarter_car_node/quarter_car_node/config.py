@@ -21,7 +21,7 @@ from quarter_car_node.vehicle import (
     VehicleParams,
 )
 from regen_graph.lockstep import MAX_PHYSICS_RATE_HZ, Timing
-from regen_graph.parameters import ParameterError, ParamSpec, resolve
+from regen_graph.parameters import ParameterError, ParamSpec, refusal, resolve
 from regen_graph.wire import ActuatorLaw
 
 _V = DEFAULT_VEHICLE
@@ -215,5 +215,8 @@ def from_params(values: Mapping[str, Any]) -> CarConfig:
             one that no physics rate can simulate.
     """
     p = resolve(PARAMS, values)
-    vehicle = VehicleParams(m1=p["m1"], m2=p["m2"], k1=p["k1"], k2=p["k2"], c1=p["c1"], c2=p["c2"])
-    return CarConfig(vehicle, float(p["mechanical_damping"]), int(p["state_decimation"]))
+    try:
+        v = VehicleParams(m1=p["m1"], m2=p["m2"], k1=p["k1"], k2=p["k2"], c1=p["c1"], c2=p["c2"])
+        return CarConfig(v, float(p["mechanical_damping"]), int(p["state_decimation"]))
+    except ValueError as exc:
+        raise refusal(values, exc) from None

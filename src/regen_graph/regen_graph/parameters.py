@@ -124,3 +124,17 @@ def resolve(specs: Sequence[ParamSpec], given: Mapping[str, Any]) -> dict[str, A
         if reason is not None:
             raise ParameterError(reason)
     return values
+
+
+def refusal(values: Mapping[str, Any], exc: ValueError) -> ValueError:
+    """A core's refusal of a parameter set, naming the parameters given where it does not.
+
+    The cores name their own fields (``speed must be > 0 m/s``, ``current_limit_a``);
+    the user set node parameters (``speed_kmh``, ``machine_current_limit_a``): when the
+    message names none of those given, they are put in front with their values.
+    """
+    message = str(exc)
+    if any(name in message for name in values):
+        return exc
+    given = ", ".join(f"{name} = {value!r}" for name, value in values.items())
+    return ParameterError(f"{given}: {message}" if given else message)

@@ -291,8 +291,17 @@ def write_params_file(
     """Write {node: {param: value}} as a ROS 2 params file (rcl reads back the same values).
 
     Raises:
+        ParamsFileError: a value rcl cannot read back (a subnormal double).
         OSError: the file cannot be written.
     """
+    for node, values in sections.items():
+        for name, value in values.items():
+            for v in value if isinstance(value, list) else [value]:
+                if isinstance(v, float) and v != 0.0 and abs(v) < sys.float_info.min:
+                    raise ParamsFileError(
+                        f"{node}.{name} = {v!r} is a subnormal double: rcl's strtod reads it "
+                        "as out of range and keeps the text"
+                    )
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     doc = {node: {"ros__parameters": dict(values)} for node, values in sections.items() if values}

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, MAX_PHYSICS_RATE_HZ, Timing
-from regen_graph.parameters import ParamSpec, resolve
+from regen_graph.parameters import ParamSpec, refusal, resolve
 from road_profile_node.drive import (
     DriveError,
     RoadBlockSource,
@@ -316,4 +316,7 @@ def from_params(values: Mapping[str, Any]) -> RoadConfig:
         ValueError: an unknown name, a value out of range, timing that does not give whole
             samples and blocks, a bad road, speed profile or schedule, an aliased road.
     """
-    return RoadConfig(**resolve(PARAMS, values))
+    try:
+        return RoadConfig(**resolve(PARAMS, values))
+    except ValueError as exc:
+        raise refusal(values, exc) from None
