@@ -94,9 +94,11 @@ class SummaryCollector(Node):
     ``done``'s result is None for a complete run, else the error that ended it.
     """
 
-    def __init__(self, n_blocks: int, block_ns: int, name: str = "summary_collector") -> None:
-        """Listen for a run of ``n_blocks`` blocks of ``block_ns`` each."""
-        super().__init__(name)
+    def __init__(
+        self, n_blocks: int, block_ns: int, name: str = "summary_collector", **kwargs: Any
+    ) -> None:
+        """Listen for a run of ``n_blocks`` blocks of ``block_ns`` each (kwargs: the Node's)."""
+        super().__init__(name, **kwargs)
         self.n_blocks = n_blocks
         self.block_ns = block_ns
         self.done: Future = Future()
