@@ -84,7 +84,7 @@ def test_deterministic_and_parallel_runs_agree() -> None:
 
 @pytest.mark.parametrize("strategy", ["passive", "regen", "active"])
 def test_energy_balance_and_the_oracle(strategy: str) -> None:
-    """Damper power against (π/2)·k2·Φ0·v (SPEC 2) and the chain's balance."""
+    """Damper power against (π/2)·k2·Φ0·v (docs/model.md §3.2) and the chain's balance."""
     sc = ClosedLoopScenario(
         road_class="C", speed_kmh=60.0, duration_s=40.0, seed=7, strategy=strategy
     )

@@ -1,4 +1,4 @@
-"""Calibration of the reference circuits to the thesis's PSpice figures (SPEC 3).
+"""Calibration of the reference circuits to the thesis's PSpice figures (docs/model.md §6).
 
 The stored calibrated values must reproduce the thesis's four results within 1 %; a fit
 started far from them must land in the family that meets the figures within 2 %; the

@@ -20,10 +20,10 @@ K = P.machine.machine_constant_n_per_a
 
 
 def quarter_car_velocity(duration_s: float, dt_s: float, seed: int = 7) -> np.ndarray:
-    """Damper velocity of the SPEC 2 quarter car on a class C road at 60 km/h.
+    """Damper velocity of the default quarter car on a class C road at 60 km/h.
 
-    The road velocity is white for w = 2 (SPEC 1: one-sided PSD Φ0·v); from SPEC 2's
-    (Y1 − Y2)/Y0 = −m1·k2·s²/D(s), the damper velocity v_d = ẏ2 − ẏ1 is
+    The road velocity is white for w = 2 (docs/model.md §1.8: one-sided PSD Φ0·v); from
+    (Y1 − Y2)/Y0 = −m1·k2·s²/D(s) (docs/model.md §2.4), the damper velocity v_d = ẏ2 − ẏ1 is
     m1·k2·s²/D(s) times the road velocity — an independent route from the car node.
     """
     m1, m2, k1, k2, c1 = 343.75, 40.0, 20053.0, 182087.0, 1388.0
@@ -43,7 +43,7 @@ def test_energy_balance_of_a_quarter_car_run_closes_within_1_percent() -> None:
     dt = 5e-4
     v = quarter_car_velocity(20.0, dt)
     rms = float(np.sqrt(np.mean(v * v)))
-    assert 0.2 < rms < 0.27  # SPEC 2: c1·E[v²] = 76.3 W → 0.234 m/s RMS
+    assert 0.2 < rms < 0.27  # docs/model.md §3.1: c1·E[v²] = 76.3 W → 0.234 m/s RMS
     for converter in (True, False):
         account = account_energy(v, dt, P.replace(converter_enabled=converter))
         t = account.totals

@@ -29,7 +29,7 @@ vehicles = st.builds(
 
 def test_default_vehicle_modes_match_spec():
     m = model.modes(V)
-    # SPEC 2: about 1.17 Hz (body) and 11.2 Hz (wheel hop); these are |λ|/2π.
+    # docs/model.md §2.5: about 1.17 Hz (body) and 11.2 Hz (wheel hop); these are |λ|/2π.
     assert m.body.natural_frequency_hz == pytest.approx(1.17, abs=0.005)
     assert m.wheel.natural_frequency_hz == pytest.approx(11.19, abs=0.01)
     # The damped frequencies Im(λ)/2π are lower by sqrt(1 − ζ²).

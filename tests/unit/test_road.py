@@ -1,7 +1,7 @@
 """Road core: PSD spec, realisation, chirp-z fast path and evaluation under a moving wheel.
 
-The reference everywhere is the literal SPEC 1 sum, written out here independently of the
-library: z(s) = Σ A_i sin(Ω_i s − ψ_i) + Σ A_i sin ψ_i.
+The reference everywhere is the literal sum of docs/model.md §1.4, written out here
+independently of the library: z(s) = Σ A_i sin(Ω_i s − ψ_i) + Σ A_i sin ψ_i.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ SETTINGS = settings(max_examples=20, deadline=None)
 
 
 def literal_sum(road: RoadRealisation, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """SPEC 1 elevation and its derivative, term by term (sin and cos of every phase)."""
+    """The elevation of docs/model.md §1.4 and its derivative, term by term (sin and cos)."""
     phase = np.multiply.outer(np.asarray(s, dtype=float), road.wavenumbers) - road.phases
     z = np.sin(phase) @ road.amplitudes + road.amplitudes @ np.sin(road.phases)
     slope = np.cos(phase) @ (road.amplitudes * road.wavenumbers)

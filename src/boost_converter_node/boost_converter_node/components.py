@@ -1,6 +1,6 @@
 """Component models of the power chain: machine, diodes, rectifier, boost stage, loads, battery.
 
-The chain (SPEC 3): a linear electromagnetic machine (EMF e = K·v, force F = K·i, coil
+The chain (docs/model.md §5): a linear electromagnetic machine (EMF e = K·v, force F = K·i, coil
 resistance and inductance) feeds a full-bridge rectifier (two diode drops), a filter
 capacitor, optionally a PWM boost stage (inductor, switch, diode, output capacitor), and
 a battery or a resistor.
@@ -15,7 +15,7 @@ make three things true at once:
   converter still need some of the loop resistance (the emulated input resistance of
   the boost at c1 is K²/c1 − R_coil − 2·R_on ≈ 0.61 Ω);
 * at the damper velocities of a quarter car on ordinary roads (0.1 to 0.5 m/s RMS,
-  SPEC 2) the EMF is 4 to 20 V, so it spans the 12 V battery and shows the dead zone:
+  docs/model.md §3.1) the EMF is 4 to 20 V, so it spans the 12 V battery and shows the dead zone:
   without a converter nothing flows below (12 V + 2·0.7 V)/K = 0.335 m/s;
 * the force limit K·50 A = 2 kN covers c1 at 1.4 m/s, about three standard deviations
   of a 0.5 m/s RMS damper velocity.
@@ -206,8 +206,8 @@ class ResistorLoad:
 class BatteryParams:
     """Battery: open-circuit voltage behind an internal resistance, with a charge capacity.
 
-    The open-circuit voltage is taken as constant over the state of charge (the SPEC's
-    12 V); the state of charge is counted in coulombs against the capacity.
+    The open-circuit voltage is taken as constant over the state of charge (12 V by
+    default, docs/model.md §5.7); the state of charge is counted in coulombs against the capacity.
 
     Attributes:
         open_circuit_voltage_v: OCV (V).
@@ -237,7 +237,10 @@ class BatteryParams:
 
     @classmethod
     def lead_acid_12v(cls) -> BatteryParams:
-        """The SPEC's default: 12 V lead-acid, 0.2 Ω, 60 A·h, 30 A (its max-power current)."""
+        """The default battery (docs/model.md §5.7): 12 V lead-acid, 0.2 Ω, 60 A·h, 30 A.
+
+        30 A is its max-power current OCV/(2·R_b).
+        """
         return cls()
 
     @classmethod

@@ -1,9 +1,10 @@
-"""The four reference circuits of SPEC 3 (A, B, A-battery, B-battery), by model and by ngspice.
+"""The four reference circuits (A, B, A-battery, B-battery), by model and by ngspice.
 
-SPEC 3 gives: a 100 Hz sine source of 7 V amplitude with an internal resistance, a full
-bridge, a filter capacitor, and a 1 kΩ load (A); the same with a boost stage switched at
-1 kHz, D = 0.8, and 1 mF across the load (B); both again on a 12 V battery of 0.2 Ω (A-battery,
-B-battery), and the reference thesis's PSpice results for them (:data:`THESIS_FIGURES`).
+The reference thesis gives (docs/model.md §6): a 100 Hz sine source of 7 V amplitude with
+an internal resistance, a full bridge, a filter capacitor, and a 1 kΩ load (A); the same
+with a boost stage switched at 1 kHz, D = 0.8, and 1 mF across the load (B); both again on
+a 12 V battery of 0.2 Ω (A-battery, B-battery), and its PSpice results for them
+(:data:`THESIS_FIGURES`).
 It leaves open the source resistance, the inductance, the filter capacitance and the
 diode model. Two sets of values for them (:data:`VALUE_SETS`):
 
@@ -33,7 +34,7 @@ diode model. Two sets of values for them (:data:`VALUE_SETS`):
 * ``uncalibrated`` (:data:`UNCALIBRATED_VALUES`), the values chosen before the fit, and why:
 
   - **source resistance 1 Ω**: a small permanent-magnet generator whose EMF peaks at 12 V
-    (SPEC: 7 V is below the machine maximum) has a winding of the order of an ohm; the
+    (the 7 V source is below the machine maximum) has a winding of the order of an ohm; the
     damper machine of the chain has 0.5 Ω;
   - **boost inductance 10 mH with 0.1 Ω**: at 1 kHz the on-time is 0.8 ms; 10 mH keeps the
     current ripple on the battery (V_in·D·T/L ≈ 0.2 A) well below the mean current, i.e.
@@ -41,9 +42,9 @@ diode model. Two sets of values for them (:data:`VALUE_SETS`):
     (1 − D)·(12 V + V_D)), while the light 1 kΩ load leaves it in discontinuous conduction
     (the critical inductance for CCM at 1 kΩ is D·(1 − D)²·R·T/2 = 16 mH); 0.1 Ω is a
     typical winding resistance for a 10 mH, few-ampere choke;
-  - **filter capacitance 1 mF**: the same as the output capacitor SPEC gives; with the
+  - **filter capacitance 1 mF**: the same as the given output capacitor; with the
     1 kΩ load the 200 Hz ripple is then 2.5 %;
-  - **diodes**: silicon (SPEC: about 0.7 V), modelled piecewise-linear, 0.7 V knee and
+  - **diodes**: silicon (about 0.7 V), modelled piecewise-linear, 0.7 V knee and
     0.05 Ω slope (a 1N540x-class rectifier at a few amperes); the switch is ideal with
     0.05 Ω on-resistance.
 
@@ -70,7 +71,7 @@ from boost_converter_node.ngspice import chain_netlist, ngspice_averages, run_ng
 from boost_converter_node.switched import ChainCircuit, SwitchedRun, SwitchedSimulator, sine_emf
 
 CIRCUIT_NAMES: tuple[str, ...] = ("A", "B", "A-battery", "B-battery")
-"""The reference circuits of SPEC 3, in order."""
+"""The reference circuits of docs/model.md §6.1, in order."""
 
 MAX_RECORD_SUBSTEPS = 16
 """Most sub-steps per step of the recorded period (:func:`simulate_reference`)."""
@@ -78,26 +79,28 @@ MAX_RECORD_SUBSTEPS = 16
 
 @dataclass(frozen=True)
 class ReferenceValues:
-    """Component values of the reference circuits (SPEC's, and the calibrated unknowns).
+    """Component values of the reference circuits (given, and the calibrated unknowns).
+
+    The circuits and the values are docs/model.md §6.1 and §6.3.
 
     The defaults are the ``calibrated`` set (see the module docstring for where each
     value comes from); :data:`UNCALIBRATED_VALUES` is the set chosen before the fit.
 
     Attributes:
-        source_amplitude_v: Source amplitude (V) (SPEC: 7 V).
-        source_frequency_hz: Source frequency (Hz) (SPEC: 100 Hz).
+        source_amplitude_v: Source amplitude (V) (given: 7 V).
+        source_frequency_hz: Source frequency (Hz) (given: 100 Hz).
         source_resistance_ohm: Source internal resistance (Ω) (fitted: 0.04187 Ω).
-        source_inductance_h: Source inductance (H) (SPEC: a source with a resistance; none).
+        source_inductance_h: Source inductance (H) (given: a source with a resistance; none).
         filter_capacitance_f: Filter capacitor (F) (fitted: 22.24 µF).
         diode: Rectifier and boost diodes (knee fitted: 0.4658 V; slope fixed: 0.05 Ω).
         boost_inductance_h: Boost inductance (H) (fitted: 12.21 mH).
         boost_inductor_resistance_ohm: Its resistance (Ω) (fixed: 0.1 Ω).
         switch_resistance_ohm: Switch on-resistance (Ω) (fixed: 0.05 Ω).
-        switching_frequency_hz: PWM frequency (Hz) (SPEC: 1 kHz).
-        duty: Duty cycle (SPEC: t_on 0.8 ms of 1 ms).
-        output_capacitance_f: Capacitor across the load in B (F) (SPEC: 1 mF).
-        load_resistance_ohm: Resistive load (Ω) (SPEC: 1 kΩ).
-        battery: Battery load (SPEC: 12 V, 0.2 Ω).
+        switching_frequency_hz: PWM frequency (Hz) (given: 1 kHz).
+        duty: Duty cycle (given: t_on 0.8 ms of 1 ms).
+        output_capacitance_f: Capacitor across the load in B (F) (given: 1 mF).
+        load_resistance_ohm: Resistive load (Ω) (given: 1 kΩ).
+        battery: Battery load (given: 12 V, 0.2 Ω).
     """
 
     source_amplitude_v: float = 7.0
@@ -256,7 +259,7 @@ THESIS_FIGURES: tuple[ThesisFigure, ...] = (
     ThesisFigure("B", "load_power_w", 595.99e-3, "595.99 mW"),
     ThesisFigure("B-battery", "charging_power_w", 8.1, "8.1 W"),
 )
-"""The thesis's PSpice results (SPEC 3): A and B on 1 kΩ, B on the 12 V / 0.2 Ω battery.
+"""The thesis's PSpice results (docs/model.md §6.2): A and B on 1 kΩ, B on the battery.
 
 The fourth result, "A on the battery does not charge it", is :data:`THESIS_NO_CHARGE`.
 """

@@ -1,11 +1,11 @@
 """Switched model: every PWM period and every diode transition of the chain, resolved in time.
 
-Circuit (SPEC 3): EMF e(t) with series resistance R_s and inductance L_s (the machine coil;
-L_s may be 0 for an ideal source with internal resistance), a full-bridge rectifier of
-four piecewise-linear diodes (V_f, R_on), the filter capacitor C_f, then either the load
-straight across C_f or a boost stage (inductor L with R_L, switch with R_sw, diode,
-output capacitor C_o) and the load across C_o. Loads: a resistor or a battery (OCV in
-series with R_b).
+Circuit (docs/model.md §5.9): EMF e(t) with series resistance R_s and inductance L_s (the
+machine coil; L_s may be 0 for an ideal source with internal resistance), a full-bridge
+rectifier of four piecewise-linear diodes (V_f, R_on), the filter capacitor C_f, then
+either the load straight across C_f or a boost stage (inductor L with R_L, switch with
+R_sw, diode, output capacitor C_o) and the load across C_o. Loads: a resistor or a battery
+(OCV in series with R_b).
 
 The bridge conducts forward (one diagonal), backward (the other), blocks, or
 *freewheels*: when the boost inductor pulls the filter capacitor below −2·V_f, all four

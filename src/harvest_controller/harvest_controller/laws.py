@@ -1,7 +1,7 @@
 """Control laws of the three modes, designed on the quarter-car model.
 
 **Active mode: LQR.** In the coordinates x = [y1 − y2, y2 − y0, ẏ1, ẏ2] the road enters
-as its elevation rate ẏ0, white noise for the ISO 8608 waviness w = 2 (SPEC 1), so the
+as its elevation rate ẏ0, white noise for the ISO 8608 waviness w = 2 (docs/model.md §1.8), so the
 linear-quadratic regulator is the optimal stationary controller for
 
     J = E[ q_a·(ÿ1/a_ref)² + q_t·(F_t/F_static)² + q_s·((y1 − y2)/s_ref)² + q_u·(F_act/F_ref)² ]
@@ -12,9 +12,9 @@ gains on [y1, y2, ẏ1, ẏ2] only (:mod:`regen_graph.wire`): the road elevation
 so the tyre deflection y2 − y0, is not available to the law. The LQR's tyre-deflection gain
 is therefore dropped, and the three remaining gains are refined by minimising the same
 cost J over them (exact, by the Lyapunov equation of the closed loop), starting from the
-truncated LQR; on the default car that recovers about half of what the truncation loses
-(the truncated law costs 5-8 % more than full-state LQR). Travel feedback becomes
-g = [−k_s, +k_s, ...] on the absolute positions, which is a spring on the travel.
+truncated LQR: with the comfort weights on the default car the truncated law costs 9.4 %
+more than full-state LQR and the refined one 5.7 % (docs/model.md §7.5). Travel feedback
+becomes g = [−k_s, +k_s, ...] on the absolute positions, which is a spring on the travel.
 
 Weights by preference (:data:`COMFORT_WEIGHTS`, :data:`HANDLING_WEIGHTS`): comfort puts
 the body acceleration first, handling the tyre load; both keep the suspension travel near
@@ -406,10 +406,11 @@ def harvest_damping(
 ) -> float:
     """The emulated damping c_e (N·s/m) that puts most power into the battery.
 
-    For w = 2 the power the road gives is the same for every linear suspension (SPEC 2,
-    (π/2)·k2·Φ0·v), and the machine receives the share c_e/(c_mech + c_e) of it. Of that,
-    the coil dissipates the share R_coil·i²/(F·v) = c_e/c_sc (c_sc = K²/R_coil, the
-    short-circuit damping), so the power stored grows as
+    For w = 2 the power the road gives is the same for every linear suspension
+    ((π/2)·k2·Φ0·v, docs/model.md §3.2), and the machine receives the share
+    c_e/(c_mech + c_e) of it. Of that, the coil dissipates the share
+    R_coil·i²/(F·v) = c_e/c_sc (c_sc = K²/R_coil, the short-circuit damping), so the power
+    stored grows as
 
         h(c_e) = c_e/(c_mech + c_e) · (1 − c_e/c_sc),
 

@@ -9,7 +9,7 @@ closes the loop: A_cl = A + b_F·K, and every output C·x + D·u gains D_F·K. D
 and saturation are left out: the controller's predictions are for the linear law.
 
 Road input at speed v for waviness w: one-sided temporal PSD
-S(ω) = Φ0 · Ω0^w · v^(w−1) · ω^(−w) on ω ∈ [v·Ω_min, v·Ω_max] (SPEC 1).
+S(ω) = Φ0 · Ω0^w · v^(w−1) · ω^(−w) on ω ∈ [v·Ω_min, v·Ω_max] (docs/model.md §1.8).
 """
 
 from __future__ import annotations

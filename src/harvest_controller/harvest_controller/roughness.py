@@ -11,7 +11,7 @@ F ≈ −k2·y0 there whatever the suspension does. The estimator band-passes F 
 its state carried over) and keeps the mean square over a sliding window.
 
 Model. At speed v the road's temporal PSD is S(ω) = Φ0 · Ω0^w · v^(w−1) · ω^(−w)
-(SPEC 1), so the band-passed variance is Φ0 times
+(docs/model.md §1.8), so the band-passed variance is Φ0 times
 
     σ²₁(v, law) = ∫ |H_bp(e^{jωΔt})|² · |H_F(jω)|² · S(ω)/Φ0 dω
 
@@ -23,7 +23,7 @@ switch or a change of speed is weighed right; Φ0 = Σ F_bp² / Σ σ²₁.
 Why this signal. The estimator sees the closed-loop car, whose damping and gains change
 with the mode. Over 25-100 Hz the model's σ²₁ changes by under 3 % between the open
 machine on a 300 N·s/m damper, the default passive car (1388 N·s/m) and a skyhook law,
-and by under 10 % for an extreme 8300 N·s/m damper, against a factor 2 for the wheel
+and by about 10 % for an extreme 8300 N·s/m damper, against a factor 2 for the wheel
 acceleration alone in the same band and a factor 3.6 for F over 2-40 Hz. So the
 estimate hardly depends on knowing the law exactly (dead band, saturation and the
 converter's deviation from the commanded damping are not modelled), and the model

@@ -1,4 +1,4 @@
-"""Linear model of the two-degree-of-freedom quarter car (SPEC 2).
+"""Linear model of the two-degree-of-freedom quarter car (docs/model.md §2).
 
 State x = [y1, y2, ẏ1, ẏ2] (body and wheel displacement (m), velocity (m/s)), inputs
 u = [y0, ẏ0, F_act] (road elevation (m), road elevation rate (m/s), actuator force (N),

@@ -1,12 +1,12 @@
 """The analytic oracle: exact statistics of the linear quarter car on a stationary road.
 
 The road seen at speed v has the one-sided temporal PSD S(ω) = Φ(ω/v)/v on the band
-v·Ω_min ≤ ω ≤ v·Ω_max (SPEC 1). The car is linear, so every output o has the variance
+v·Ω_min ≤ ω ≤ v·Ω_max (docs/model.md §1.8). The car is linear, so every output o has the variance
 
     σ_o² = ∫ |H_o(jω)|² · S(ω) dω
 
 with H_o the output's response to the road elevation (:func:`model.frequency_response`),
-and the expected damper power (SPEC 2) is
+and the expected damper power (docs/model.md §3.1) is
 
     E[P] = c · E[v_d²] = c · ∫ |jω·H_rel(jω)|² · S(ω) dω,     H_rel = (Y1 − Y2)/Y0
 
@@ -299,7 +299,7 @@ def damper_power_psd(
 def white_noise_mean_power_w(vehicle: VehicleParams, phi0: float, speed_mps: float) -> float:
     """Closed form E[P] = (π/2)·k2·Φ0·Ω0²·v (W) for w = 2 on an unbounded band, c2 = 0.
 
-    Independent of m1, m2, k1 and c1 (SPEC 2).
+    Independent of m1, m2, k1 and c1 (docs/model.md §3.2).
 
     Raises:
         OracleError: for a non-positive Φ0 or speed, or a tyre damping c2 ≠ 0.

@@ -1,4 +1,6 @@
-"""Quarter-car vehicle parameters: the one place that defines the default vehicle (SPEC 2).
+"""Quarter-car vehicle parameters: the one place that defines the default vehicle.
+
+The vehicle and its parameters are docs/model.md §2.2.
 
 The vehicle's c1 is the design (passive) suspension damping. In the regenerative car a
 mechanical damper of :data:`DEFAULT_MECHANICAL_DAMPING_NS_PER_M` stays in parallel with
@@ -72,8 +74,8 @@ class VehicleParams:
 
 
 DEFAULT_VEHICLE = VehicleParams()
-"""The default vehicle of SPEC 2."""
+"""The default vehicle (docs/model.md §2.2)."""
 
 DEFAULT_MECHANICAL_DAMPING_NS_PER_M = 400.0
 """The mechanical damper in parallel with the machine (N·s/m, ≈ 0.3·c1): with the machine
-open (the passive fallback) the car stays damped (body ζ ≈ 0.08)."""
+open (the passive fallback) the car stays damped (body ζ ≈ 0.065, docs/model.md §2.5)."""

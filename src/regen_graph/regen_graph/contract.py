@@ -60,7 +60,7 @@ def parse_label(
 
 
 class Mode(enum.IntEnum):
-    """Operating mode of the regenerative active suspension (SPEC 4)."""
+    """Operating mode of the regenerative active suspension (docs/model.md §4.3)."""
 
     PASSIVE = 0
     """Machine open: only the mechanical damper acts."""

@@ -10,12 +10,12 @@ physics rate,
     F_act = clip(g · [y1, y2, ẏ1, ẏ2] + c_e · dz(v_d, v_db), −F_max, +F_max)
     dz(v, v_db) = sign(v) · max(|v| − v_db, 0),      v_d = ẏ2 − ẏ1
 
-F_act acts upward on the body and downward on the wheel (SPEC 2). The state-feedback
-gains g carry an active control law (skyhook: g = [0, 0, −c_sky, 0]); the damping c_e
-and the dead band v_db carry what the electric machine does as a damper: F = c_e·v_d is
-an ideal damper (it absorbs F·v_d = c_e·v_d² ≥ 0), the dead band is the velocity below
-which the rectified EMF cannot drive current (the diode drops, and without a boost
-converter the battery voltage too).
+F_act acts upward on the body and downward on the wheel (docs/model.md §2.1; the law
+is docs/model.md §4.1). The state-feedback gains g carry an active control law (skyhook:
+g = [0, 0, −c_sky, 0]); the damping c_e and the dead band v_db carry what the electric
+machine does as a damper: F = c_e·v_d is an ideal damper (it absorbs F·v_d = c_e·v_d² ≥ 0),
+the dead band is the velocity below which the rectified EMF cannot drive current (the
+diode drops, and without a boost converter the battery voltage too).
 
 **The command** (controller → converter): the mode and what it needs, the damping to
 emulate (regenerative) or the state-feedback gains and force limit (active).

@@ -1,8 +1,8 @@
 """Benchmark of road generation: the direct sum of sinusoids against the chirp-z method.
 
-One process, one road (class C, the SPEC 1 band 0.01-100 rad/m cut into ``n_components``
-cells, seed 1), ``n_samples`` elevations at 100 samples per metre. Three ways of computing
-the same sum for the same amplitudes and phases:
+One process, one road (class C, the band 0.01-100 rad/m of docs/model.md §1.3 cut into
+``n_components`` cells, seed 1), ``n_samples`` elevations at 100 samples per metre. Three
+ways of computing the same sum for the same amplitudes and phases:
 
 * **direct**: the vectorised textbook sum z_k = Σ_i A_i·sin(Ω_i·s_k − ψ_i), chunked numpy
   (one sine per sample and component); the reference of the speed-up goal (≥ 100×);

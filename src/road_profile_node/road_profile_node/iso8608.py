@@ -1,7 +1,7 @@
 """ISO 8608 road classes: the one place that defines them.
 
 Φ0 is the displacement PSD at the reference angular wavenumber Ω0 = 1 rad/m, in
-m³/rad (SPEC 1). The geometric-mean Φ0 of class A is 1e-6 m³/rad and every class
+m³/rad (docs/model.md §1.2). The geometric-mean Φ0 of class A is 1e-6 m³/rad and every class
 after it is four times rougher; a class spans a factor 2 either side of its mean.
 """
 
@@ -86,8 +86,9 @@ N0_CYCLES_PER_M: float = 0.1
 def gd_n0_from_phi0(phi0: float, waviness: float = DEFAULT_WAVINESS) -> float:
     """ISO 8608's Gd(n0) (m³, n0 = 0.1 cycles/m) of a road with Φ0 (m³/rad) and waviness w.
 
-    Φ(Ω) = Gd(n)/(2π) at n = Ω/(2π) (SPEC 1), so Gd(n0) = 2π·Φ0·(2π·n0/Ω0)^(−w); for class
-    A (Φ0 = 1e-6 m³/rad, w = 2) that is 15.9e-6 m³, ISO's 16e-6.
+    Φ(Ω) = Gd(n)/(2π) at n = Ω/(2π) (docs/model.md §1.2), so
+    Gd(n0) = 2π·Φ0·(2π·n0/Ω0)^(−w); for class A (Φ0 = 1e-6 m³/rad, w = 2) that is
+    15.9e-6 m³, ISO's 16e-6.
     """
     return (
         2.0 * math.pi * phi0 * (2.0 * math.pi * N0_CYCLES_PER_M / OMEGA0_RAD_PER_M) ** (-waviness)

@@ -1,6 +1,6 @@
 """ISO 8608 random road profiles: PSD model, realisation, evaluation under a moving wheel.
 
-Pure core (no rclpy), SPEC section 1. Units: distance s (m), angular wavenumber Ω (rad/m),
+Pure core (no rclpy), docs/model.md §1. Units: distance s (m), angular wavenumber Ω (rad/m),
 displacement PSD Φ (m³/rad, one-sided in Ω), elevation z (m), slope dz/ds (m/m).
 
 The road is the sum of sinusoids with random phases (G. Rill, *Road Vehicle Dynamics*)
@@ -47,7 +47,7 @@ MAX_COMPONENTS: int = 10_000_000
 """Largest number of sinusoids a spec may ask for (memory guard)."""
 
 ISO_BAND_RAD_PER_M: tuple[float, float] = (2.0 * math.pi * 0.01, 2.0 * math.pi * 10.0)
-"""0.0628 to 62.8 rad/m: the band ISO 8608 suggests for suspension work (SPEC 1)."""
+"""0.0628 to 62.8 rad/m: the band ISO 8608 suggests for suspension work (docs/model.md §1.3)."""
 
 DEFAULT_SEGMENT_LENGTH_M: float = 100.0
 """Default Welch segment: resolves 2π/100 = 0.0628 rad/m, the low end of the ISO band."""
@@ -82,7 +82,9 @@ def _power_integral(a: FloatArray | float, width: FloatArray | float, w: float) 
 
 @dataclass(frozen=True)
 class RoadSpec:
-    """Displacement PSD Φ(Ω) = Φ0·(Ω/Ω0)^(−w) on a band, and its sinusoid grid (SPEC 1).
+    """Displacement PSD Φ(Ω) = Φ0·(Ω/Ω0)^(−w) on a band, and its sinusoid grid.
+
+    The PSD is docs/model.md §1.1, the grid and the amplitudes §1.4.
 
     Attributes:
         phi0: Φ0, the PSD at Ω0 = 1 rad/m (m³/rad), > 0.
@@ -94,10 +96,11 @@ class RoadSpec:
             (:attr:`step`) is within half a cell of the request and the grid covers the
             band exactly.
         amplitude_rule: ``"cell"`` (default): A_i = sqrt(2·Φ̄_i·ΔΩ) with Φ̄_i the mean of
-            Φ over cell i (analytic), so ½·ΣA_i² equals :meth:`variance` exactly, as SPEC 1
-            states. ``"midpoint"``: A_i = sqrt(2·Φ(Ω_i)·ΔΩ) literally; the two differ only in
-            the lowest cells (by w(w+1)/24·(ΔΩ/Ω_i)²), but there by up to 10 %, and for
-            w = 2 on the default band the midpoint variance is 6.5 % below ∫Φ dΩ.
+            Φ over cell i (analytic), so ½·ΣA_i² equals :meth:`variance` exactly
+            (docs/model.md §1.4). ``"midpoint"``: A_i = sqrt(2·Φ(Ω_i)·ΔΩ) literally; the
+            two differ only in the lowest cells (by w(w+1)/24·(ΔΩ/Ω_i)²), but there by up
+            to 11 %, and for w = 2 on the default band the midpoint variance is 6.5 % below
+            ∫Φ dΩ.
     """
 
     phi0: float
@@ -213,7 +216,7 @@ class RoadSpec:
 
 
 def temporal_psd(spec: RoadSpec, omega_t: npt.ArrayLike, speed_mps: float) -> FloatArray:
-    """Temporal PSD S(ω) = Φ(ω/v)/v (m²·s/rad) seen by a wheel at speed v (SPEC 1).
+    """Temporal PSD S(ω) = Φ(ω/v)/v (m²·s/rad) seen by a wheel at speed v (docs/model.md §1.8).
 
     Args:
         spec: Road PSD.
@@ -246,7 +249,7 @@ def check_sampling(spec: RoadSpec, samples_per_m: float) -> float:
 
 
 class RoadRealisation:
-    """One seeded realisation of a road spec: elevation and slope anywhere (SPEC 1).
+    """One seeded realisation of a road spec: elevation and slope anywhere (docs/model.md §1.4).
 
     Phases ψ_i ~ U[0, 2π) come from ``numpy.random.default_rng(seed)``, so a seed makes
     the road reproducible, and two specs that differ only in Φ0 give the same road scaled
@@ -591,7 +594,7 @@ def welch_psd(
     samples_per_m: float,
     segment_length_m: float = DEFAULT_SEGMENT_LENGTH_M,
 ) -> tuple[FloatArray, FloatArray]:
-    """Welch estimate of the displacement PSD of a profile, in SPEC 1's units.
+    """Welch estimate of the displacement PSD of a profile, in m³/rad (docs/model.md §1.6).
 
     Hann segments of ``segment_length_m`` (the whole profile if shorter), 50 % overlap,
     mean removed. scipy's one-sided G(n) in m²/(cycles/m) at n (cycles/m) becomes
@@ -739,7 +742,7 @@ def classify_profile(
 
 @dataclass(frozen=True)
 class PsdCheck:
-    """The reverse check of a profile against its target PSD (SPEC 1)."""
+    """The reverse check of a profile against its target PSD (docs/model.md §1.6)."""
 
     omega: FloatArray
     """Welch bins Ω (rad/m) inside the checked band."""

@@ -1,9 +1,10 @@
-"""Calibration of the reference circuits to the thesis's PSpice figures (SPEC 3).
+"""Calibration of the reference circuits to the thesis's PSpice figures (docs/model.md §6).
 
 The thesis gives five numbers and one condition for the four reference circuits
 (:data:`~boost_converter_node.reference.THESIS_FIGURES`): A 5.58 V and 31.23 mW on 1 kΩ,
 B 24.41 V and 595.99 mW on 1 kΩ, B on the 12 V / 0.2 Ω battery charging it at 8.1 W, and
-A on that battery not charging it. SPEC leaves seven values open (:data:`UNKNOWNS`).
+A on that battery not charging it. The circuits leave seven values open (:data:`UNKNOWNS`;
+docs/model.md §6.3).
 
 What is fitted, and why (the elasticities of :func:`elasticities` and the profiles of
 :func:`profile` show it):
@@ -21,7 +22,8 @@ Fixed, because each is in series with one of the fitted values and the figures c
 tell them apart: the diodes' slope resistance R_on (in the bridge it is in series with
 R_s: only R_s + 2·R_on is identified), the inductor's resistance R_L and the switch's R_sw
 (they matter only in B-battery, as a resistance next to R_s). The boost diode is the
-bridge's part. The source inductance is 0 (SPEC: a source with a resistance).
+bridge's part. The source inductance is 0 (the reference circuits' source has a
+resistance only, docs/model.md §6.1).
 
 Method. Residuals r_i = model_i / thesis_i − 1, least squares over the logarithms of the
 fitted values within physical bounds (:data:`UNKNOWNS`), scipy's trust-region-reflective
@@ -80,7 +82,7 @@ class CalibrationError(ValueError):
 
 @dataclass(frozen=True)
 class Unknown:
-    """One value SPEC 3 leaves open.
+    """One value the reference circuits leave open (docs/model.md §6.3).
 
     Attributes:
         name: Its name (a :class:`ReferenceValues` field, or ``diode_*`` for the diode's).
@@ -193,7 +195,7 @@ UNKNOWNS: tuple[Unknown, ...] = (
         "matters only in B-battery, in series with R_s (a typical MOSFET's)",
     ),
 )
-"""The unknowns of SPEC 3's circuits: the four fitted, then the three fixed."""
+"""The unknowns of the reference circuits (docs/model.md §6.3): four fitted, three fixed."""
 
 FITTED: tuple[str, ...] = tuple(u.name for u in UNKNOWNS if u.fitted)
 """Names of the fitted unknowns."""

@@ -1,4 +1,6 @@
-"""Circuit study: the four reference circuits of SPEC 3, the dead zone, and the sensitivity.
+"""Circuit study: the four reference circuits, the dead zone, and the sensitivity.
+
+The circuits are docs/model.md §6, the dead zone and the emulation §5.3 and §5.5.
 
 ``study circuits --out DIR`` writes:
 
@@ -11,9 +13,9 @@
   over the damper velocity, with and without the boost converter (the chain of the
   simulator: K = 40 N/A machine, 12 V battery, with the value set's diodes), the converter
   emulating c1 = 1388 N·s/m, with switched-model spot checks;
-* ``sensitivity.csv`` and ``sensitivity.png`` — the results as the values SPEC 3 does not
-  give (source resistance, boost inductance, filter capacitance, diode model) move,
-  one at a time;
+* ``sensitivity.csv`` and ``sensitivity.png`` — the results as the values the circuits
+  leave open (docs/model.md §6.3: source resistance, boost inductance, filter capacitance,
+  diode model) move, one at a time;
 * ``energy.csv`` — where the mechanical energy of a quarter-car run goes (class C road at
   60 km/h), with and without the converter;
 * ``changes.csv`` — every result of the study with the other value set and the change;
@@ -114,7 +116,7 @@ SENSITIVITY_COLUMNS: tuple[str, ...] = ("parameter", "value", "unit", *CIRCUIT_C
 
 DEFAULT_OUT_DIR = "results/circuits"
 DEFAULT_DAMPING_NS_PER_M = 1388.0
-"""The damping the converter emulates in the dead-zone sweep (SPEC 2's c1)."""
+"""The damping the converter emulates in the dead-zone sweep (c1, docs/model.md §2.2)."""
 
 DIODE_MODELS: dict[str, DiodeParams] = {
     "schottky": DiodeParams(0.35, 0.03),

@@ -1,4 +1,6 @@
-"""Harvest study: how much power the suspension can give, by road class and speed (SPEC 2).
+"""Harvest study: how much power the suspension can give, by road class and speed.
+
+The method and what it checks are docs/model.md §3.5.
 
 For every ISO 8608 class and speed, ``reps`` independent roads of ``length_m`` are driven by
 the passive quarter car in the time domain (the exact, vectorised integrator), and the mean
@@ -70,9 +72,9 @@ DEFAULT_LENGTH_M: float = 1000.0
 DEFAULT_SEED: int = 1
 DEFAULT_OUT_DIR: str = "results/harvest"
 SAMPLES_PER_M: float = 100.0
-"""Spatial sampling of the study's roads (1/m): SPEC 1's default."""
+"""Spatial sampling of the study's roads (1/m): the default of docs/model.md §1.9."""
 CURVE_SPEEDS_KMH: tuple[float, ...] = tuple(float(v) for v in range(10, 121, 10))
-"""Speeds of the power-against-speed curves (SPEC 2: 10 to 120 km/h in steps of 10)."""
+"""Speeds of the power-against-speed curves (10 to 120 km/h in steps of 10, docs/model.md §3.5)."""
 SPECTRUM_SPEEDS_KMH: tuple[float, ...] = (10.0, 60.0, 120.0)
 """Speeds of the spectrum-of-P figure (class C)."""
 MAX_D_OMEGA_RAD_PER_M: float = 0.01
@@ -173,7 +175,10 @@ def settle_time_s(vehicle: VehicleParams = DEFAULT_VEHICLE) -> float:
 
 
 def study_road_spec(phi0: float, total_length_m: float) -> RoadSpec:
-    """The study's road PSD: SPEC 1's band, ΔΩ fine enough that the road does not repeat."""
+    """The study's road PSD: the default band, ΔΩ fine enough not to repeat.
+
+    The band is docs/model.md §1.3, the repetition §1.4.
+    """
     band = RoadSpec(phi0)
     width = band.omega_max - band.omega_min
     cells = math.ceil(width / min(MAX_D_OMEGA_RAD_PER_M, 2.0 * math.pi / total_length_m))
