@@ -390,7 +390,8 @@ def test_controller_numbers(doc: str) -> None:
     rp, dp = params.roughness, params.decision
     _states(
         doc,
-        f"over {rp.band_hz[0]:g}-{rp.band_hz[1]:g} Hz (`band_hz`, a {rp.filter_order}th-order",
+        f"over {rp.band_hz[0]:g}-{rp.band_hz[1]:g} Hz (`band_hz`, a Butterworth band-pass of "
+        f"prototype order {rp.filter_order}",
         f"`window_s` = {rp.window_s:g} s",
         f"`settle_s` = {rp.settle_s:g} s",
         f"`soc_ceiling` ({dp.soc_ceiling:.2f})",
