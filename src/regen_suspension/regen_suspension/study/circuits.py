@@ -639,7 +639,7 @@ def plot_sensitivity(rows: list[SensitivityRow], path: Path) -> Path:
 
 UNCALIBRATED_WHY: dict[str, str] = {
     "source_resistance_ohm": "a small PM generator's winding",
-    "diode_forward_voltage_v": "silicon (SPEC: about 0.7 V)",
+    "diode_forward_voltage_v": "silicon (about 0.7 V)",
     "diode_on_resistance_ohm": "a 1N540x-class rectifier at a few amperes",
     "boost_inductance_h": "CCM on the battery, DCM on 1 kΩ (critical L = 16 mH)",
     "filter_capacitance_f": "as the output capacitor; 2.5 % ripple at 1 kΩ",
@@ -711,7 +711,7 @@ def markdown_report(result: CircuitStudyResult, params: PowerChainParams | None 
         "",
         "## Values",
         "",
-        "SPEC 3 gives the source (100 Hz, 7 V amplitude), the 1 kΩ load, the boost stage's "
+        "The reference circuits (docs/model.md §6.1) give the source (100 Hz, 7 V amplitude), the 1 kΩ load, the boost stage's "
         "timing (t_on 0.8 ms of 1 ms) and its 1 mF output capacitor, and the 12 V / 0.2 Ω "
         "battery. The values it leaves open, in the two sets:",
         "",
