@@ -711,9 +711,10 @@ def markdown_report(result: CircuitStudyResult, params: PowerChainParams | None 
         "",
         "## Values",
         "",
-        "The reference circuits (docs/model.md §6.1) give the source (100 Hz, 7 V amplitude), the 1 kΩ load, the boost stage's "
-        "timing (t_on 0.8 ms of 1 ms) and its 1 mF output capacitor, and the 12 V / 0.2 Ω "
-        "battery. The values it leaves open, in the two sets:",
+        "The reference circuits (docs/model.md §6.1) give the source (100 Hz, 7 V "
+        "amplitude), the 1 kΩ load, the boost stage's timing (t_on 0.8 ms of 1 ms) and its "
+        "1 mF output capacitor, and the 12 V / 0.2 Ω battery. The values they leave open, "
+        "in the two sets:",
         "",
         md_table(
             ("value", "calibrated", "uncalibrated", "calibrated: from", "uncalibrated: why"),
