@@ -11,7 +11,7 @@ F ≈ −k2·y0 there whatever the suspension does. The estimator band-passes F 
 its state carried over) and keeps the mean square over a sliding window.
 
 Model. At speed v the road's temporal PSD is S(ω) = Φ0 · Ω0^w · v^(w−1) · ω^(−w)
-(SPEC 1), so the band-passed variance is Φ0 times
+(docs/model.md §1.8), so the band-passed variance is Φ0 times
 
     σ²₁(v, law) = ∫ |H_bp(e^{jωΔt})|² · |H_F(jω)|² · S(ω)/Φ0 dω
 
@@ -23,7 +23,7 @@ switch or a change of speed is weighed right; Φ0 = Σ F_bp² / Σ σ²₁.
 Why this signal. The estimator sees the closed-loop car, whose damping and gains change
 with the mode. Over 25-100 Hz the model's σ²₁ changes by under 3 % between the open
 machine on a 300 N·s/m damper, the default passive car (1388 N·s/m) and a skyhook law,
-and by under 10 % for an extreme 8300 N·s/m damper, against a factor 2 for the wheel
+and by about 10 % for an extreme 8300 N·s/m damper, against a factor 2 for the wheel
 acceleration alone in the same band and a factor 3.6 for F over 2-40 Hz. So the
 estimate hardly depends on knowing the law exactly (dead band, saturation and the
 converter's deviation from the commanded damping are not modelled), and the model
@@ -31,6 +31,9 @@ with the commanded law removes most of what is left.
 
 The estimate is valid once the window is full (after ``settle_s`` of start-up, left out
 of the window so that the car's and the filter's start transients do not count).
+
+The block update runs compiled (:mod:`harvest_controller.roughness_kernel`); the numpy and
+scipy code it was checked against is ``kernel="reference"``.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
+from harvest_controller import roughness_kernel
 from harvest_controller.plant import (
     TOTAL_FORCE,
     ClosedLoop,
@@ -51,6 +55,7 @@ from harvest_controller.plant import (
     frequency_grid,
     road_psd_per_phi0,
 )
+from quarter_car_node.compiled import COMPILED, Kernel, check_kernel, flat64
 from quarter_car_node.vehicle import VehicleParams
 from road_profile_node.iso8608 import CLASS_LETTERS, DEFAULT_WAVINESS, classify_phi0
 
@@ -158,6 +163,7 @@ class RoughnessEstimator:
         mechanical_damping_ns_per_m: float,
         dt_s: float,
         params: RoughnessParams | None = None,
+        kernel: Kernel = COMPILED,
     ) -> None:
         """Build the estimator.
 
@@ -166,10 +172,15 @@ class RoughnessEstimator:
             mechanical_damping_ns_per_m: The car's mechanical damper (N·s/m).
             dt_s: Sample interval of the accelerometer blocks (s).
             params: Estimator settings.
+            kernel: ``compiled`` (default) or ``reference`` (numpy and scipy).
 
         Raises:
             RoughnessError: for a bad time step or a band above the Nyquist frequency.
+            KernelError: for an unknown kernel.
         """
+        self.kernel = check_kernel(kernel)
+        if self.kernel == COMPILED:
+            roughness_kernel.preload()
         self.params = params or RoughnessParams()
         self.params.check_sample_interval(dt_s)
         self.vehicle = vehicle
@@ -193,6 +204,12 @@ class RoughnessEstimator:
         self._seen = 0
         self._blocks: deque[tuple[int, float, float]] = deque()
         self._estimate = RoughnessEstimate(0.0, 0, False, 0.0)
+        # The compiled update's window: a ring of blocks (at most window_n + 1 at once),
+        # its integer state and the kernel's outputs.
+        self._ring = np.zeros((3, self._window_n + 2))
+        self._io = np.zeros(roughness_kernel.IO)
+        # σ²₁ of the last block's law and speed: (law, speed, σ²₁, whether it exists)
+        self._last_unit: tuple[LinearLaw | None, float, float, bool] = (None, 0.0, 0.0, False)
 
     @property
     def estimate(self) -> RoughnessEstimate:
@@ -243,12 +260,14 @@ class RoughnessEstimator:
             RoughnessError: for blocks of different lengths, non-finite samples or a
                 non-positive speed.
         """
-        a1 = np.asarray(body_acc_mps2, dtype=np.float64).reshape(-1)
-        a2 = np.asarray(wheel_acc_mps2, dtype=np.float64).reshape(-1)
+        a1 = flat64(body_acc_mps2)
+        a2 = flat64(wheel_acc_mps2)
         if a1.shape != a2.shape:
             raise RoughnessError(
                 f"body and wheel blocks must have the same length, got {a1.size} and {a2.size}"
             )
+        if self.kernel == COMPILED:
+            return self._update_compiled(a1, a2, speed_mps, law)
         if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):
             raise RoughnessError("accelerometer samples must be finite")
         if not (math.isfinite(speed_mps) and speed_mps > 0.0):
@@ -274,6 +293,48 @@ class RoughnessEstimator:
             sumsq = sum(b[1] for b in self._blocks)
             expected = sum(b[2] for b in self._blocks)
             phi0 = sumsq / expected if expected > 0.0 else 0.0
+            self._estimate = RoughnessEstimate(
+                phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s
+            )
+        return self._estimate
+
+    def _update_compiled(
+        self, a1: FloatArray, a2: FloatArray, speed_mps: float, law: LinearLaw
+    ) -> RoughnessEstimate:
+        if not (math.isfinite(speed_mps) and speed_mps > 0.0):
+            if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):
+                raise RoughnessError("accelerometer samples must be finite")
+            raise RoughnessError(f"speed must be > 0 m/s, got {speed_mps!r}")
+        last_law, last_speed, unit, counted = self._last_unit
+        if law is not last_law or speed_mps != last_speed:
+            try:
+                unit = self.unit_variance(speed_mps, law)
+                counted = True
+            except PlantError:
+                # No stationary model (see the reference update): the block is filtered
+                # but left out of the window.
+                unit, counted = 0.0, False
+            self._last_unit = (law, speed_mps, unit, counted)
+        io = self._io
+        status = roughness_kernel.update(
+            self._sos,
+            self._zi,
+            a1,
+            a2,
+            self.vehicle.m1,
+            self.vehicle.m2,
+            self._settle_n,
+            unit,
+            counted,
+            self._window_n,
+            io,
+            self._ring,
+        )
+        if status != roughness_kernel.OK:
+            raise RoughnessError("accelerometer samples must be finite")
+        phi0, samples, changed = io[roughness_kernel.PHI0 :].tolist()
+        if changed:
+            total = int(samples)
             self._estimate = RoughnessEstimate(
                 phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s
             )

@@ -16,6 +16,7 @@ from boost_converter_node.params import PowerChainParams
 from harvest_controller.config import check_plant, for_plant
 from harvest_controller.controller import ControllerParams, HarvestController
 from harvest_controller.roughness import RoughnessEstimate
+from quarter_car_node.compiled import COMPILED, Kernel
 from quarter_car_node.config import CarConfig
 from regen_graph.contract import BATTERY_TOPIC, STATE_TOPIC, Block
 from regen_graph.lockstep import BlockGrid, BlockRefused, Join
@@ -46,6 +47,7 @@ class ControllerStage:
         params: The controller's own configuration (:func:`harvest_controller.config.from_params`).
         car: The car it controls (or later, :meth:`set_car`).
         chain: The converter's chain (or later, :meth:`set_chain`).
+        kernel: The roughness estimator's kernel (:mod:`quarter_car_node.compiled`).
     """
 
     def __init__(
@@ -53,8 +55,10 @@ class ControllerStage:
         params: ControllerParams,
         car: CarConfig | None = None,
         chain: PowerChainParams | None = None,
+        kernel: Kernel = COMPILED,
     ) -> None:
         self.params = params
+        self.kernel = kernel
         self.car = car
         self.chain = chain
         self.controller: HarvestController | None = None
@@ -142,7 +146,9 @@ class ControllerStage:
     def _build(self, dt_s: float, speed_mps: float) -> HarvestController:
         assert self.car is not None and self.chain is not None
         params = for_plant(self.params, self.car, self.chain)
-        return HarvestController(dataclasses.replace(params, dt_s=dt_s, speed_mps=speed_mps))
+        return HarvestController(
+            dataclasses.replace(params, dt_s=dt_s, speed_mps=speed_mps), self.kernel
+        )
 
     def _advance(self) -> list[Decision]:
         out: list[Decision] = []

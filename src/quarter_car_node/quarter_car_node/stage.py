@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from quarter_car_node.compiled import COMPILED, Kernel
 from quarter_car_node.config import CarConfig, check_law, check_timing
 from quarter_car_node.integrator import QuarterCar
 from regen_graph.contract import LAW_TOPIC, ROAD_TOPIC, STATE_CHANNELS, Block
@@ -49,10 +50,12 @@ class CarStage:
 
     Args:
         config: The car.
+        kernel: The integrator's kernel (:mod:`quarter_car_node.compiled`).
     """
 
-    def __init__(self, config: CarConfig) -> None:
+    def __init__(self, config: CarConfig, kernel: Kernel = COMPILED) -> None:
         self.config = config
+        self.kernel = kernel
         self.timing: Timing | None = None
         self._car: QuarterCar | None = None
         self._pending: CarConfig | None = None
@@ -104,7 +107,10 @@ class CarStage:
             self.timing = timing
             self._join.set_grid(self.timing.grid)
             self._car = QuarterCar(
-                self.config.vehicle, self.timing.dt_s, self.config.mechanical_damping_ns_per_m
+                self.config.vehicle,
+                self.timing.dt_s,
+                self.config.mechanical_damping_ns_per_m,
+                self.kernel,
             )
         elif (dt, len(block.times_ns)) != (self.timing.dt_ns, self.timing.samples):
             raise BlockRefused(
@@ -136,7 +142,9 @@ class CarStage:
                 except ValueError as exc:
                     start = self.timing.grid.start_ns(k)
                     raise BlockRefused("its new parameters", start, k, str(exc)) from None
-                car = QuarterCar(c.vehicle, self.timing.dt_s, c.mechanical_damping_ns_per_m)
+                car = QuarterCar(
+                    c.vehicle, self.timing.dt_s, c.mechanical_damping_ns_per_m, self.kernel
+                )
                 car.reset(self._car.state, self._car.road_y0_m)
                 self._car, self.config = car, c
                 self._law_checked = None
