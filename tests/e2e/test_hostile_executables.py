@@ -91,6 +91,8 @@ CASES: list[tuple[str, list[str], dict[str, str], str]] = [
     ("record", ["--chunk-size", "0", "-o", "{h}/r1"], {}, "chunk_size = 0 B"),
     ("record", ["--flush-period", "nan", "-o", "{h}/r2"], {}, "flush_period_s = nan"),
     ("record", ["-o", "{h}/file"], {}, "it is a file"),
+    ("record", ["--topics", "", "-o", "{h}/r4"], {}, "no topic named in ''"),
+    ("record", ["--topics", "/a//b", "-o", "{h}/r5"], {}, "'/a//b' is not a topic name"),
     ("record", ["-o", "{h}/r3"], {"ROS_LOG_DIR": "{h}/file/log"}, "rcl cannot start"),
     ("replay", ["{h}/bag.mcap"], {}, "not an MCAP file"),
     ("replay", ["{h}/fifo.yaml", "--info"], {}, "is empty"),

@@ -322,14 +322,18 @@ def default_bag_name(now: float | None = None) -> str:
     return time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S", time.localtime(now))
 
 
-_TOPIC_RE = re.compile(r"^/[A-Za-z0-9_/~{}]*$")
+_TOPIC_RE = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
+"""A fully qualified ROS topic name: ``/``-separated tokens of alphanumerics and ``_``, none
+empty or starting with a digit (rclpy's validate_full_topic_name; ``/a//b`` subscribed to
+nothing and recorded nothing, silently)."""
+_MAX_TOPIC_LENGTH = 247  # rmw: 255 less the 8 characters of the DDS prefix
 
 
 def parse_topic_list(text: str | Sequence[str]) -> list[str]:
     """Split ``/a,/b`` (or a list of such strings) into topic names; reject bad names.
 
     Raises:
-        BagError: a name that is not an absolute ROS topic name.
+        BagError: a name that is not an absolute ROS topic name, or text that names none.
     """
     parts = [text] if isinstance(text, str) else list(text)
     names: list[str] = []
@@ -338,9 +342,11 @@ def parse_topic_list(text: str | Sequence[str]) -> list[str]:
             name = raw.strip()
             if not name:
                 continue
-            if not _TOPIC_RE.match(name):
+            if not _TOPIC_RE.match(name) or len(name) > _MAX_TOPIC_LENGTH:
                 raise BagError(
                     f"{name!r} is not a topic name: give absolute names such as /road/profile"
                 )
             names.append(name)
+    if parts and not names:
+        raise BagError(f"no topic named in {', '.join(repr(p) for p in parts)}")
     return list(dict.fromkeys(names))
