@@ -159,3 +159,14 @@ def test_the_battery_round_trips_its_state_of_charge(stamp: int, soc: float) -> 
     got_stamp, got = graph.decode_battery(raw)
     assert got_stamp == stamp
     assert got == np.float32(soc)
+
+
+def test_a_time_offset_beyond_int64_is_refused_by_name() -> None:
+    samples = np.zeros((3, len(graph.ROAD_CHANNELS)))
+    raw = bytearray(graph.encode_block(0, 1_000_000, graph.ROAD_CHANNELS, samples))
+    table = cdr.read_block(bytes(raw), graph.ROAD_CHANNELS)
+    assert table is not None
+    offset = raw.find(np.float64(1_000_000).tobytes())  # the first sample's time offset
+    raw[offset : offset + 8] = np.float64(1e300).tobytes()
+    with pytest.raises(graph.MessageContentError, match="time_offset_ns beyond"):
+        graph.decode_block(bytes(raw), graph.ROAD_CHANNELS)

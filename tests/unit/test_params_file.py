@@ -67,6 +67,11 @@ def test_a_good_file_and_nested_names(tmp_path: Path) -> None:
     [
         (b"\xff\xfe bad", r"not UTF-8 text \(byte 0xff at offset 0\)"),
         ("a: &x\n  ros__parameters: {}\nb: *x\n", "anchors and aliases"),
+        (
+            "a: &a [x, x, x]\nb: &b [*a, *a, *a]\nc: &c [*b, *b, *b]\n"
+            "n:\n  ros__parameters:\n    s: *c\n",
+            "anchors and aliases",  # a billion-laughs nest: refused before any expansion
+        ),
         ("n:\n  ros__parameters:\n    seed: !!python/object/apply:os.system [ls]\n", "tag"),
         ("n:\n  ros__parameters:\n    seed: 1\n    seed: 2\n", r"'seed' is given twice"),
         ("n:\n  ros__parameters:\n    s: [0, 1.5]\n", "mixes integer and double"),

@@ -8,35 +8,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from regen_suspension.cli import os_error_text
-
-
-def _positive_seconds(text: str) -> float:
-    """An argparse type: a finite duration > 0 (s)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"{text!r}: allowed a finite duration > 0 s")
-    return value
-
-
-def _positive_count(text: str) -> int:
-    """An argparse type: a whole number >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: allowed a whole number >= 1")
-    return value
+from regen_suspension.cli import os_error_text, positive_count, positive_seconds
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, help="write the measured numbers as JSON")
     p.add_argument(
         "--duration",
-        type=_positive_seconds,
+        type=positive_seconds,
         default=60.0,
         help="graph benchmark: simulated seconds per run",
     )
@@ -82,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--runs",
-        type=_positive_count,
+        type=positive_count,
         default=5,
         help="graph benchmark: runs per configuration, each row their median (default 5)",
     )

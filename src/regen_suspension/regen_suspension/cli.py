@@ -3,13 +3,39 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 RCLError: type[RuntimeError] = _rclpy.RCLError
 """What rcl raises through rclpy (bad ROS arguments, an environment it cannot start in)."""
+
+
+def _number(text: str, what: str, ok: Callable[[float], bool], integer: bool = False) -> float:
+    try:
+        value = int(text) if integer else float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed {what}") from None
+    if not (math.isfinite(value) and ok(value)):
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed {what}")
+    return value
+
+
+def wall_seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds >= 0."""
+    return _number(text, "a finite number of seconds >= 0", lambda v: v >= 0.0)
+
+
+def positive_seconds(text: str) -> float:
+    """An argparse type: a finite number of seconds > 0."""
+    return _number(text, "a finite number of seconds > 0", lambda v: v > 0.0)
+
+
+def positive_count(text: str) -> int:
+    """An argparse type: a whole number >= 1."""
+    return int(_number(text, "a whole number >= 1", lambda v: v >= 1, integer=True))
 
 
 def os_error_text(exc: OSError) -> str:

@@ -55,7 +55,7 @@ from regen_suspension.bag import (
     leading_stamp_reader,
     parse_topic_list,
 )
-from regen_suspension.cli import init_ros, user_args
+from regen_suspension.cli import init_ros, positive_seconds, user_args, wall_seconds
 from regen_suspension.record import import_msg_type
 
 NODE_NAME = "replayer"
@@ -463,28 +463,6 @@ def road_timing(bag: Path | str | BagReader) -> tuple[int, int]:
 # --------------------------------------------------------------------------- CLI
 
 
-def _wall_seconds(text: str) -> float:
-    """An argparse type: a finite number of wall seconds >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (math.isfinite(value) and value >= 0.0):
-        raise argparse.ArgumentTypeError(f"{text!r}: allowed a finite number of seconds >= 0")
-    return value
-
-
-def _positive_wall_seconds(text: str) -> float:
-    """An argparse type: a finite number of wall seconds > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"{text!r}: allowed a finite number of seconds > 0")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The ``replay`` command line."""
     p = argparse.ArgumentParser(
@@ -518,21 +496,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-clock", action="store_true", help="do not publish /clock")
     p.add_argument(
         "--wait-subscribers",
-        type=_wall_seconds,
+        type=wall_seconds,
         default=2.0,
         metavar="S",
         help="wait up to S wall seconds for subscribers before starting (default 2)",
     )
     p.add_argument(
         "--stall-timeout",
-        type=_positive_wall_seconds,
+        type=positive_seconds,
         default=30.0,
         metavar="S",
         help="lockstep: give up when the car is silent this long (default 30 s)",
     )
     p.add_argument(
         "--linger",
-        type=_wall_seconds,
+        type=wall_seconds,
         default=1.0,
         metavar="S",
         help="stay up S wall seconds after the last message so it is delivered (default 1)",

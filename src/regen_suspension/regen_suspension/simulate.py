@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import signal
 import subprocess
@@ -26,7 +25,7 @@ from rclpy.node import Node
 
 from regen_graph import graph, stop
 from regen_suspension.bag import BagError
-from regen_suspension.cli import RCLError, check_ros_environment, rcl_error_text
+from regen_suspension.cli import RCLError, check_ros_environment, rcl_error_text, wall_seconds
 from regen_suspension.params import (
     ParamsFileError,
     effective_params,
@@ -67,17 +66,6 @@ def ensure_local_discovery(env: dict[str, str] | None = None) -> dict[str, str]:
     target = os.environ if env is None else env
     target.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return dict(target)
-
-
-def _wall_seconds(text: str) -> float:
-    """An argparse type: a finite number of seconds >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (math.isfinite(value) and value >= 0.0):
-        raise argparse.ArgumentTypeError(f"{text!r}: allowed a finite number of seconds >= 0")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -153,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--timeout",
-        type=_wall_seconds,
+        type=wall_seconds,
         default=0.0,
         help="give up after this many wall seconds (0: 60 s + 10× sim time)",
     )
