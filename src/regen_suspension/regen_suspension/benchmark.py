@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from regen_suspension.cli import os_error_text, positive_count, positive_seconds
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The benchmark command line."""
@@ -32,7 +34,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", type=Path, help="write the measured numbers as JSON")
     p.add_argument(
-        "--duration", type=float, default=60.0, help="graph benchmark: simulated seconds per run"
+        "--duration",
+        type=positive_seconds,
+        default=60.0,
+        help="graph benchmark: simulated seconds per run",
     )
     p.add_argument(
         "--repeats",
@@ -54,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--runs",
-        type=int,
+        type=positive_count,
         default=5,
         help="graph benchmark: runs per configuration, each row their median (default 5)",
     )
@@ -63,7 +68,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the chosen benchmarks."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.json is not None:  # before the minutes of measuring, not after
+        try:
+            with args.json.open("a"):
+                pass
+        except OSError as exc:
+            parser.error(f"argument --json: cannot write {os_error_text(exc)}")
     results: dict[str, Any] = {}
     if args.which in ("road", "all"):
         from regen_suspension import bench_road
@@ -84,13 +96,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.which in ("graph", "all"):
         from regen_suspension import bench_graph
 
-        results["graph"] = bench_graph.run(duration_s=args.duration, runs=args.runs)
+        try:
+            results["graph"] = bench_graph.run(duration_s=args.duration, runs=args.runs)
+        except ValueError as exc:  # a duration the scenario refuses (under one block)
+            print(f"benchmark: error: graph: {exc}", file=sys.stderr)
+            return 2
     if args.which in ("bag", "all"):
         from regen_suspension import bench_bag
 
         results["bag"] = bench_bag.run()
     if args.json is not None:
-        args.json.write_text(json.dumps(results, indent=2, default=float) + "\n")
+        try:
+            args.json.write_text(json.dumps(results, indent=2, default=float) + "\n")
+        except OSError as exc:
+            print(f"benchmark: error: {os_error_text(exc)}", file=sys.stderr)
+            return 1
     return 0
 
 
