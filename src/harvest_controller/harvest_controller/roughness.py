@@ -11,7 +11,7 @@ F ≈ −k2·y0 there whatever the suspension does. The estimator band-passes F 
 its state carried over) and keeps the mean square over a sliding window.
 
 Model. At speed v the road's temporal PSD is S(ω) = Φ0 · Ω0^w · v^(w−1) · ω^(−w)
-(SPEC 1), so the band-passed variance is Φ0 times
+(docs/model.md §1.8), so the band-passed variance is Φ0 times
 
     σ²₁(v, law) = ∫ |H_bp(e^{jωΔt})|² · |H_F(jω)|² · S(ω)/Φ0 dω
 
@@ -23,7 +23,7 @@ switch or a change of speed is weighed right; Φ0 = Σ F_bp² / Σ σ²₁.
 Why this signal. The estimator sees the closed-loop car, whose damping and gains change
 with the mode. Over 25-100 Hz the model's σ²₁ changes by under 3 % between the open
 machine on a 300 N·s/m damper, the default passive car (1388 N·s/m) and a skyhook law,
-and by under 10 % for an extreme 8300 N·s/m damper, against a factor 2 for the wheel
+and by about 10 % for an extreme 8300 N·s/m damper, against a factor 2 for the wheel
 acceleration alone in the same band and a factor 3.6 for F over 2-40 Hz. So the
 estimate hardly depends on knowing the law exactly (dead band, saturation and the
 converter's deviation from the commanded damping are not modelled), and the model
@@ -103,6 +103,22 @@ class RoughnessParams:
         if not (0.0 < a < b and math.isfinite(b)):
             raise RoughnessError(
                 f"road_band_rad_per_m must be 0 < low < high (rad/m), got {(a, b)!r}"
+            )
+
+    def check_sample_interval(self, dt_s: float) -> None:
+        """Refuse accelerometer samples too far apart for the pass band.
+
+        Raises:
+            RoughnessError: dt_s not > 0, or the band's high edge not below 0.9 × the
+                Nyquist frequency 1/(2·dt_s) (the band-pass filter needs room below it).
+        """
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise RoughnessError(f"dt_s must be > 0 s, got {dt_s!r}")
+        nyquist = 0.5 / dt_s
+        if self.band_hz[1] >= 0.9 * nyquist:
+            raise RoughnessError(
+                f"band_hz high edge {self.band_hz[1]} Hz must be below 0.9 × the Nyquist "
+                f"frequency ({0.9 * nyquist:g} Hz at dt = {dt_s} s)"
             )
 
 
@@ -199,14 +215,7 @@ class RoughnessEstimator:
         if self.kernel == COMPILED:
             roughness_kernel.preload()
         self.params = params or RoughnessParams()
-        if not (math.isfinite(dt_s) and dt_s > 0.0):
-            raise RoughnessError(f"dt_s must be > 0 s, got {dt_s!r}")
-        nyquist = 0.5 / dt_s
-        if self.params.band_hz[1] >= 0.9 * nyquist:
-            raise RoughnessError(
-                f"band_hz high edge {self.params.band_hz[1]} Hz must be below 0.9 × the Nyquist "
-                f"frequency ({0.9 * nyquist:g} Hz at dt = {dt_s} s)"
-            )
+        self.params.check_sample_interval(dt_s)
         self.vehicle = vehicle
         self._m1, self._m2 = float(vehicle.m1), float(vehicle.m2)  # (for the kernel)
         self.mechanical_damping_ns_per_m = float(mechanical_damping_ns_per_m)

@@ -13,12 +13,13 @@ Both then go through the same join and the same :meth:`CarStage.step`.
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
-from quarter_car_node.config import CarConfig
+from quarter_car_node.config import CarConfig, check_law, check_timing
 from quarter_car_node.integrator import QuarterCar
 from regen_graph.contract import LAW_TOPIC, ROAD_CHANNELS, ROAD_TOPIC, STATE_CHANNELS, Block
 from regen_graph.kernels import COMPILED, Kernel
@@ -65,7 +66,8 @@ class CarStage:
         config: The car.
         kernel: The integrator's kernel (:mod:`regen_graph.kernels`).
         timing: The run's timing when the caller knows it (else the first road block
-            tells it).
+            tells it); a car it cannot simulate is refused (ParameterError, see
+            :func:`~quarter_car_node.config.check_timing`).
         out: The run's state table (blocks·N × ``STATE_CHANNELS``) when the caller keeps
             one: block k's samples are written into its rows k·N … (k+1)·N − 1 and
             handed out as that view; None: a new array per block.
@@ -84,6 +86,8 @@ class CarStage:
         self._car: QuarterCar | None = None
         self._pending: CarConfig | None = None
         self._out = out
+        self._law_accepted: ActuatorLaw | None = None  # the last law checked (_accept_law)
+        self._law_linear: tuple[tuple[float, ...], float] | None = None
         # The road runs up to W blocks ahead; the law is that of the block computed next.
         self._join = Join({ROAD_TOPIC: MAX_LOOKAHEAD_BLOCKS - 1, LAW_TOPIC: 0})
         if timing is not None:
@@ -103,7 +107,18 @@ class CarStage:
         """Take another vehicle from the next block on (the car's state is kept)."""
         self._pending = config
 
+    def check(self, config: CarConfig) -> None:
+        """Refuse a configuration the run's timing cannot simulate (once the road told it).
+
+        Raises:
+            ParameterError: see :func:`~quarter_car_node.config.check_timing`.
+        """
+        if self.timing is not None:
+            check_timing(config, self.timing)
+
     def _set_timing(self, timing: Timing) -> None:
+        """Take the run's timing, refusing a car it cannot simulate (``check_timing``)."""
+        check_timing(self.config, timing)
         self.timing = timing
         self._join.set_grid(timing.grid)
         self._car = QuarterCar(
@@ -115,13 +130,18 @@ class CarStage:
 
         Raises:
             BlockRefused: unevenly spaced samples, another time step or size than the
-                first block's, a stamp off the block grid, a repeat, or one too far ahead.
+                first block's, a stamp off the block grid, a repeat, or one too far ahead;
+                a first block whose time step cannot simulate the car (or whose size the
+                decimation does not divide); a law the car cannot apply at its step.
         """
         dt = block.sample_ns
         if dt <= 0 or np.any(np.diff(block.times_ns) != dt):
             raise BlockRefused(ROAD_TOPIC, block.start_ns, None, "samples not evenly spaced")
         if self.timing is None:
-            self._set_timing(Timing(dt, len(block.times_ns)))
+            try:
+                self._set_timing(Timing(dt, len(block.times_ns)))
+            except ValueError as exc:
+                raise BlockRefused(ROAD_TOPIC, block.start_ns, None, str(exc)) from None
         elif (dt, len(block.times_ns)) != (self.timing.dt_ns, self.timing.samples):
             raise BlockRefused(
                 ROAD_TOPIC,
@@ -170,14 +190,17 @@ class CarStage:
 
         The per-block work of the node and the reference loop, once their join has the
         block's inputs.
+
+        Raises:
+            BlockRefused: new parameters the run's timing cannot simulate, or a law the
+                car cannot apply at its step (:func:`~quarter_car_node.config.check_law`).
         """
         t = self.timing
         assert self._car is not None and t is not None
         if self._pending is not None:
-            c = self._pending
-            car = QuarterCar(c.vehicle, t.dt_s, c.mechanical_damping_ns_per_m, self.kernel)
-            car.reset(self._car.state, self._car.road_y0_m)
-            self._car, self.config, self._pending = car, c, None
+            self._take_pending(k)
+        if law is not self._law_accepted:
+            self._accept_law(k, law)
         n = t.samples
         out = self._out
         samples = np.empty((n, len(STATE_CHANNELS))) if out is None else out[k * n : k * n + n]
@@ -185,3 +208,38 @@ class CarStage:
         self._car.step_into(elevation, law, samples, CAR_CHANNELS, sums)
         samples[:, _SPEED] = speed
         return CarBlock(k, k * t.block_ns, t.dt_ns, samples, sums)
+
+    def _take_pending(self, k: int) -> None:
+        """Make the pending configuration the car's, its state kept (at block k)."""
+        t = self.timing
+        c = self._pending
+        assert self._car is not None and t is not None and c is not None
+        self._pending = None
+        try:  # accepted by the node without the timing: the run cannot take it
+            check_timing(c, t)
+        except ValueError as exc:
+            raise BlockRefused("its new parameters", k * t.block_ns, k, str(exc)) from None
+        car = QuarterCar(c.vehicle, t.dt_s, c.mechanical_damping_ns_per_m, self.kernel)
+        car.reset(self._car.state, self._car.road_y0_m)
+        self._car, self.config = car, c
+        self._law_accepted = None
+        self._law_linear = None
+
+    def _accept_law(self, k: int, law: ActuatorLaw) -> None:
+        """Refuse a law the car cannot apply once per physics step (at block k).
+
+        Whether it can (:func:`~quarter_car_node.config.check_law`) depends on the law's
+        linear part (gains and damping) and on whether it has a force limit at all, not
+        on the limit's value: a linear part that passed with a limit passes with any, so
+        a law whose limit alone changes block by block is not checked again.
+        """
+        t = self.timing
+        assert t is not None
+        linear = (law.gains, law.damping_ns_per_m)
+        if linear != self._law_linear:
+            reason = check_law(self.config, t.dt_s, law)
+            if reason is not None:
+                raise BlockRefused(LAW_TOPIC, k * t.block_ns, k, reason)
+            if not math.isinf(law.force_limit_n):
+                self._law_linear = linear
+        self._law_accepted = law
