@@ -74,7 +74,6 @@ class ConverterStage:
             given={STATE_TOPIC: {0: None}},
             grid=timing.grid if timing is not None else None,
         )
-        self._dt_ns = timing.dt_ns if timing is not None else 0
 
     @property
     def params(self) -> PowerChainParams:
@@ -131,21 +130,6 @@ class ConverterStage:
         self._join.put(STATE_TOPIC, block.start_ns, k + 1, (block.data, block.sample_ns))
         return self._advance()
 
-    def take_state(self, stamp_ns: int, samples: FloatArray) -> list[ConverterStep]:
-        """Take the samples (N × ``STATE_CHANNELS``) of the state block at ``stamp_ns``.
-
-        As the reference loop's car wrote them, on the run's timing (given to the
-        constructor). They are taken as they are: samples of the run's own car on its own
-        grid cannot fail the check of :meth:`put_state`, which the node applies to what
-        arrives on the wire. The join still refuses a stamp off the grid, a repeat or one
-        ahead.
-        """
-        grid = self._join.grid
-        assert grid is not None, "take_state needs the timing given to the constructor"
-        k = grid.index(STATE_TOPIC, stamp_ns)
-        inputs = self._join.offer(STATE_TOPIC, stamp_ns, (samples, self._dt_ns), k + 1)
-        return [] if inputs is None else self._advance(inputs)
-
     def _advance(self, inputs: tuple[Any, ...] | None = None) -> list[ConverterStep]:
         """Step the block ``inputs`` complete (if given) and every complete one after it."""
         out = []
@@ -164,8 +148,8 @@ class ConverterStage:
         """Law j from command j, after block j − 1's state ran the chain.
 
         ``state`` is block j − 1's samples (N × ``STATE_CHANNELS``) and their spacing (ns),
-        None for j = 0. The per-block work of the node and the reference loop, once their
-        join has the block's inputs.
+        None for j = 0. The per-block work of the node, once its join has the block's
+        inputs, and of the reference loop.
         """
         energy = None
         energy_stamp = 0

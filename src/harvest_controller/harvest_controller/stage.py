@@ -6,11 +6,10 @@ The node (:mod:`harvest_controller.node`) and the reference loop
 converter's chain (:meth:`ControllerStage.set_car`, :meth:`ControllerStage.set_chain`);
 the command for block 0 goes out once both are known (:meth:`ControllerStage.start`).
 
-Two doors into the join: :meth:`ControllerStage.put_state` takes a state block as it
-arrives on the wire and checks its size and grid; :meth:`ControllerStage.take_state` takes
-the samples the reference loop's car wrote on the run's own timing, which cannot fail
-those checks. Both then go through the same join and the same
-:meth:`ControllerStage.step`.
+The node puts what arrives on the wire into the join (:meth:`ControllerStage.put_state`
+checks a state block's size and grid), which hands each complete block to
+:meth:`ControllerStage.step`; the reference loop, whose blocks come in order on its own
+grid, calls :meth:`ControllerStage.step` itself.
 """
 
 from __future__ import annotations
@@ -82,6 +81,7 @@ class ControllerStage:
         self._dt_s = params.dt_s
         self._rebuild = False
         self._shape: tuple[int, int] | None = None  # samples per block, sample spacing (ns)
+        self._sample_s = 0.0
         self._join = Join({STATE_TOPIC: 0, BATTERY_TOPIC: 0})
         self._plant_checked = False  # the car and the chain together (check_plant)
         if timing is not None:
@@ -128,6 +128,7 @@ class ControllerStage:
 
     def _set_shape(self, shape: tuple[int, int]) -> None:
         self._shape = shape
+        self._sample_s = shape[1] * 1e-9  # the state samples' spacing (s)
         self._join.set_grid(BlockGrid(shape[0] * shape[1]))
 
     def put_state(self, block: Block) -> list[Decision]:
@@ -160,26 +161,12 @@ class ControllerStage:
         self._join.put(STATE_TOPIC, block.start_ns, k, block.data)
         return self._advance()
 
-    def take_state(self, stamp_ns: int, samples: FloatArray) -> list[Decision]:
-        """Take the samples (N × ``STATE_CHANNELS``) of the state block at ``stamp_ns``.
-
-        As the reference loop's car wrote them, on the run's timing (given to the
-        constructor). They are taken as they are: samples of the run's own car on its own
-        grid cannot fail the checks of :meth:`put_state`, which the node applies to what
-        arrives on the wire. The join still refuses a stamp off the grid, a repeat or one
-        ahead.
-        """
-        return self._offer(STATE_TOPIC, stamp_ns, samples)
-
     def put_soc(self, stamp_ns: int, soc: float) -> list[Decision]:
         """Take the state of charge the battery reported at ``stamp_ns``."""
-        return self._offer(BATTERY_TOPIC, stamp_ns, min(max(soc, 0.0), 1.0))
-
-    def _offer(self, name: str, stamp_ns: int, value: object) -> list[Decision]:
         if self.controller is None:  # nothing can be decided before the command for block 0
-            self._join.put_stamped(name, stamp_ns, value)
+            self._join.put_stamped(BATTERY_TOPIC, stamp_ns, soc)
             return []
-        inputs = self._join.offer(name, stamp_ns, value)
+        inputs = self._join.offer(BATTERY_TOPIC, stamp_ns, soc)
         return [] if inputs is None else self._advance(inputs)
 
     def _build(self, dt_s: float, speed_mps: float) -> HarvestController:
@@ -206,19 +193,20 @@ class ControllerStage:
     def step(self, k: int, samples: FloatArray, soc: float) -> Decision:
         """Decide on state block k (N × ``STATE_CHANNELS``) and the SOC reported at t_k.
 
-        The per-block work of the node and the reference loop, once their join has the
-        block's inputs.
+        The per-block work of the node, once its join has the block's inputs, and of the
+        reference loop. The SOC is taken within [0, 1].
         """
         assert self.controller is not None and self._shape is not None
-        n, sample_ns = self._shape
-        dt_s = sample_ns * 1e-9
+        dt_s = self._sample_s
         speed = samples[:, _SPEED]
         if self._rebuild or abs(dt_s - self._dt_s) > 1e-12:
             self.controller = self._build(dt_s, float(speed[0]))
             self._dt_s = dt_s
             self._rebuild = False
+        n, sample_ns = self._shape
         end_ns = (k + 1) * n * sample_ns
-        command = self.controller.decide(
-            end_ns * 1e-9, samples[:, _BODY], samples[:, _WHEEL], speed, soc
+        controller = self.controller
+        command = controller.decide(
+            end_ns * 1e-9, samples[:, _BODY], samples[:, _WHEEL], speed, min(max(soc, 0.0), 1.0)
         )
-        return Decision(k, end_ns, command, self.controller.roughness)
+        return Decision(k, end_ns, command, controller.roughness)

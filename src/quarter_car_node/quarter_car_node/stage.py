@@ -5,10 +5,10 @@ The node (:mod:`quarter_car_node.node`) and the reference loop
 they join its inputs and step it the same way. The physics time step is the road's: the
 first road block gives it (and the block size every later block must have).
 
-Two doors into the join: :meth:`CarStage.put_road` takes a road block as it arrives on
-the wire and checks it (spacing, size, grid); :meth:`CarStage.take_road` takes the road
-samples the reference loop made itself on its own grid, which cannot fail those checks.
-Both then go through the same join and the same :meth:`CarStage.step`.
+The node puts what arrives on the wire into the join (:meth:`CarStage.put_road` checks a
+road block's spacing, size and grid), which hands each complete block to
+:meth:`CarStage.step`; the reference loop, whose blocks come in order on its own grid,
+calls :meth:`CarStage.step` itself.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 from quarter_car_node.config import CarConfig, check_law, check_timing
 from quarter_car_node.integrator import QuarterCar
-from regen_graph.contract import LAW_TOPIC, ROAD_CHANNELS, ROAD_TOPIC, STATE_CHANNELS, Block
+from regen_graph.contract import LAW_TOPIC, ROAD_TOPIC, STATE_CHANNELS, Block
 from regen_graph.kernels import COMPILED, Kernel
 from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, BlockGrid, BlockRefused, Join, Timing
 from regen_graph.wire import ActuatorLaw
@@ -31,8 +31,6 @@ FloatArray = npt.NDArray[np.float64]
 CAR_CHANNELS = STATE_CHANNELS[:-1]
 """The state channels the car computes; the last, ``speed_mps``, is the road's."""
 _SPEED = STATE_CHANNELS.index("speed_mps")
-_ROAD_ELEVATION = ROAD_CHANNELS.index("elevation_m")
-_ROAD_SPEED = ROAD_CHANNELS.index("speed_mps")
 
 
 class CarBlock(NamedTuple):
@@ -156,18 +154,6 @@ class CarStage:
         self._join.put(ROAD_TOPIC, block.start_ns, k, road)
         return self._advance()
 
-    def take_road(self, stamp_ns: int, samples: FloatArray) -> list[CarBlock]:
-        """Take the road samples (N × ``ROAD_CHANNELS``) of the block at ``stamp_ns``.
-
-        As the reference loop makes them, on its own timing (given to the constructor).
-        They are taken as they are: samples made on the run's grid cannot fail the checks
-        of :meth:`put_road`, which the node applies to what arrives on the wire. The join
-        still refuses a stamp off the grid, a repeat or one too far ahead.
-        """
-        road = (samples[:, _ROAD_ELEVATION], samples[:, _ROAD_SPEED])
-        inputs = self._join.offer(ROAD_TOPIC, stamp_ns, road)
-        return [] if inputs is None else self._advance(inputs)
-
     def put_law(self, stamp_ns: int, law: ActuatorLaw) -> list[CarBlock]:
         """Take the law of the block starting at ``stamp_ns``; returns the blocks computed."""
         inputs = self._join.offer(LAW_TOPIC, stamp_ns, law)
@@ -188,8 +174,8 @@ class CarStage:
     def step(self, k: int, elevation: FloatArray, speed: FloatArray, law: ActuatorLaw) -> CarBlock:
         """Compute block k from its road (elevation (m) and speed (m/s) per sample) and law.
 
-        The per-block work of the node and the reference loop, once their join has the
-        block's inputs.
+        The per-block work of the node, once its join has the block's inputs, and of the
+        reference loop.
 
         Raises:
             BlockRefused: new parameters the run's timing cannot simulate, or a law the

@@ -257,8 +257,7 @@ class Join:
     """A node's inputs keyed by block; hands out the blocks whose inputs are all in, in order.
 
     Taking a message and handing out a block cost O(1) (a count of the inputs the next
-    block still lacks), so that the reference loop, which runs every block through the
-    joins of the four stages, pays little for them.
+    block still lacks), so that a node pays little for them block after block.
 
     Args:
         horizons: Input name → how many blocks beyond the one the node waits for it may
@@ -323,13 +322,11 @@ class Join:
             self.grid.index(name, stamp_ns)  # raises: off the grid
         self.put(name, stamp_ns, k, value)
 
-    def offer(
-        self, name: str, stamp_ns: int, value: Any, k: int | None = None
-    ) -> tuple[Any, ...] | None:
+    def offer(self, name: str, stamp_ns: int, value: Any) -> tuple[Any, ...] | None:
         """Take an input, then hand out the next block if its inputs are now all in.
 
-        :meth:`put` at block k (by default the block of the stamp on the grid, as
-        :meth:`put_stamped`), then :meth:`take`. Each message of a node goes this way: one
+        :meth:`put_stamped` (the input stamped at the start of its block), then
+        :meth:`take`. Each message of a node goes this way: one
         call, and for the block the node waits for (the usual case) a few comparisons and
         a dict entry.
 
@@ -339,7 +336,8 @@ class Join:
         Raises:
             BlockRefused: as :meth:`put` and :meth:`put_stamped`.
         """
-        if k is None and self.grid is not None:
+        k = None
+        if self.grid is not None:
             k, rest = divmod(stamp_ns, self.grid.block_ns)
             if rest:
                 k = None  # (put_stamped refuses it)

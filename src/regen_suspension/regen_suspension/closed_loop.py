@@ -1,11 +1,11 @@
 """The reference closed loop: road, car, controller and power chain in lockstep, without ROS.
 
 The graph's four nodes are thin wrappers over the stages of their packages (the join of
-their inputs and the per-block step of their core); this loop runs the same stages,
-joined by the same lockstep (:mod:`regen_graph.lockstep`), only without the middleware.
-So it computes what the graph computes, block by block (a test holds the graph,
-composed and in separate processes, to it), and its totals come from the same
-:class:`~regen_graph.totals.RunTotals`. The order it amounts to::
+their inputs and the per-block step of their core); this loop runs the same stages' steps
+in the order their joins hand the blocks out (:mod:`regen_graph.lockstep`), only without
+the middleware. So it computes what the graph computes, block by block (a test holds the
+graph, composed and in separate processes, to it), and its totals come from the same
+:class:`~regen_graph.totals.RunTotals`. The order::
 
     cmd_0 = controller.initial_command();  law_0 = chain.law_for(cmd_0)
     for each block k = 0, 1, ...:
@@ -17,6 +17,12 @@ composed and in separate processes, to it), and its totals come from the same
                                                           (the battery is now after block k)
         law_k+1 = chain.law_for(cmd_k+1)
 
+The joins are what a node needs to put messages that arrive in any order back into block
+order and to refuse what does not fit the grid; the loop makes its blocks in that order
+on its own grid, so it hands each stage's ``step`` its inputs itself (the joins would hand
+the same inputs over, a test of the lockstep holds them to any delivery order). The road's
+send window only paces the graph: the road's block k is the same whenever it is made.
+
 What travels is what the graph's codec (:mod:`regen_graph.cdr`) would deliver, without
 the bytes: a block's CDR is its table of float64 copied byte for byte and its stamp is on
 the block grid, so each stage gets the samples as they are with the block's stamp; the
@@ -24,10 +30,8 @@ records (commands, laws, converter state) carry float64 values, which the codec 
 unchanged; the SOC the controller sees at block k is the one the battery reported at the
 start of block k (its initial SOC for k = 0) as ``/battery/state`` carries it (a float32).
 The car writes each block straight into the run's state table, where the controller and
-the converter read it (no copies). The stages' doors for the loop (``take_road``,
-``take_state``) skip the checks that what the loop made itself cannot fail (spacing, size
-and span on the grid; the finiteness the decoder checks): the nodes' doors (``put_road``,
-``put_state``, after ``decode_block``) keep them, and both go through the same join.
+the converter read it (no copies). What the nodes check on what arrives (spacing, size and
+span on the grid; the finiteness the decoder checks) the loop's own blocks cannot fail.
 
 No rclpy is imported here (a test checks it in a fresh interpreter). Everything is
 deterministic: a scenario gives the same result to the bit.
@@ -36,7 +40,6 @@ deterministic: a scenario gives the same result to the bit.
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -46,7 +49,7 @@ import numpy.typing as npt
 
 from boost_converter_node import config as chain_config
 from boost_converter_node.params import PowerChainParams
-from boost_converter_node.stage import ConverterStage, ConverterStep
+from boost_converter_node.stage import ConverterStage
 from harvest_controller import config as controller_config
 from harvest_controller.controller import ControllerParams, Strategy
 from harvest_controller.decision import DecisionParams, Preference
@@ -55,7 +58,7 @@ from harvest_controller.stage import ControllerStage, Decision
 from quarter_car_node import config as car_config
 from quarter_car_node.config import CarConfig
 from quarter_car_node.iso2631 import weighted_rms
-from quarter_car_node.stage import CarBlock, CarStage
+from quarter_car_node.stage import CarStage
 from quarter_car_node.vehicle import DEFAULT_MECHANICAL_DAMPING_NS_PER_M, VehicleParams
 from regen_graph import cdr
 from regen_graph.contract import (
@@ -66,13 +69,12 @@ from regen_graph.contract import (
     Mode,
 )
 from regen_graph.kernels import COMPILED, Kernel
-from regen_graph.lockstep import Timing
+from regen_graph.lockstep import SendWindow, Timing, TimingError
 from regen_graph.totals import RunTotals
 from road_profile_node import config as road_config
 from road_profile_node.drive import RoadBlockSource, RoughnessSchedule, SpeedProfile
 from road_profile_node.iso8608 import resolve_phi0
 from road_profile_node.road import RoadSpec
-from road_profile_node.stage import RoadStage
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -157,6 +159,10 @@ class ClosedLoopScenario:
             raise ClosedLoopError(
                 f"duration_s must cover at least one block ({block:g} s), got {self.duration_s!r}"
             )
+        try:  # (the road node's window; it paces the graph, the loop's results not)
+            SendWindow(self.lookahead_blocks)
+        except TimingError as exc:
+            raise ClosedLoopError(str(exc)) from None
         if self.initial_soc is not None and not (0.0 <= self.initial_soc <= 1.0):
             raise ClosedLoopError(f"initial_soc must be in [0, 1], got {self.initial_soc!r}")
         # What the nodes check at their first block: the car at the physics step, the car
@@ -480,9 +486,9 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
     """
     sc = scenario
     timing = sc.timing
-    n, blocks, block_ns = timing.samples, sc.blocks, timing.block_ns
+    n, blocks, block_ns, dt_ns = timing.samples, sc.blocks, timing.block_ns, timing.dt_ns
     state = np.empty((blocks * n, len(STATE_CHANNELS)))
-    road = RoadStage(sc.road_source(), timing, sc.lookahead_blocks, blocks)
+    source = sc.road_source()
     # The car writes each block into the run's state table; the controller and the
     # converter read it there (views, no copies).
     car = CarStage(sc.car_config(), kernel, timing, out=state)
@@ -492,37 +498,13 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
     converter = ConverterStage(sc.chain_params(), kernel, timing)
     totals = RunTotals(block_ns * 1e-9)
     damper_power, actuator_power = _DAMPER_POWER, _ACTUATOR_POWER
+    elevation, speed = _ROAD_ELEVATION, _ROAD_SPEED
     # The per-block records, in block order (made arrays at the end).
     modes: list[int] = []  # of the command in force over block 0, 1, ... (one too many)
     estimates: list[tuple[float, int, bool]] = []  # after block 0, 1, ...
     records: list[list[float]] = []  # the converter's, of block 0, 1, ...
     socs: list[float] = []  # after block 0, 1, ...
     limits: list[float] = []  # of the law for block 0, 1, ... (one too many)
-    # The law goes from the converter to the road (its ack) and the car; the loop hands
-    # it over here rather than from the converter's step, which would otherwise call the
-    # car's next block from within this one, and so on down the run.
-    laws: deque[ConverterStep] = deque()
-    last_road: list[FloatArray] = []
-
-    def send_due() -> None:
-        for k in road.due():
-            samples = road.send(k)
-            last_road[:] = (samples,)
-            for b in car.take_road(k * block_ns, samples):
-                on_state(b)
-
-    def on_state(b: CarBlock) -> None:
-        samples = b.samples
-        # RunTotals.add_state, with the sums the car's kernel took as numpy does
-        power = samples[:, damper_power]
-        sums = b.sums
-        totals.add_state_sums(
-            float(sums[damper_power]), float(np.dot(power, power)), float(sums[actuator_power]), n
-        )
-        for d in controller.take_state(b.start_ns, samples):
-            on_decision(d)
-        for s in converter.take_state(b.start_ns, samples):
-            on_step(s)
 
     def on_decision(d: Decision) -> None:
         command = d.command
@@ -531,38 +513,38 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
         if est is not None:
             estimates.append((est.phi0_m3_per_rad, est.class_index, est.valid))
         totals.add_mode(command.mode.label)
-        for s in converter.put_command(d.stamp_ns, command):
-            on_step(s)
 
-    def on_step(s: ConverterStep) -> None:
-        if s.energy is not None:
-            values = s.energy.as_values()
-            totals.add_converter(values[_HARVESTED])
-            records.append(values)
-            soc = _wire_soc(s.battery)
-            socs.append(soc)
-            totals.add_soc(soc)
-            for d in controller.put_soc(s.stamp_ns, soc):
-                on_decision(d)
-        limits.append(s.law.force_limit_n)
-        laws.append(s)
-
-    # What the nodes publish at start: the command for block 0, the battery's first report,
-    # the road's first W blocks.
+    # What the nodes publish at start: the command for block 0, law 0 from it and the
+    # battery's first report (the SOC the controller decides block 0 with).
     start = controller.start()
     assert start is not None
     on_decision(start)
-    for d in controller.put_soc(0, _wire_soc(converter.battery())):
-        on_decision(d)
-    send_due()
-    while not road.done:
-        if not laws:
-            raise ClosedLoopError(f"the loop stalled at block {road.window.acked + 1}")
-        s = laws.popleft()
-        if road.take_law(s.stamp_ns) is not None:
-            send_due()
-        for b in car.put_law(s.stamp_ns, s.law):
-            on_state(b)
+    step = converter.step(0, start.command, None)
+    law = step.law
+    limits.append(law.force_limit_n)
+    soc = _wire_soc(converter.battery())
+    for k in range(blocks):
+        road = source.block(k)
+        b = car.step(k, road[:, elevation], road[:, speed], law)
+        samples = b.samples
+        # RunTotals.add_state, with the sums the car's kernel took as numpy does
+        power = samples[:, damper_power]
+        sums = b.sums
+        totals.add_state_sums(
+            float(sums[damper_power]), float(np.dot(power, power)), float(sums[actuator_power]), n
+        )
+        decision = controller.step(k, samples, soc)
+        on_decision(decision)
+        step = converter.step(k + 1, decision.command, (samples, dt_ns))
+        assert step.energy is not None
+        values = step.energy.as_values()
+        totals.add_converter(values[_HARVESTED])
+        records.append(values)
+        soc = _wire_soc(step.battery)
+        socs.append(soc)
+        totals.add_soc(soc)
+        law = step.law
+        limits.append(law.force_limit_n)
     assert len(records) == len(estimates) == blocks and len(modes) == len(limits) == blocks + 1
     phi0s, classes, valid = zip(*estimates, strict=True)
     times_s = _sample_times_ns(timing.dt_ns, 0, blocks * n)
@@ -579,7 +561,7 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
         class_estimate=np.array(classes, dtype=np.int64),
         estimate_valid=np.array(valid, dtype=bool),
         force_limit_n=np.array(limits[:blocks]),
-        distance_m=float(last_road[0][-1, _DISTANCE]),
+        distance_m=float(road[-1, _DISTANCE]),
         energy_balance_error_j=float(converter.chain.totals.balance_error_j),
         totals=totals,
     )
@@ -611,6 +593,8 @@ _HARVESTED = CONVERTER_CHANNELS.index("harvested_power_w")
 _DAMPER_POWER = STATE_CHANNELS.index("damper_power_w")
 _ACTUATOR_POWER = STATE_CHANNELS.index("actuator_power_w")
 _DISTANCE = ROAD_CHANNELS.index("distance_m")
+_ROAD_ELEVATION = ROAD_CHANNELS.index("elevation_m")
+_ROAD_SPEED = ROAD_CHANNELS.index("speed_mps")
 
 
 def run_many(scenarios: Sequence[ClosedLoopScenario], workers: int = 1) -> list[ClosedLoopResult]:
