@@ -435,27 +435,6 @@ class PowerChain:
 
     # ------------------------------------------------------------------ block
 
-    def _process_compiled(self, v: Array, f: Array, dt_s: float) -> BlockEnergy:
-        """:meth:`process_block` on the compiled kernel, which also does its arithmetic.
-
-        The kernel computes the flows, their sums and means, the block's energies, the
-        running totals and the RMS velocity in the order the reference path takes them
-        (below), so that this is only the battery's count and the result objects.
-        """
-        n = v.size
-        work = self._run_kernel(v, f, dt_s, self._running)
-        values = work.sums.tolist()
-        total_current = values[BATTERY_CURRENT]
-        if math.isfinite(total_current):
-            self.battery.update_from_sum(total_current, n, dt_s)
-        else:
-            self.battery.update(work.rows[BATTERY_CURRENT], dt_s)  # raises on non-finite
-        self._velocity_rms = values[chain_kernel.VELOCITY_RMS]
-        # The block's fields are built from the kernel's values when first read.
-        block = object.__new__(BlockEnergy)
-        block.__dict__["_kernel"] = (values, self._mode, self._emulated, n, dt_s)
-        return block
-
     def sample_flows(self, velocity_mps: Array, force_n: Array) -> SampleFlows:
         """Per-sample flows of the averaged model in the current mode (no state change).
 
@@ -604,7 +583,9 @@ class PowerChain:
             raise PowerChainError("damper velocity and actuator force samples must be finite")
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise PowerChainError(f"dt_s must be a finite number > 0, got {dt_s!r}")
-        c = self._chain_constants()
+        c = self._constants
+        if c.params is not self.params:
+            c = self._chain_constants()
         p = self.params
         if p.converter_enabled and dt_s != self._dt_checked:
             check_frequency_for_step(
@@ -612,7 +593,20 @@ class PowerChain:
             )
             self._dt_checked = dt_s
         if compiled:
-            return self._process_compiled(v, f, dt_s)
+            # The kernel computes the flows, their sums and means, the block's energies,
+            # the running totals and the RMS velocity in the order the reference path
+            # takes them (below), so that this is only the battery's count and the result.
+            values = self._run_kernel(v, f, dt_s, self._running).sums.tolist()
+            total_current = values[BATTERY_CURRENT]
+            if math.isfinite(total_current):
+                self.battery.update_from_sum(total_current, n, dt_s)
+            else:
+                self.battery.update(self._work[n].rows[BATTERY_CURRENT], dt_s)  # raises
+            self._velocity_rms = values[chain_kernel.VELOCITY_RMS]
+            # The block's fields are built from the kernel's values when first read.
+            block = object.__new__(BlockEnergy)
+            block.__dict__["_kernel"] = (values, self._mode, self._emulated, n, dt_s)
+            return block
         rows, synchronous, feasible = self._rows(c, v, f, c.workspace(n))
         # One reduction for all the means (np.mean is the sum over n, as here).
         row_sums = np.add.reduce(rows, axis=1)

@@ -331,7 +331,16 @@ class Battery:
         The properties of the same names, in one call (the converter reports them every
         block).
         """
-        return self.voltage_v, self._current_a, self._charge_ah, self.capacity_ah, self.percentage
+        p = self.params
+        current = self._current_a
+        # (the properties' arithmetic, without their calls: the converter reports it every block)
+        return (
+            p.open_circuit_voltage_v + p.internal_resistance_ohm * current,
+            current,
+            self._charge_ah,
+            p.capacity_ah,
+            self._charge_ah / p.capacity_ah,
+        )
 
     def update(self, current_a: npt.ArrayLike, dt_s: float) -> float:
         """Count the charge of current samples, each held for dt_s.
@@ -352,24 +361,22 @@ class Battery:
             return 0.0
         if not np.all(np.isfinite(i)):
             raise PowerChainError("battery current samples must be finite")
-        return self._count(float(np.sum(i)), i.size, dt)
+        return self.update_from_sum(float(np.sum(i)), i.size, dt)
 
     def update_from_sum(self, total_current_a: float, samples: int, dt_s: float) -> float:
         """:meth:`update` from the sum of ``samples`` current samples (the same arithmetic).
 
         For a caller that has checked its arguments: a finite sum, samples > 0, dt_s > 0.
         """
-        return self._count(total_current_a, samples, dt_s)
-
-    def _count(self, total_a: float, samples: int, dt: float) -> float:
         # The mean as np.mean takes it: the sum over the count.
-        self._current_a = total_a / samples
-        delta_ah = total_a * dt / 3600.0
+        self._current_a = total_current_a / samples
+        delta_ah = total_current_a * dt_s / 3600.0
         new = self._charge_ah + delta_ah
-        clipped = new - min(max(new, 0.0), self.params.capacity_ah)
+        p = self.params
+        clipped = new - min(max(new, 0.0), p.capacity_ah)
         counted = delta_ah - clipped
         self._charge_ah += counted
-        self._stored_j += counted * 3600.0 * self.params.open_circuit_voltage_v
+        self._stored_j += counted * 3600.0 * p.open_circuit_voltage_v
         return clipped
 
     def restore(self, soc: float, current_a: float = 0.0, stored_energy_j: float = 0.0) -> None:

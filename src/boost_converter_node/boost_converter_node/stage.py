@@ -111,7 +111,7 @@ class ConverterStage:
                     if current < 0.0
                     else cdr.STATUS_NOT_CHARGING
                 ),
-                "technology": _TECHNOLOGY.get(c.params.battery.chemistry, cdr.TECHNOLOGY_UNKNOWN),
+                "technology": _TECHNOLOGY.get(c.battery.params.chemistry, cdr.TECHNOLOGY_UNKNOWN),
             },
         )
         return reading

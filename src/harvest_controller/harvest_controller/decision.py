@@ -241,10 +241,13 @@ class ModeDecider:
         Returns:
             The mode, also held in :attr:`mode`.
         """
-        self.battery = classify_battery(soc, self.battery, self.params)
-        self.road = classify_road(phi0, valid, self.road, self.params)
-        forced = table_mode(self.preference, self.battery, self._decided_road)
-        wanted = table_mode(self.preference, self.battery, self.road)
+        p = self.params
+        battery = self.battery = classify_battery(soc, self.battery, p)
+        road = self.road = classify_road(phi0, valid, self.road, p)
+        decided = self._decided_road
+        forced = table_mode(self.preference, battery, decided)
+        # (the table is a function: the road decided on gives the mode it gave)
+        wanted = forced if road is decided else table_mode(self.preference, battery, road)
         if forced != self.mode:
             # Battery band or preference: the current mode is no longer allowed.
             self._switch(wanted, t_s)

@@ -58,7 +58,7 @@ from harvest_controller.plant import (
 )
 from quarter_car_node.vehicle import VehicleParams
 from regen_graph.kernels import COMPILED, Kernel, check_kernel, flat64
-from road_profile_node.iso8608 import CLASS_LETTERS, DEFAULT_WAVINESS, classify_phi0
+from road_profile_node.iso8608 import CLASS_LETTERS, DEFAULT_WAVINESS, class_index
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -150,9 +150,7 @@ class RoughnessEstimate:
 
 def class_index_of(phi0: float) -> int:
     """ISO 8608 class index (0 = A) of a Φ0 (m³/rad); 0 for Φ0 ≤ 0."""
-    if not (math.isfinite(phi0) and phi0 > 0.0):
-        return 0
-    return CLASS_LETTERS.index(classify_phi0(phi0))
+    return class_index(phi0) if (math.isfinite(phi0) and phi0 > 0.0) else 0
 
 
 @functools.lru_cache(maxsize=16)

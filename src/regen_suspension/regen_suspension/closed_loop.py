@@ -499,10 +499,14 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
     totals = RunTotals(block_ns * 1e-9)
     damper_power, actuator_power = _DAMPER_POWER, _ACTUATOR_POWER
     elevation, speed = _ROAD_ELEVATION, _ROAD_SPEED
-    # The per-block records, in block order (made arrays at the end).
+    # The per-block records, in block order (made arrays at the end): flat lists of
+    # numbers, so that no container per block lives through the run (a run's worth of
+    # them made the garbage collector sweep the whole heap every few runs).
     modes: list[int] = []  # of the command in force over block 0, 1, ... (one too many)
-    estimates: list[tuple[float, int, bool]] = []  # after block 0, 1, ...
-    records: list[list[float]] = []  # the converter's, of block 0, 1, ...
+    phi0s: list[float] = []  # the estimate after block 0, 1, ...
+    classes: list[int] = []
+    valid: list[bool] = []
+    records: list[float] = []  # the converter's, of block 0, 1, ... one after the other
     socs: list[float] = []  # after block 0, 1, ...
     limits: list[float] = []  # of the law for block 0, 1, ... (one too many)
 
@@ -511,7 +515,9 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
         modes.append(int(command.mode))
         est = d.estimate
         if est is not None:
-            estimates.append((est.phi0_m3_per_rad, est.class_index, est.valid))
+            phi0s.append(est.phi0_m3_per_rad)
+            classes.append(est.class_index)
+            valid.append(est.valid)
         totals.add_mode(command.mode.label)
 
     # What the nodes publish at start: the command for block 0, law 0 from it and the
@@ -539,14 +545,13 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
         assert step.energy is not None
         values = step.energy.as_values()
         totals.add_converter(values[_HARVESTED])
-        records.append(values)
+        records.extend(values)
         soc = _wire_soc(step.battery)
         socs.append(soc)
         totals.add_soc(soc)
         law = step.law
         limits.append(law.force_limit_n)
-    assert len(records) == len(estimates) == blocks and len(modes) == len(limits) == blocks + 1
-    phi0s, classes, valid = zip(*estimates, strict=True)
+    assert len(phi0s) == blocks and len(modes) == len(limits) == blocks + 1
     times_s = _sample_times_ns(timing.dt_ns, 0, blocks * n)
     times_s *= 1e-9
     return ClosedLoopResult(
@@ -556,7 +561,7 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
         block_end_s=times_s[n - 1 :: n].copy(),
         mode=np.array(modes[:blocks], dtype=np.int64),
         soc=np.array(socs),
-        converter=np.array(records),
+        converter=np.array(records).reshape(blocks, len(CONVERTER_CHANNELS)),
         phi0_estimate=np.array(phi0s, dtype=np.float64),
         class_estimate=np.array(classes, dtype=np.int64),
         estimate_valid=np.array(valid, dtype=bool),

@@ -63,8 +63,17 @@ def classify_phi0(phi0: float) -> str:
     """
     if not (isinstance(phi0, (int, float)) and math.isfinite(phi0) and phi0 > 0.0):
         raise RoadClassError(f"phi0 must be a positive finite number (m³/rad), got {phi0!r}")
+    return CLASS_LETTERS[class_index(phi0)]
+
+
+def class_index(phi0: float) -> int:
+    """The index in ``CLASS_LETTERS`` (0 = A) of :func:`classify_phi0`'s class.
+
+    For a caller that has checked Φ0 (a positive finite number, m³/rad): a controller
+    classifies its estimate every block.
+    """
     index = math.floor(math.log(phi0 / 1e-6, 4.0) + 0.5)
-    return CLASS_LETTERS[min(max(index, 0), len(CLASS_LETTERS) - 1)]
+    return min(max(index, 0), len(CLASS_LETTERS) - 1)
 
 
 def resolve_phi0(road_class: str | None, phi0: float | None) -> float:
