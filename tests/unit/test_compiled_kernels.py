@@ -150,7 +150,10 @@ def test_pairwise_sum_is_numpys() -> None:
     rng = np.random.default_rng(4)
     for n in [*range(1, 300), 1000, 1023, 4097, 33333]:
         x = rng.normal(size=n) * 10.0 ** rng.uniform(-6, 6, n)
-        assert chain_kernel._pairwise(x, n) == np.add.reduce(x), n
+        assert chain_kernel._pairwise(x, 0, n) == np.add.reduce(x), n
+        # a stretch of a longer array, as the kernels sum the rows of their work tables
+        padded = np.concatenate((rng.normal(size=7), x, rng.normal(size=3)))
+        assert chain_kernel._pairwise(padded, 7, n) == np.add.reduce(x), n
 
 
 def _golden_module():  # type: ignore[no-untyped-def]

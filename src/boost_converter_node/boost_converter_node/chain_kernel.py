@@ -689,12 +689,13 @@ def process_block(
                 synchronous[i] = False
             else:
                 _synchronous_or_idle(c, converter, v, f, rows, masks, i, idle_duty, idle_voltage)
+    flat = arrays.reshape(-1)  # (row r at r·n: a view per row costs two atomic counts)
     for r in range(FLOW_ROWS):
-        sums[r] = _pairwise(rows[r], n)
+        sums[r] = _pairwise(flat, r * n, n)
         sums[MEANS + r] = sums[r] / n
     for i in range(n):
         spare[0, i] = v[i] * v[i]
-    sums[SUM_V2] = _pairwise(spare[0], n)
+    sums[SUM_V2] = _pairwise(flat, FLOW_ROWS * n, n)
     n_sync = 0
     n_feasible = 0
     n_limit = 0

@@ -151,19 +151,18 @@ class ConverterStage:
         None for j = 0. The per-block work of the node, once its join has the block's
         inputs, and of the reference loop.
         """
-        energy = None
-        energy_stamp = 0
-        stamp = 0
-        if state is not None:
-            samples, sample_ns = state
-            energy = self.chain.process_block(
-                samples[:, _DAMPER_VELOCITY], samples[:, _ACTUATOR_FORCE], sample_ns * 1e-9
-            )
-            assert self._join.grid is not None
-            stamp = j * self._join.grid.block_ns
-            energy_stamp = stamp - self._join.grid.block_ns
-            if self._pending is not None:
-                self.chain.reconfigure(self._pending)
-                self._pending = None
-        law = self.chain.law_for(command)
-        return ConverterStep(j, stamp, law, energy, energy_stamp, self.battery())
+        chain = self.chain
+        if state is None:
+            return ConverterStep(j, 0, chain.law_for(command), None, 0, self.battery())
+        samples, sample_ns = state
+        energy = chain.process_block(
+            samples[:, _DAMPER_VELOCITY], samples[:, _ACTUATOR_FORCE], sample_ns * 1e-9
+        )
+        grid = self._join.grid
+        assert grid is not None
+        stamp = j * grid.block_ns
+        if self._pending is not None:
+            chain.reconfigure(self._pending)
+            self._pending = None
+        law = chain.law_for(command)
+        return ConverterStep(j, stamp, law, energy, stamp - grid.block_ns, self.battery())

@@ -57,6 +57,11 @@ class Preference(enum.Enum):
     COMFORT = "comfort"
     HANDLING = "handling"
 
+    # Members are singletons compared by identity: hashed by it too (C code; an Enum's own
+    # hash is Python code, and the controller looks its command up by preference every
+    # block).
+    __hash__ = object.__hash__
+
     @classmethod
     def from_label(cls, label: str | Preference) -> Preference:
         """Parse a preference name (``battery_saving``, ``comfort``, ``handling``).

@@ -292,7 +292,49 @@ class RoughnessEstimator:
                 f"body and wheel blocks must have the same length, got {a1.size} and {a2.size}"
             )
         if self.kernel == COMPILED:
-            return self._update_compiled(a1, a2, speed_mps, law)
+            if not (math.isfinite(speed_mps) and speed_mps > 0.0):
+                if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):
+                    raise RoughnessError("accelerometer samples must be finite")
+                raise RoughnessError(f"speed must be > 0 m/s, got {speed_mps!r}")
+            last_law, last_speed, unit, counted = self._last_unit
+            if law is not last_law or speed_mps != last_speed:
+                try:
+                    unit = self.unit_variance(speed_mps, law)
+                    counted = True
+                except PlantError:
+                    # No stationary model (see the reference update): the block is filtered
+                    # but left out of the window.
+                    unit, counted = 0.0, False
+                self._last_unit = (law, speed_mps, unit, counted)
+            io = self._io
+            status = roughness_kernel.update(
+                self._sos,
+                self._zi,
+                a1,
+                a2,
+                self._m1,
+                self._m2,
+                self._settle_n,
+                unit,
+                counted,
+                self._window_n,
+                io,
+                self._ring,
+            )
+            if status != roughness_kernel.OK:
+                raise RoughnessError("accelerometer samples must be finite")
+            phi0, samples, changed = io[roughness_kernel.PHI0 :].tolist()
+            if changed:
+                total = int(samples)
+                # RoughnessEstimate's fields in order, without its frozen __init__ (once a block)
+                estimate = self._estimate = object.__new__(RoughnessEstimate)
+                estimate.__dict__.update(
+                    phi0_m3_per_rad=phi0,
+                    class_index=class_index_of(phi0),
+                    valid=total >= self._window_n,
+                    window_s=total * self.dt_s,
+                )
+            return self._estimate
         if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):
             raise RoughnessError("accelerometer samples must be finite")
         if not (math.isfinite(speed_mps) and speed_mps > 0.0):
@@ -320,52 +362,5 @@ class RoughnessEstimator:
             phi0 = sumsq / expected if expected > 0.0 else 0.0
             self._estimate = RoughnessEstimate(
                 phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s
-            )
-        return self._estimate
-
-    def _update_compiled(
-        self, a1: FloatArray, a2: FloatArray, speed_mps: float, law: LinearLaw
-    ) -> RoughnessEstimate:
-        if not (math.isfinite(speed_mps) and speed_mps > 0.0):
-            if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):
-                raise RoughnessError("accelerometer samples must be finite")
-            raise RoughnessError(f"speed must be > 0 m/s, got {speed_mps!r}")
-        last_law, last_speed, unit, counted = self._last_unit
-        if law is not last_law or speed_mps != last_speed:
-            try:
-                unit = self.unit_variance(speed_mps, law)
-                counted = True
-            except PlantError:
-                # No stationary model (see the reference update): the block is filtered
-                # but left out of the window.
-                unit, counted = 0.0, False
-            self._last_unit = (law, speed_mps, unit, counted)
-        io = self._io
-        status = roughness_kernel.update(
-            self._sos,
-            self._zi,
-            a1,
-            a2,
-            self._m1,
-            self._m2,
-            self._settle_n,
-            unit,
-            counted,
-            self._window_n,
-            io,
-            self._ring,
-        )
-        if status != roughness_kernel.OK:
-            raise RoughnessError("accelerometer samples must be finite")
-        phi0, samples, changed = io[roughness_kernel.PHI0 :].tolist()
-        if changed:
-            total = int(samples)
-            # RoughnessEstimate's fields in order, without its frozen __init__ (once a block)
-            estimate = self._estimate = object.__new__(RoughnessEstimate)
-            estimate.__dict__.update(
-                phi0_m3_per_rad=phi0,
-                class_index=class_index_of(phi0),
-                valid=total >= self._window_n,
-                window_s=total * self.dt_s,
             )
         return self._estimate

@@ -73,6 +73,8 @@ ROWS = len(CHANNELS)
 
 INSIDE, LINEAR, FREE = 0, 1, 2
 """The three step tables of a law (rows of the ``tables`` argument)."""
+TABLE = 28
+"""Numbers in a step table."""
 
 LAW_VALUES = 7
 """``law``: the four gains, c_e (N·s/m), v_db (m/s), F_max (N, inf for none)."""
@@ -100,6 +102,17 @@ def _dz_force(
     s = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else (0.0 if v == 0.0 else v))  # np.sign
     f = law[0] * x0 + law[1] * x1 + law[2] * x2 + law[3] * x3 + law[4] * (s * m)
     return minimum(maximum(f, -law[6]), law[6])  # np.clip
+
+
+@kernel
+def _row(
+    t: FloatArray, o: int, x0: float, x1: float, x2: float, x3: float, u: float, un: float, r: int
+) -> float:  # pragma: no cover - compiled
+    """Row r of a step table at ``t[o:]``: Φ[r]·x + p[r]·y0(t) + q[r]·y0(t + dt), from the left."""
+    j = o + 4 * r
+    return (t[j] * x0 + t[j + 1] * x1 + t[j + 2] * x2 + t[j + 3] * x3 + t[o + 16 + r] * u) + t[
+        o + 20 + r
+    ] * un
 
 
 @kernel
@@ -141,14 +154,17 @@ def step_block(
     offset = ce * vdb
     x0, x1, x2, x3 = x[0], x[1], x[2], x[3]
     u = y0_start
+    # The tables through one flat view, table j at 28·j (a row view made per sample costs
+    # two atomic reference counts a step).
+    t = tables.reshape(-1)
     for i in range(n):
         un = road[i]
         if linear:
-            t = tables[INSIDE]
-            n0 = t[0] * x0 + t[1] * x1 + t[2] * x2 + t[3] * x3 + t[16] * u + t[20] * un
-            n1 = t[4] * x0 + t[5] * x1 + t[6] * x2 + t[7] * x3 + t[17] * u + t[21] * un
-            n2 = t[8] * x0 + t[9] * x1 + t[10] * x2 + t[11] * x3 + t[18] * u + t[22] * un
-            x3 = t[12] * x0 + t[13] * x1 + t[14] * x2 + t[15] * x3 + t[19] * u + t[23] * un
+            o = INSIDE * TABLE
+            n0 = _row(t, o, x0, x1, x2, x3, u, un, 0)
+            n1 = _row(t, o, x0, x1, x2, x3, u, un, 1)
+            n2 = _row(t, o, x0, x1, x2, x3, u, un, 2)
+            x3 = _row(t, o, x0, x1, x2, x3, u, un, 3)
         else:
             # The regime at the start of the step, as QuarterCar._run_piecewise decides it.
             vd = x3 - x2
@@ -171,15 +187,15 @@ def step_block(
             elif f < -fmax:
                 which = FREE
                 force = -fmax
-            t = tables[which]
-            h0 = t[24] * force
-            h1 = t[25] * force
-            h2 = t[26] * force
-            h3 = t[27] * force
-            n0 = t[0] * x0 + t[1] * x1 + t[2] * x2 + t[3] * x3 + t[16] * u + t[20] * un + h0
-            n1 = t[4] * x0 + t[5] * x1 + t[6] * x2 + t[7] * x3 + t[17] * u + t[21] * un + h1
-            n2 = t[8] * x0 + t[9] * x1 + t[10] * x2 + t[11] * x3 + t[18] * u + t[22] * un + h2
-            x3 = t[12] * x0 + t[13] * x1 + t[14] * x2 + t[15] * x3 + t[19] * u + t[23] * un + h3
+            o = which * TABLE
+            h0 = t[o + 24] * force
+            h1 = t[o + 25] * force
+            h2 = t[o + 26] * force
+            h3 = t[o + 27] * force
+            n0 = _row(t, o, x0, x1, x2, x3, u, un, 0) + h0
+            n1 = _row(t, o, x0, x1, x2, x3, u, un, 1) + h1
+            n2 = _row(t, o, x0, x1, x2, x3, u, un, 2) + h2
+            x3 = _row(t, o, x0, x1, x2, x3, u, un, 3) + h3
         x0, x1, x2 = n0, n1, n2
         out[_Y1, i] = x0
         out[_Y2, i] = x1
@@ -258,12 +274,13 @@ def step_into(
     if status != OK:
         return status
     n = road.size
+    flat = rows.reshape(-1)  # (one view: a view per row costs two atomic reference counts)
     for r in range(ROWS):
         c = columns[r]
         if c >= 0:
             for i in range(n):
                 out[i, c] = rows[r, i]
-            sums[c] = pairwise_sum(rows[r], n)
+            sums[c] = pairwise_sum(flat, r * n, n)
     return OK
 
 

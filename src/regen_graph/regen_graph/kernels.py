@@ -133,22 +133,26 @@ def _pairwise_leaf(
 
 
 @kernel
-def pairwise_sum(a: npt.NDArray[np.float64], n: int) -> float:  # pragma: no cover - compiled
-    """Sum of a[:n] as ``np.add.reduce`` adds it (numpy's ``pairwise_sum_DOUBLE``).
+def pairwise_sum(
+    a: npt.NDArray[np.float64], start: int, n: int
+) -> float:  # pragma: no cover - compiled
+    """Sum of a[start:start + n] as ``np.add.reduce`` adds it (``pairwise_sum_DOUBLE``).
 
     Above 128 elements numpy adds the sums of two halves (the first a multiple of 8
     long), recursively; here the same tree is walked with a stack (a recursive kernel
-    crashes when numba loads it from its cache: numba issue 6061).
+    crashes when numba loads it from its cache: numba issue 6061). The start lets a kernel
+    sum a row of its work table through one flat view of it: a view made per row costs
+    two atomic reference counts.
     """
     if n <= 128:
-        return _pairwise_leaf(a, 0, n)
+        return _pairwise_leaf(a, start, n)
     depth = 64  # halving from 2**63 elements
     los = np.empty(depth, dtype=np.int64)
     ns = np.empty(depth, dtype=np.int64)
     stage = np.empty(depth, dtype=np.int64)
     values = np.empty(depth)
     top = 0
-    los[0], ns[0], stage[0] = 0, n, 0
+    los[0], ns[0], stage[0] = start, n, 0
     count = 0  # values on their stack
     while top >= 0:
         lo, m = los[top], ns[top]
