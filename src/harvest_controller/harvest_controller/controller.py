@@ -56,6 +56,8 @@ from regen_graph.contract import Mode, parse_label
 from regen_graph.kernels import COMPILED, Kernel, flat64
 from regen_graph.wire import Command
 
+_sum = np.add.reduce
+
 FloatArray = npt.NDArray[np.float64]
 Gains = tuple[float, float, float, float]
 
@@ -399,8 +401,12 @@ class HarvestController:
             ControllerError: for a bad speed or SOC (the estimator refuses bad samples).
         """
         speeds = np.asarray(speed_mps, dtype=np.float64)
-        # np.mean is the (pairwise) sum over the count, as here
-        speed = float(np.add.reduce(speeds, axis=None)) / speeds.size if speeds.size else math.nan
+        n = speeds.size
+        # np.mean is the (pairwise) sum over the count, as here (np.add.reduce without its
+        # keywords: a block's speeds are 1-D, the reduction over their one axis)
+        speed = (
+            float(_sum(speeds if speeds.ndim == 1 else speeds.reshape(-1))) / n if n else math.nan
+        )
         if not (math.isfinite(speed) and speed > 0.0):
             raise ControllerError(f"speed must be > 0 m/s, got {speed_mps!r}")
         if not (math.isfinite(soc) and 0.0 <= soc <= 1.0):

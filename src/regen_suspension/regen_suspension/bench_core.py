@@ -7,7 +7,7 @@ pure-Python and numpy cores the compiled ones were checked against: today's spee
 * the default scenario (the installed params files: class C at 60 km/h, 1 kHz physics,
   20 blocks of 50 samples per simulated second; 120 s);
 * an adaptive run whose mode switches, B → D → B at 60 km/h (70 s);
-* a cell of ``study control`` at its defaults (60 s, 20-sample blocks, adaptive, class C
+* a cell of ``study control`` at its defaults (60 s, the nodes' timing, adaptive, class C
   at 60 km/h);
 
 and prints the median real-time factor of each (CPU time of this process, so that other
@@ -38,6 +38,7 @@ from regen_suspension.closed_loop import (
     run_closed_loop,
     scenario_from_params,
 )
+from regen_suspension.study import control
 from road_profile_node.drive import RoughnessSchedule
 from road_profile_node.iso8608 import phi0_for_class
 
@@ -80,15 +81,17 @@ def switching_scenario() -> ClosedLoopScenario:
 
 def cases(duration_s: float = 120.0) -> list[Case]:
     """The benchmark's scenarios."""
+    default = default_scenario(duration_s)
+    cell = ClosedLoopScenario(duration_s=control.DEFAULT_DURATION_S)
     return [
-        Case(
-            "default",
-            f"default scenario ({duration_s:g} s, 50-sample blocks)",
-            default_scenario(duration_s),
-        ),
+        Case("default", f"default scenario ({_shape(default)})", default),
         Case("switching", "adaptive B -> D -> B (70 s)", switching_scenario()),
-        Case("control_cell", "study control cell (60 s, 20-sample blocks)", ClosedLoopScenario()),
+        Case("control_cell", f"study control cell ({_shape(cell)})", cell),
     ]
+
+
+def _shape(sc: ClosedLoopScenario) -> str:
+    return f"{sc.duration_s:g} s, {sc.samples_per_block}-sample blocks"
 
 
 def summary_figures(result: ClosedLoopResult) -> dict[str, float]:
