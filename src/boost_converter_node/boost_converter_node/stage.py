@@ -91,30 +91,17 @@ class ConverterStage:
 
     def battery(self) -> cdr.BatteryReading:
         """The battery now, as ``/battery/state`` reports it."""
-        c = self.chain
-        voltage, current, charge, capacity, soc = c.battery.reading()
-        # BatteryReading's fields, without its frozen __init__ (once a block)
-        reading = object.__new__(cdr.BatteryReading)
-        object.__setattr__(
-            reading,
-            "__dict__",
-            {
-                "voltage_v": voltage,
-                "current_a": current,
-                "charge_ah": charge,
-                "capacity_ah": capacity,
-                "percentage": soc,
-                "status": (
-                    cdr.STATUS_CHARGING
-                    if current > 0.0
-                    else cdr.STATUS_DISCHARGING
-                    if current < 0.0
-                    else cdr.STATUS_NOT_CHARGING
-                ),
-                "technology": _TECHNOLOGY.get(c.battery.params.chemistry, cdr.TECHNOLOGY_UNKNOWN),
-            },
+        battery = self.chain.battery
+        voltage, current, charge, capacity, soc = battery.reading()
+        status = (
+            cdr.STATUS_CHARGING
+            if current > 0.0
+            else cdr.STATUS_DISCHARGING
+            if current < 0.0
+            else cdr.STATUS_NOT_CHARGING
         )
-        return reading
+        technology = _TECHNOLOGY.get(battery.params.chemistry, cdr.TECHNOLOGY_UNKNOWN)
+        return cdr.BatteryReading(voltage, current, charge, capacity, soc, status, technology)
 
     def put_command(self, stamp_ns: int, command: Command) -> list[ConverterStep]:
         """Take the command for the block starting at ``stamp_ns``; returns the steps made."""

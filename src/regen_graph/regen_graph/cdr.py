@@ -22,6 +22,7 @@ import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -291,9 +292,10 @@ TECHNOLOGY_NIMH = 1
 TECHNOLOGY_LION = 2
 
 
-@dataclass(frozen=True)
-class BatteryReading:
+class BatteryReading(NamedTuple):
     """What ``sensor_msgs/BatteryState`` carries of the simulated battery.
+
+    A named tuple: the converter makes one every block.
 
     Attributes:
         voltage_v: Terminal voltage (V).
