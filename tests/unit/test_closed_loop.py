@@ -16,7 +16,6 @@ from regen_suspension.closed_loop import (
     ClosedLoopError,
     ClosedLoopScenario,
     run_closed_loop,
-    run_many,
 )
 from road_profile_node.drive import RoadBlockSource, RoughnessSchedule, SpeedProfile
 from road_profile_node.iso8608 import phi0_for_class
@@ -71,13 +70,14 @@ def test_the_documented_sequence_to_the_bit() -> None:
     assert set(modes) == {int(Mode.REGENERATIVE), int(Mode.ACTIVE)}  # both paths ran
 
 
-def test_deterministic_and_parallel_runs_agree() -> None:
+def test_deterministic_runs_agree() -> None:
+    # In other processes too: tests/unit/test_study_engine.py runs cells on the engine.
     scenarios = [
         ClosedLoopScenario(road_class="C", duration_s=3.0, strategy=s) for s in ("regen", "active")
     ]
-    serial = run_many(scenarios)
-    parallel = run_many(scenarios, workers=2)
-    for a, b in zip(serial, parallel, strict=True):
+    first = [run_closed_loop(s) for s in scenarios]
+    again = [run_closed_loop(s) for s in scenarios]
+    for a, b in zip(first, again, strict=True):
         assert np.array_equal(a.damper_velocity_mps, b.damper_velocity_mps)
         assert a.battery_energy_j == b.battery_energy_j
 

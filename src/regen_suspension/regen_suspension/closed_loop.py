@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -570,14 +570,3 @@ class _Record:
             self.phi0[d.k] = d.estimate.phi0_m3_per_rad
             self.classes[d.k] = d.estimate.class_index
             self.valid[d.k] = d.estimate.valid
-
-
-def run_many(scenarios: Sequence[ClosedLoopScenario], workers: int = 1) -> list[ClosedLoopResult]:
-    """Run scenarios, in ``workers`` processes when > 1 (results in the given order)."""
-    if workers <= 1 or len(scenarios) <= 1:
-        return [run_closed_loop(s) for s in scenarios]
-    import multiprocessing
-
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(workers, len(scenarios))) as pool:
-        return pool.map(run_closed_loop, scenarios, chunksize=1)

@@ -55,13 +55,14 @@ def effective_params(files: Iterable[str | os.PathLike[str]], node: str) -> dict
 
 
 def write_params_file(
-    path: str | os.PathLike[str], sections: Mapping[str, Mapping[str, Any]]
+    path: str | os.PathLike[str], sections: Mapping[str, Mapping[str, Any]], header: str = ""
 ) -> Path:
-    """Write {node: {param: value}} as a ROS 2 params file."""
+    """Write {node: {param: value}} as a ROS 2 params file (``header`` as # comment lines)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     doc = {node: {"ros__parameters": dict(values)} for node, values in sections.items() if values}
-    p.write_text(yaml.safe_dump(doc, sort_keys=True), encoding="utf-8")
+    comment = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
+    p.write_text(comment + yaml.safe_dump(doc, sort_keys=True), encoding="utf-8")
     return p
 
 

@@ -1,4 +1,9 @@
-"""``ros2 run regen_suspension study {harvest,circuits,control}``: the batch studies."""
+"""``ros2 run regen_suspension study {harvest,circuits,control,sweep,optimise}``: the studies.
+
+``harvest``, ``control``, ``sweep`` and ``optimise`` run on the Dask engine
+(:mod:`regen_suspension.study.engine`): an embedded cluster on this machine, listening on
+127.0.0.1 only, or an existing one with ``--scheduler tcp://HOST:8786``.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +17,8 @@ def build_parser() -> argparse.ArgumentParser:
     from regen_suspension.study.circuits import add_circuit_arguments
     from regen_suspension.study.control import add_control_arguments
     from regen_suspension.study.harvest import add_harvest_arguments
+    from regen_suspension.study.optimise import add_optimise_arguments
+    from regen_suspension.study.sweep import add_sweep_arguments
 
     parser = argparse.ArgumentParser(
         prog="study",
@@ -42,6 +49,23 @@ def build_parser() -> argparse.ArgumentParser:
             description="Controller comparison: energy against comfort and road holding.",
         )
     )
+    add_sweep_arguments(
+        sub.add_parser(
+            "sweep",
+            help="a design sweep over node parameters, on a mix of roads and speeds",
+            description="Design sweep: every design of the spec on every road of its mix "
+            "with every seed, one closed-loop run per cell, on the Dask engine (resumable).",
+        )
+    )
+    add_optimise_arguments(
+        sub.add_parser(
+            "optimise",
+            help="multi-objective design optimisation (harvest, comfort, road holding)",
+            description="Design optimisation with Optuna: maximise the net harvested power, "
+            "minimise the W_k body acceleration and the tyre-load RMS, under a peak-travel "
+            "constraint; the Pareto front and its chosen designs' params files.",
+        )
+    )
     return parser
 
 
@@ -56,6 +80,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         from regen_suspension.study.circuits import main_circuits
 
         return main_circuits(args)
+    if args.study == "sweep":
+        from regen_suspension.study.sweep import main_sweep
+
+        return main_sweep(args)
+    if args.study == "optimise":
+        from regen_suspension.study.optimise import main_optimise
+
+        return main_optimise(args)
     from regen_suspension.study.control import main_control
 
     return main_control(args)

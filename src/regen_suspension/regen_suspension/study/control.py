@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import os
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -36,8 +36,10 @@ from regen_suspension.closed_loop import (
     DEFAULT_MECHANICAL_DAMPING_NS_PER_M,
     ClosedLoopResult,
     ClosedLoopScenario,
-    run_many,
+    run_closed_loop,
 )
+from regen_suspension.study.engine import EngineError, LazyEngine, engine_arguments
+from regen_suspension.study.progress import Progress
 from road_profile_node.iso8608 import CLASS_LETTERS
 
 CSV_COLUMNS: tuple[str, ...] = (
@@ -131,13 +133,9 @@ def add_control_arguments(parser: argparse.ArgumentParser) -> None:
         default=2.0,
         help="start-up left out of the ride figures (s, default 2)",
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=min(os.cpu_count() or 1, 4),
-        help="parallel processes (default: the CPU count, at most 4)",
-    )
+    engine_arguments(parser)
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _parse_list(text: str, name: str) -> list[str]:
@@ -173,7 +171,7 @@ def _cases(args: argparse.Namespace) -> tuple[list[str], list[float], list[str]]
         raise StudyArgumentError(f"--duration must be > 0 s, got {args.duration!r}")
     if not (math.isfinite(args.settle) and 0.0 <= args.settle < args.duration):
         raise StudyArgumentError(f"--settle must be in [0, duration) s, got {args.settle!r}")
-    if args.workers < 1:
+    if args.workers is not None and args.workers < 1:
         raise StudyArgumentError(f"--workers must be >= 1, got {args.workers!r}")
     return classes, speeds, strategies
 
@@ -196,6 +194,12 @@ def _row(res: ClosedLoopResult, settle_s: float) -> ControlRow:
     )
 
 
+def control_row(job: tuple[ClosedLoopScenario, float]) -> ControlRow:
+    """Run one case and take its row (the engine's task): (scenario, settle time (s))."""
+    scenario, settle_s = job
+    return _row(run_closed_loop(scenario), settle_s)
+
+
 def run_study(args: argparse.Namespace) -> list[ControlRow]:
     """Run every strategy on every class and speed; rows in strategy, class, speed order."""
     classes, speeds, strategies = _cases(args)
@@ -214,8 +218,18 @@ def run_study(args: argparse.Namespace) -> list[ControlRow]:
                         mechanical_damping_ns_per_m=args.mechanical_damping,
                     )
                 )
-    results = run_many(scenarios, workers=args.workers)
-    return [_row(r, args.settle) for r in results]
+    jobs = [(sc, float(args.settle)) for sc in scenarios]
+    bar = Progress(len(jobs), "control", not getattr(args, "no_progress", False), unit="runs")
+    with LazyEngine(None, getattr(args, "scheduler", None), args.workers) as lazy:
+        engine = lazy.get()
+        args.engine_description = engine.describe()
+        return engine.map(
+            control_row,
+            jobs,
+            "control",
+            bar,
+            lambda j: f"{j[0].strategy} {j[0].road_class} {j[0].speed_kmh:g} km/h",
+        )
 
 
 def write_csv(rows: Sequence[ControlRow], path: Path) -> None:
@@ -239,7 +253,8 @@ def write_markdown(
         f"exchange blocks, preference `{args.preference}`, mechanical damper "
         f"{args.mechanical_damping:g} N·s/m in parallel with the machine, the power chain's "
         f"defaults (12 V battery). Ride figures after the first {args.settle:g} s. "
-        f"{len(rows)} runs in {wall_s:.0f} s on {args.workers} worker(s).",
+        f"{len(rows)} runs in {wall_s:.0f} s on "
+        f"{getattr(args, 'engine_description', 'the engine')}.",
         "",
         "Strategies: `passive` the machine open (the mechanical damper alone); `regen` the "
         "machine emulates the preference's damping and charges the battery; `active` the "
@@ -350,7 +365,11 @@ def main_control(args: argparse.Namespace) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    rows = run_study(args)
+    try:
+        rows = run_study(args)
+    except EngineError as exc:
+        print(f"study control: error: {exc}", file=sys.stderr)
+        return 2
     wall = time.perf_counter() - start
     write_csv(rows, out / "control.csv")
     write_markdown(rows, out / "control.md", args, wall)

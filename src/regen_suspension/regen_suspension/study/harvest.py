@@ -31,9 +31,7 @@ import os
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from multiprocessing import get_all_start_methods, get_context
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +42,8 @@ from quarter_car_node import oracle
 from quarter_car_node.integrator import simulate
 from quarter_car_node.model import Output, frequency_response, modes
 from quarter_car_node.vehicle import DEFAULT_VEHICLE, VehicleParams
+from regen_suspension.study.engine import Engine, EngineError, LazyEngine, engine_arguments
+from regen_suspension.study.progress import Progress
 from road_profile_node import iso8608
 from road_profile_node.road import RoadRealisation, RoadSpec
 
@@ -355,37 +355,9 @@ def run_cell(
     )
 
 
-# --------------------------------------------------------------------------- progress
-
-
-class Progress:
-    """A plain progress bar on stderr (a line per step when stderr is not a terminal)."""
-
-    def __init__(self, total: int, label: str, enabled: bool = True, width: int = 30) -> None:
-        self.total = max(total, 1)
-        self.label = label
-        self.enabled = enabled
-        self.width = width
-        self.done = 0
-        self.start = time.perf_counter()
-        self._tty = sys.stderr.isatty()
-
-    def step(self, what: str = "") -> None:
-        """Count one finished step."""
-        self.done += 1
-        if not self.enabled:
-            return
-        elapsed = time.perf_counter() - self.start
-        if self._tty:
-            filled = round(self.width * self.done / self.total)
-            bar = "#" * filled + "." * (self.width - filled)
-            end = "\n" if self.done >= self.total else ""
-            sys.stderr.write(
-                f"\r{self.label} [{bar}] {self.done}/{self.total} {elapsed:5.1f} s {what:<24}{end}"
-            )
-        else:
-            sys.stderr.write(f"{self.label}: {self.done}/{self.total} ({elapsed:.1f} s) {what}\n")
-        sys.stderr.flush()
+def run_cell_args(args: tuple[str, float, int, float, int, VehicleParams]) -> HarvestRow:
+    """:func:`run_cell` of one argument tuple (the engine's task)."""
+    return run_cell(*args)
 
 
 # --------------------------------------------------------------------------- the study
@@ -410,15 +382,6 @@ class HarvestResult:
     notes: dict[str, float]
 
 
-def default_workers() -> int:
-    """Worker processes for the sweep: the usable cores, at most 4."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(4, cores))
-
-
 def run_harvest_study(
     classes: str | Sequence[str] = DEFAULT_CLASSES,
     speeds_kmh: str | Sequence[float] = DEFAULT_SPEEDS_KMH,
@@ -430,6 +393,8 @@ def run_harvest_study(
     vehicle: VehicleParams = DEFAULT_VEHICLE,
     workers: int | None = None,
     figures: bool = True,
+    scheduler: str | None = None,
+    engine: Engine | None = None,
 ) -> HarvestResult:
     """Run the harvest study and write its CSV, markdown table and figures.
 
@@ -442,8 +407,10 @@ def run_harvest_study(
         out_dir: Study directory (created).
         progress: Show a progress bar on stderr.
         vehicle: The quarter car.
-        workers: Worker processes (default: usable cores, at most 4; 1 runs in-process).
+        workers: Worker processes of the embedded Dask cluster (default: the usable cores).
         figures: Draw the PNG figures.
+        scheduler: Run on this existing Dask scheduler instead (``tcp://HOST:8786``).
+        engine: A started engine to run on (then ``workers`` and ``scheduler`` are unused).
 
     Returns:
         The rows, the files written and the wall time.
@@ -458,30 +425,18 @@ def run_harvest_study(
     length_m = check_length(length_m)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise HarvestStudyError(f"seed must be a non-negative integer, got {seed!r}")
-    n_workers = default_workers() if workers is None else int(workers)
-    if n_workers < 1:
+    if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
         raise HarvestStudyError(f"workers must be >= 1, got {workers!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
 
     cells = [(letter, speed) for letter in letters for speed in speeds]
-    bar = Progress(len(cells) + (1 if figures else 0), "harvest", progress)
-    results: dict[tuple[str, float], HarvestRow] = {}
+    bar = Progress(len(cells) + (1 if figures else 0), "harvest", progress, unit="cells")
     args = [(letter, speed, reps, length_m, int(seed), vehicle) for letter, speed in cells]
-    if n_workers == 1 or len(cells) == 1:
-        for a in args:
-            results[(a[0], a[1])] = run_cell(*a)
-            bar.step(f"{a[0]} {a[1]:g} km/h")
-    else:
-        # fork where there is one: spawn would re-run the caller's __main__ in each worker.
-        method = "fork" if "fork" in get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context(method)) as pool:
-            futures = {pool.submit(run_cell, *a): (a[0], a[1]) for a in args}
-            for future in as_completed(futures):
-                key = futures[future]
-                results[key] = future.result()
-                bar.step(f"{key[0]} {key[1]:g} km/h")
-    rows = tuple(results[c] for c in cells)
+    with LazyEngine(engine, scheduler, workers) as lazy:
+        rows = tuple(
+            lazy.get().map(run_cell_args, args, "harvest", bar, lambda a: f"{a[0]} {a[1]:g} km/h")
+        )
 
     files = [write_csv(out / "harvest.csv", rows)]
     notes: dict[str, float] = {}
@@ -686,12 +641,7 @@ def add_harvest_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help=f"output directory (default: {DEFAULT_OUT_DIR})",
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="worker processes (default: usable cores, at most 4)",
-    )
+    engine_arguments(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--no-figures", action="store_true", help="CSV and markdown only")
 
@@ -709,8 +659,9 @@ def main_harvest(args: argparse.Namespace) -> int:
             progress=not getattr(args, "no_progress", False),
             workers=getattr(args, "workers", None),
             figures=not getattr(args, "no_figures", False),
+            scheduler=getattr(args, "scheduler", None),
         )
-    except HarvestStudyError as exc:
+    except (HarvestStudyError, EngineError) as exc:
         print(f"study harvest: error: {exc}", file=sys.stderr)
         return 2
     print(markdown_table(result.rows))
