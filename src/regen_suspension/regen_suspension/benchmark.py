@@ -1,4 +1,4 @@
-"""``ros2 run regen_suspension benchmark {road,integrator,core,graph,bag,all}``.
+"""``ros2 run regen_suspension benchmark {road,integrator,core,graph,bag,sweep,all}``.
 
 Every benchmark runs its baseline and the project's method in the same process and prints
 their ratio, so the numbers compare like with like on whatever machine runs them.
@@ -21,14 +21,16 @@ def build_parser() -> argparse.ArgumentParser:
         description="Speed benchmarks that print ratios against a baseline run in the same "
         "process: road generation (direct sum vs chirp-z), the integrator (solve_ivp RK45 vs "
         "the exact discretisation), the closed-loop core (compiled vs pure-Python kernels), "
-        "the graph (real-time factor, composed and multi-process) "
-        "and the bag writer (mcap library vs records packed by hand).",
+        "the graph (real-time factor, composed and multi-process), "
+        "the bag writer (mcap library vs records packed by hand) "
+        "and the study engine (cells per second with 1 and 2 workers, overhead per cell "
+        "against calling the closed loop directly).",
     )
     p.add_argument(
         "which",
         nargs="?",
         default="all",
-        choices=("road", "integrator", "core", "graph", "bag", "all"),
+        choices=("road", "integrator", "core", "graph", "bag", "sweep", "all"),
     )
     p.add_argument("--json", type=Path, help="write the measured numbers as JSON")
     p.add_argument(
@@ -57,6 +59,18 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=5,
         help="graph benchmark: runs per configuration, each row their median (default 5)",
+    )
+    p.add_argument(
+        "--sweep-cells", type=int, default=16, help="sweep benchmark: cells per measurement"
+    )
+    p.add_argument(
+        "--sweep-duration",
+        type=float,
+        default=60.0,
+        help="sweep benchmark: simulated seconds per cell (default 60)",
+    )
+    p.add_argument(
+        "--sweep-rounds", type=int, default=3, help="sweep benchmark: rounds (medians reported)"
     )
     return p
 
@@ -89,6 +103,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         from regen_suspension import bench_bag
 
         results["bag"] = bench_bag.run()
+    if args.which in ("sweep", "all"):
+        from regen_suspension import bench_sweep
+
+        if args.sweep_cells < 2 or args.sweep_rounds < 1 or not args.sweep_duration > 0.0:
+            print(
+                "benchmark: --sweep-cells must be >= 2, --sweep-rounds >= 1 and "
+                "--sweep-duration > 0 s",
+                file=sys.stderr,
+            )
+            return 2
+        results["sweep"] = bench_sweep.run(
+            args.sweep_cells, args.sweep_duration, args.sweep_rounds
+        )
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2, default=float) + "\n")
     return 0

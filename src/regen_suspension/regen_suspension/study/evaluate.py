@@ -70,6 +70,7 @@ class CellOutcome:
         metrics: :data:`METRICS` (NaN where a failed cell has none).
         compute_s: Wall time of the cell in the worker (s).
         worker: ``host:pid`` of the worker process.
+        cpu_s: CPU time of the thread that ran the cell (s).
     """
 
     cell_id: str
@@ -78,6 +79,7 @@ class CellOutcome:
     metrics: dict[str, float] = field(default_factory=dict)
     compute_s: float = math.nan
     worker: str = ""
+    cpu_s: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -138,31 +140,24 @@ def warm() -> None:
 
 def evaluate(cell: Cell) -> CellOutcome:
     """Run one cell; a refusal, a divergence or an exception is a failed outcome."""
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.thread_time()
+    status, error = STATUS_OK, ""
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
             result = run_closed_loop(scenario_from_params(cell.node_params()))
             metrics = figures(result, cell.settle_s)
+        bad = [k for k, v in metrics.items() if not math.isfinite(v)]
+        if bad:
+            status, error = STATUS_FAILED, f"diverged: non-finite {', '.join(bad)}"
     except Exception as exc:  # a cell's failure is one of the study's results
-        return CellOutcome(
-            cell.cell_id,
-            STATUS_FAILED,
-            error_text(exc),
-            failed_metrics(),
-            time.perf_counter() - start,
-            worker_name(),
-        )
-    bad = [k for k, v in metrics.items() if not math.isfinite(v)]
-    if bad:
-        return CellOutcome(
-            cell.cell_id,
-            STATUS_FAILED,
-            f"diverged: non-finite {', '.join(bad)}",
-            failed_metrics(),
-            time.perf_counter() - start,
-            worker_name(),
-        )
+        status, error = STATUS_FAILED, error_text(exc)
     return CellOutcome(
-        cell.cell_id, STATUS_OK, "", metrics, time.perf_counter() - start, worker_name()
+        cell.cell_id,
+        status,
+        error,
+        metrics if status == STATUS_OK else failed_metrics(),
+        time.perf_counter() - start,
+        worker_name(),
+        time.thread_time() - cpu,
     )
