@@ -502,7 +502,7 @@ def _write(
             feasible,
             f"Optimisation {Path(sp.path).name}: {len(records)} trials, {len(front)} on the front",
             front=front_rows,
-            chosen={k: v.row() for k, v in chosen.items()},
+            chosen=_labels(chosen),
             others=infeasible,
         )
     )
@@ -531,6 +531,33 @@ def _write(
         )
     )
     return tuple(files)
+
+
+def _labels(chosen: Mapping[str, TrialRecord]) -> dict[str, dict[str, Any]]:
+    """{"best_harvest, balanced": row}: one label per chosen trial."""
+    names: dict[int, list[str]] = {}
+    rows: dict[int, dict[str, Any]] = {}
+    for name, rec in chosen.items():
+        names.setdefault(rec.number, []).append(name)
+        rows[rec.number] = rec.row()
+    return {", ".join(names[n]): rows[n] for n in names}
+
+
+def chosen_table(chosen: Mapping[str, TrialRecord]) -> str:
+    """The chosen designs and their files, as a markdown table."""
+    return md_table(
+        ["file", "trial", "net power (W)", "a_w RMS (m/s²)", "tyre load RMS / static"],
+        [
+            [
+                f"`designs/{k}.yaml`",
+                r.number,
+                f"{r.metrics['net_power_w']:.3f}",
+                f"{r.metrics['aw_rms_mps2']:.3f}",
+                f"{r.metrics['tyre_load_rms_rel']:.3f}",
+            ]
+            for k, r in chosen.items()
+        ],
+    )
 
 
 def front_table(rows: Sequence[Mapping[str, Any]], varied: Sequence[str]) -> str:
@@ -597,19 +624,7 @@ def write_summary(
             "Each is a ROS 2 params file in `designs/` with the searched and fixed parameters "
             "only; run it through the graph with `simulate --params-file designs/NAME.yaml`.",
             "",
-            md_table(
-                ["file", "trial", "net power (W)", "a_w RMS (m/s²)", "tyre load RMS / static"],
-                [
-                    [
-                        f"`designs/{k}.yaml`",
-                        r.number,
-                        f"{r.metrics['net_power_w']:.3f}",
-                        f"{r.metrics['aw_rms_mps2']:.3f}",
-                        f"{r.metrics['tyre_load_rms_rel']:.3f}",
-                    ]
-                    for k, r in chosen.items()
-                ],
-            ),
+            chosen_table(chosen),
             "",
         ]
     else:
@@ -651,9 +666,8 @@ def main_optimise(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             fresh=args.fresh,
         )
-        rows = sorted((r.row() for r in result.front), key=lambda r: -r["net_power_w"])
-        if rows:
-            print(front_table(rows, result.spec.varied))
+        if result.chosen:
+            print(chosen_table(result.chosen))
         else:
             print(
                 f"study optimise: no trial kept the peak travel within "
