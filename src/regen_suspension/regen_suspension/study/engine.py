@@ -162,7 +162,8 @@ class Engine:
         workers: Worker processes of the embedded cluster (default: the usable cores).
         dashboard_port: Port of the embedded cluster's dashboard on 127.0.0.1 (another
             free one if it is taken; 0: any free one; None: no dashboard).
-        echo: Where the engine says what it started (default: stderr); None: silent.
+        echo: Where the engine says what it started (default: stderr).
+        connect_timeout_s: How long to try to reach ``scheduler`` (s).
     """
 
     def __init__(
@@ -171,6 +172,7 @@ class Engine:
         workers: int | None = None,
         dashboard_port: int | None = DEFAULT_DASHBOARD_PORT,
         echo: Callable[[str], None] | None = None,
+        connect_timeout_s: float = CONNECT_TIMEOUT_S,
     ) -> None:
         if workers is not None and (isinstance(workers, bool) or workers < 1):
             raise EngineError(f"workers must be an integer >= 1, got {workers!r}")
@@ -180,6 +182,7 @@ class Engine:
         self.workers = workers if workers is not None else usable_cores()
         self.dashboard_port = dashboard_port
         self.echo = echo if echo is not None else _to_stderr
+        self.connect_timeout_s = connect_timeout_s
         self.client: Any = None
         self.cluster: Any = None
         self._keys = itertools.count()
@@ -212,7 +215,7 @@ class Engine:
 
         if self.scheduler is not None:
             try:
-                self.client = Client(self.scheduler, timeout=CONNECT_TIMEOUT_S)
+                self.client = Client(self.scheduler, timeout=self.connect_timeout_s)
             except (OSError, TimeoutError, ValueError) as exc:
                 raise EngineError(
                     f"cannot reach the Dask scheduler at {self.scheduler}: {exc}"

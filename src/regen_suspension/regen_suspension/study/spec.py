@@ -45,6 +45,7 @@ import importlib
 import itertools
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -592,6 +593,24 @@ def parse_runs(doc: Mapping[str, Any]) -> tuple[Runs, dict[str, Any]]:
     return runs, varied
 
 
+class _SpecLoader(yaml.SafeLoader):
+    """YAML with YAML 1.2's floats: ``2e6`` and ``1e-3`` are numbers (1.1 reads text)."""
+
+
+_SpecLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.VERBOSE,
+    ),
+    list("-+0123456789."),
+)
+
+
 def read_spec(path: str | Path, keys: Sequence[str]) -> tuple[dict[str, Any], str]:
     """A spec file's mapping and its text, its top-level keys checked against ``keys``.
 
@@ -604,7 +623,7 @@ def read_spec(path: str | Path, keys: Sequence[str]) -> tuple[dict[str, Any], st
     except OSError as exc:
         raise SpecError(f"cannot read the spec {p}: {exc.strerror or exc}") from None
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_SpecLoader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" (line {mark.line + 1})" if mark is not None else ""
