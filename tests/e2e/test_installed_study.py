@@ -186,3 +186,16 @@ def test_a_chosen_design_runs_in_simulate(install_dir: Path, tmp_path: Path) -> 
     # The graph computes what the study's cell computed.
     assert math.isclose(got["mean_harvested_power_w"], cell["net_power_w"], rel_tol=1e-9)
     assert got["mean_damper_power_w"] == pytest.approx(cell["damper_power_w"], rel=1e-9)
+
+
+def test_the_example_specs_are_installed_and_valid(install_dir: Path) -> None:
+    from regen_suspension.study.optimise import load_optimise
+    from regen_suspension.study.spec import load_sweep
+
+    share = install_dir / "regen_suspension" / "share" / "regen_suspension" / "config"
+    sweep = load_sweep(share / "sweep_example.yaml")
+    assert len(sweep.designs()) == 48 and len(sweep.cells()) == 288
+    assert [m.label for m in sweep.runs.mix] == ["B@50", "C@80", "D@30"]
+    assert [round(m.weight, 6) for m in sweep.runs.mix] == [0.3, 0.5, 0.2]
+    opt = load_optimise(share / "optimise_example.yaml")
+    assert (opt.trials, opt.batch, opt.travel_peak_max_m) == (64, 16, 0.08)

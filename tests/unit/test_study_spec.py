@@ -164,8 +164,12 @@ sample:
             "Sobol' points are balanced only in powers of 2 (4 or 8)",
         ),
         (
-            "parameters:\n  harvest_controller.preference: [comfort, sport]\n",
-            "harvest_controller.preference = 'sport' is not allowed: one of 'battery_saving'",
+            "parameters:\n  harvest_controller.active_law: [lqr, sport]\n",
+            "harvest_controller.active_law = 'sport' is not allowed: one of 'lqr', 'skyhook'",
+        ),
+        (
+            "parameters:\n  harvest_controller.preference: [comfort, handling]\n",
+            "harvest_controller.preference is both fixed and varied",
         ),
         (
             "parameters:\n  road_profile_node.speed_kmh: [50.0]\n",

@@ -17,8 +17,7 @@ def build_parser() -> argparse.ArgumentParser:
     from regen_suspension.study.circuits import add_circuit_arguments
     from regen_suspension.study.control import add_control_arguments
     from regen_suspension.study.harvest import add_harvest_arguments
-    from regen_suspension.study.optimise import add_optimise_arguments
-    from regen_suspension.study.sweep import add_sweep_arguments
+    from regen_suspension.study.sweep import add_spec_arguments
 
     parser = argparse.ArgumentParser(
         prog="study",
@@ -49,22 +48,24 @@ def build_parser() -> argparse.ArgumentParser:
             description="Controller comparison: energy against comfort and road holding.",
         )
     )
-    add_sweep_arguments(
+    add_spec_arguments(
         sub.add_parser(
             "sweep",
             help="a design sweep over node parameters, on a mix of roads and speeds",
             description="Design sweep: every design of the spec on every road of its mix "
             "with every seed, one closed-loop run per cell, on the Dask engine (resumable).",
-        )
+        ),
+        "the sweep's spec (YAML; see config/sweep_example.yaml)",
     )
-    add_optimise_arguments(
+    add_spec_arguments(
         sub.add_parser(
             "optimise",
             help="multi-objective design optimisation (harvest, comfort, road holding)",
             description="Design optimisation with Optuna: maximise the net harvested power, "
             "minimise the W_k body acceleration and the tyre-load RMS, under a peak-travel "
             "constraint; the Pareto front and its chosen designs' params files.",
-        )
+        ),
+        "the optimisation's spec (YAML; see config/optimise_example.yaml)",
     )
     return parser
 

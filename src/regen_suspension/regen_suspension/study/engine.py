@@ -151,7 +151,22 @@ class WarmWorker(WorkerPlugin):
         warm()
 
 
-class Engine:
+class _ClosesOnExit:
+    """``with`` support for something with ``close()``."""
+
+    def close(self) -> None:
+        """Release what it holds."""
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class Engine(_ClosesOnExit):
     """A Dask client on an embedded loopback ``LocalCluster`` or on an existing scheduler.
 
     Use it as a context manager; the cluster it embeds ends with it.
@@ -193,14 +208,6 @@ class Engine:
     def __enter__(self) -> Engine:
         self.start()
         return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def start(self) -> None:
         """Start the embedded cluster, or connect to the scheduler; warm the workers.
@@ -382,7 +389,7 @@ class Engine:
         return [out[i] for i in range(len(items))]
 
 
-class LazyEngine:
+class LazyEngine(_ClosesOnExit):
     """The engine a study uses: the one it is given, or one it starts when first needed.
 
     Args:
@@ -427,14 +434,6 @@ class LazyEngine:
 
     def __enter__(self) -> LazyEngine:
         return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def _to_stderr(text: str) -> None:

@@ -40,7 +40,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -75,10 +74,9 @@ from regen_suspension.study.spec import (
     coerce,
     nest,
     parse_range,
-    parse_runs,
-    read_spec,
+    parse_spec,
 )
-from regen_suspension.study.sweep import add_run_arguments, failed_lines, mix_lines, run_command
+from regen_suspension.study.sweep import failed_lines, mix_lines, run_command
 
 OPTIMISE_KEYS: tuple[str, ...] = (
     *COMMON_KEYS,
@@ -198,21 +196,11 @@ def load_optimise(path: str | Path) -> OptimiseSpec:
     Raises:
         SpecError: the first thing wrong with it, in one line.
     """
-    doc, text = read_spec(path, OPTIMISE_KEYS)
-    runs, controller_lists = parse_runs(doc)
-    params = doc.get("parameters") or {}
-    if not isinstance(params, Mapping):
-        raise SpecError("parameters must map NODE.PARAM to {low, high} or a list of choices")
-    entries: dict[str, Any] = dict(controller_lists)
-    for name, entry in params.items():
-        if str(name) in entries:
-            raise SpecError(f"{name} is given both under controller and under parameters")
-        if str(name) in dict(runs.fixed):
-            raise SpecError(f"{name} is both fixed and searched")
-        entries[str(name)] = entry
-    if not entries:
+    p = parse_spec(path, OPTIMISE_KEYS, "{low, high} or a list of choices")
+    doc, runs = p.doc, p.runs
+    if not p.entries:
         raise SpecError("parameters is empty: give at least one NODE.PARAM to search")
-    dims = tuple(_dimension(n, e) for n, e in entries.items())
+    dims = tuple(_dimension(n, e) for n, e in p.entries.items())
     cons = doc.get("constraints")
     if not isinstance(cons, Mapping) or "travel_peak_max_m" not in cons:
         raise SpecError("constraints: give travel_peak_max_m, the largest peak travel (m)")
@@ -235,7 +223,7 @@ def load_optimise(path: str | Path) -> OptimiseSpec:
     population = _count(sampler, "population", 8, 2)
     batch = _count(doc, "batch", population, 1)
     return OptimiseSpec(
-        str(path), text, runs, dims, float(limit), trials, batch, method, seed, population
+        str(path), p.text, runs, dims, float(limit), trials, batch, method, seed, population
     )
 
 
@@ -646,39 +634,22 @@ def write_summary(
 # --------------------------------------------------------------------------- command line
 
 
-def add_optimise_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``study optimise``."""
-    parser.add_argument("--spec", required=True, type=Path, help="the optimisation's spec (YAML)")
-    parser.add_argument("--out", required=True, type=Path, help="the study directory")
-    add_run_arguments(parser)
+def _report(result: OptimiseResult, wall_s: float) -> None:
+    if result.chosen:
+        print(chosen_table(result.chosen))
+    else:
+        print(
+            f"study optimise: no trial kept the peak travel within "
+            f"{1e3 * result.spec.travel_peak_max_m:g} mm; no design chosen",
+            file=sys.stderr,
+        )
+    print(
+        f"\n{len(result.records)} trials, {len(result.front)} on the front, "
+        f"{len(result.chosen)} chosen design file(s) in {result.out_dir / 'designs'}; "
+        f"{wall_s:.1f} s"
+    )
 
 
 def main_optimise(args: argparse.Namespace) -> int:
-    """Run ``study optimise``; print the front; return the exit code."""
-
-    def action() -> int:
-        start = time.perf_counter()
-        result = run_optimise(
-            args.spec,
-            args.out,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            progress=not args.no_progress,
-            fresh=args.fresh,
-        )
-        if result.chosen:
-            print(chosen_table(result.chosen))
-        else:
-            print(
-                f"study optimise: no trial kept the peak travel within "
-                f"{1e3 * result.spec.travel_peak_max_m:g} mm; no design chosen",
-                file=sys.stderr,
-            )
-        print(
-            f"\n{len(result.records)} trials, {len(result.front)} on the front, "
-            f"{len(result.chosen)} chosen design file(s) in {result.out_dir / 'designs'}; "
-            f"{time.perf_counter() - start:.1f} s"
-        )
-        return 0
-
-    return run_command("optimise", action)
+    """Run ``study optimise``; print the chosen designs; return the exit code."""
+    return run_command("optimise", args, run_optimise, _report)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from regen_suspension.study.evaluate import STATUS_FAILED, STATUS_OK, CellOutcome
+from regen_suspension.study.evaluate import METRICS, STATUS_FAILED, STATUS_OK, CellOutcome
 from regen_suspension.study.spec import Cell
 
 JOURNAL_FORMAT = 1
@@ -53,19 +53,11 @@ CODE_MODULES: tuple[str, ...] = (
     "regen_suspension.study.spec",
 )
 
-DESIGN_METRICS: tuple[str, ...] = (
-    "net_power_w",
-    "damper_power_w",
-    "aw_rms_mps2",
-    "tyre_load_rms_rel",
-    "travel_rms_m",
-    "travel_peak_m",
-    "active_fraction",
-)
-"""A design's figures over the mix (see the module notes)."""
 _MEAN = ("net_power_w", "damper_power_w", "active_fraction")
 _RMS = ("aw_rms_mps2", "tyre_load_rms_rel", "travel_rms_m")
 _PEAK = ("travel_peak_m",)
+DESIGN_METRICS: tuple[str, ...] = tuple(m for m in METRICS if m in (*_MEAN, *_RMS, *_PEAK))
+"""A design's figures over the mix (see the module notes), in the cells' order."""
 
 
 class JournalError(ValueError):

@@ -680,23 +680,57 @@ class SweepSpec:
         return [c for i, d in enumerate(self.designs()) for c in self.runs.cells(d, i)]
 
 
+@dataclass(frozen=True)
+class Parsed:
+    """A spec file read: its mapping and text, its runs, its varied entries unparsed.
+
+    Attributes:
+        doc: The spec's mapping.
+        text: Its text.
+        runs: The mix, seeds, time and fixed parameters.
+        entries: {NODE.PARAM: entry} of ``parameters`` and the listed controller keys.
+    """
+
+    doc: dict[str, Any]
+    text: str
+    runs: Runs
+    entries: dict[str, Any]
+
+
+def parse_spec(path: str | Path, keys: Sequence[str], shape: str) -> Parsed:
+    """Read a spec, its shared keys and its ``parameters`` (each named once, none fixed).
+
+    Args:
+        path: The spec file.
+        keys: Its allowed top-level keys.
+        shape: What a ``parameters`` entry is, for the error of a bad ``parameters``.
+
+    Raises:
+        SpecError: for the first thing wrong.
+    """
+    doc, text = read_spec(path, keys)
+    runs, entries = parse_runs(doc)
+    params = doc.get("parameters") or {}
+    if not isinstance(params, Mapping):
+        raise SpecError(f"parameters must map NODE.PARAM to {shape}")
+    for name, entry in params.items():
+        if str(name) in entries:
+            raise SpecError(f"{name} is given both under controller and under parameters")
+        if str(name) in dict(runs.fixed):
+            raise SpecError(f"{name} is both fixed and varied")
+        entries[str(name)] = entry
+    return Parsed(doc, text, runs, entries)
+
+
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep spec (nothing runs).
 
     Raises:
         SpecError: the first thing wrong with it, in one line.
     """
-    doc, text = read_spec(path, SWEEP_KEYS)
-    runs, controller_lists = parse_runs(doc)
-    params = doc.get("parameters") or {}
-    if not isinstance(params, Mapping):
-        raise SpecError("parameters must map NODE.PARAM to a list of values or {low, high, num}")
-    entries = {**controller_lists}
-    for name, entry in params.items():
-        if str(name) in entries:
-            raise SpecError(f"{name} is given both under controller and under parameters")
-        entries[str(name)] = entry
-    axes = tuple(parse_axis(name, entry) for name, entry in entries.items())
+    p = parse_spec(path, SWEEP_KEYS, "a list of values or {low, high, num}")
+    doc, runs = p.doc, p.runs
+    axes = tuple(parse_axis(name, entry) for name, entry in p.entries.items())
     sample = parse_sample(doc["sample"]) if doc.get("sample") is not None else None
     names = [a.name for a in axes] + ([r.name for r in sample.ranges] if sample else [])
     for name in names:
@@ -704,4 +738,4 @@ def load_sweep(path: str | Path) -> SweepSpec:
             raise SpecError(f"{name} is varied twice (under parameters and sample)")
         if name in dict(runs.fixed):
             raise SpecError(f"{name} is both fixed and varied")
-    return SweepSpec(str(path), text, runs, axes, sample)
+    return SweepSpec(str(path), p.text, runs, axes, sample)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -314,15 +314,10 @@ def write_summary(
 # --------------------------------------------------------------------------- command line
 
 
-def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``study sweep``."""
-    parser.add_argument("--spec", required=True, type=Path, help="the sweep's spec (YAML)")
+def add_spec_arguments(parser: argparse.ArgumentParser, spec_help: str) -> None:
+    """The options ``study sweep`` and ``study optimise`` share: spec, out, engine, run."""
+    parser.add_argument("--spec", required=True, type=Path, help=spec_help)
     parser.add_argument("--out", required=True, type=Path, help="the study directory")
-    add_run_arguments(parser)
-
-
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """The engine and run options ``study sweep`` and ``study optimise`` share."""
     engine_arguments(parser)
     parser.add_argument(
         "--fresh", action="store_true", help="discard the journal of an earlier run in --out"
@@ -330,10 +325,30 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def run_command(name: str, action: Any) -> int:
-    """Run a study action, turning its known errors into one line and an exit code."""
+def run_command(
+    name: str,
+    args: argparse.Namespace,
+    run: Callable[..., Any],
+    report: Callable[[Any, float], None],
+) -> int:
+    """Run ``study NAME`` from its options; its known errors become one line and exit 2.
+
+    Args:
+        name: ``sweep`` or ``optimise``.
+        args: The options of :func:`add_spec_arguments`.
+        run: :func:`run_sweep` or ``run_optimise``.
+        report: Prints the result to stdout, given it and the wall time (s).
+    """
+    start = time.perf_counter()
     try:
-        return int(action())
+        result = run(
+            args.spec,
+            args.out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=not args.no_progress,
+            fresh=args.fresh,
+        )
     except (SpecError, JournalError, EngineError) as exc:
         print(f"study {name}: error: {exc}", file=sys.stderr)
         return 2
@@ -344,28 +359,20 @@ def run_command(name: str, action: Any) -> int:
             file=sys.stderr,
         )
         return 130
+    report(result, time.perf_counter() - start)
+    return 0
+
+
+def _report(result: SweepResult, wall_s: float) -> None:
+    print(designs_table(result.design_rows, result.spec.varied))
+    failed = result.failed_cells
+    note = f"; {failed} cell(s) failed (see summary.md)" if failed else ""
+    print(
+        f"\n{len(result.cell_rows)} cells, {len(result.design_rows)} designs in "
+        f"{wall_s:.1f} s{note}; results in {result.out_dir}"
+    )
 
 
 def main_sweep(args: argparse.Namespace) -> int:
     """Run ``study sweep``; print the best designs; return the exit code."""
-
-    def action() -> int:
-        start = time.perf_counter()
-        result = run_sweep(
-            args.spec,
-            args.out,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            progress=not args.no_progress,
-            fresh=args.fresh,
-        )
-        print(designs_table(result.design_rows, result.spec.varied))
-        failed = result.failed_cells
-        note = f"; {failed} cell(s) failed (see summary.md)" if failed else ""
-        print(
-            f"\n{len(result.cell_rows)} cells, {len(result.design_rows)} designs in "
-            f"{time.perf_counter() - start:.1f} s{note}; results in {result.out_dir}"
-        )
-        return 0
-
-    return run_command("sweep", action)
+    return run_command("sweep", args, run_sweep, _report)
