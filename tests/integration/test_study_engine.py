@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import time
 import urllib.request
 from pathlib import Path
 
@@ -265,3 +266,73 @@ def test_a_short_optimisation_and_its_chosen_designs(two_workers: Engine, tmp_pa
         (r.number, r.design) for r in res.records
     ]
     assert pq.read_table(out / "trials.parquet").equals(before)
+
+
+@pytest.fixture()
+def external_cluster(tmp_path: Path):
+    """``dask scheduler`` and ``dask worker`` as the engine's docs start them, on loopback."""
+    import subprocess
+
+    file = tmp_path / "scheduler.json"
+    common = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    sched = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "dask",
+            "scheduler",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            "0",
+            "--no-dashboard",
+            "--scheduler-file",
+            str(file),
+        ],
+        **common,
+    )
+    worker = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "dask",
+            "worker",
+            "--scheduler-file",
+            str(file),
+            "--host",
+            "127.0.0.1",
+            "--nworkers",
+            "2",
+            "--nthreads",
+            "1",
+            "--no-dashboard",
+        ],
+        **common,
+    )
+    try:
+        deadline = time.monotonic() + 60.0
+        while not file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(file.read_text())["address"]
+        yield address
+    finally:
+        for proc in (worker, sched):
+            proc.terminate()
+        for proc in (worker, sched):
+            proc.wait(timeout=30)
+
+
+def test_a_sweep_on_an_existing_cluster_gives_the_same_rows(
+    external_cluster: str, two_workers: Engine, tmp_path: Path
+) -> None:
+    assert external_cluster.startswith("tcp://127.0.0.1:")
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SWEEP)
+    with Engine(scheduler=external_cluster, echo=quiet) as engine:
+        engine.client.wait_for_workers(2, timeout=60)
+        assert "cluster at tcp://127.0.0.1:" in engine.describe()
+        remote = run_sweep(spec, tmp_path / "remote", engine=engine, progress=False, echo=False)
+    local = run_sweep(spec, tmp_path / "local", engine=two_workers, progress=False, echo=False)
+    assert remote.cell_rows == local.cell_rows
+    with pytest.raises(EngineError, match="--workers sizes the embedded cluster"):
+        Engine(scheduler=external_cluster, workers=2)
