@@ -7,6 +7,11 @@ import sys
 import time
 from typing import TextIO
 
+TTY_INTERVAL_S = 0.1
+"""Least time between two redraws on a terminal (s)."""
+CLEAR_LINE = "\x1b[K"
+"""Erase to the end of the line (what a longer line left)."""
+
 
 def _clock(seconds: float) -> str:
     """``1:02:03`` / ``2:03`` / ``--`` for an unknown time."""
@@ -21,8 +26,9 @@ def _clock(seconds: float) -> str:
 class Progress:
     """A progress bar: steps done of the total, the rate, the time left, the failures.
 
-    On a terminal it redraws one line; elsewhere (a log, a pipe) it writes a line for the
-    first and the last step and at most one per ``interval_s`` between them.
+    On a terminal it redraws one line, at most ten times a second; elsewhere (a log, a
+    pipe) it writes a line for the first and the last step and at most one per
+    ``interval_s`` between them.
 
     Args:
         total: Steps to do.
@@ -93,10 +99,13 @@ class Progress:
             f"{_clock(elapsed)} elapsed, {_clock(self.eta_s)} left{fails}"
         )
         if self._tty:
+            if not last and now - self._last_line < TTY_INTERVAL_S:
+                return
+            self._last_line = now
             filled = round(self.width * self.done / self.total)
             bar = "#" * filled + "." * (self.width - filled)
             end = "\n" if last else ""
-            self.stream.write(f"\r{self.label} [{bar}] {figures} {what:<24}{end}")
+            self.stream.write(f"\r{self.label} [{bar}] {figures} {what}{CLEAR_LINE}{end}")
         elif self.done == 1 or last or now - self._last_line >= self.interval_s:
             self.stream.write(f"{self.label}: {figures} {what}\n")
             self._last_line = now
