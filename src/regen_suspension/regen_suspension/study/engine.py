@@ -236,9 +236,9 @@ class Engine(_ClosesOnExit):
                     self.cluster = self._local_cluster(LocalCluster, dash)
             except Exception as exc:
                 raise EngineError(
-                    f"the local Dask cluster did not start ({type(exc).__name__}: {exc}); a "
-                    "script that starts a study must guard it with "
-                    "`if __name__ == '__main__':`"
+                    f"the local Dask cluster did not start ({type(exc).__name__}: {exc}); "
+                    "its workers are spawned processes, so a script of yours that starts a "
+                    "study must do it under `if __name__ == '__main__':`"
                 ) from None
             self.client = Client(self.cluster)
         try:
@@ -250,6 +250,8 @@ class Engine(_ClosesOnExit):
                 "worker needs this workspace (source scripts/env.sh before `dask worker`)"
             ) from None
         self.echo(f"engine: {self.describe()}")
+        if self.nthreads() == 0:
+            self.echo("engine: the cluster has no workers yet; the cells wait for them")
         if self.dashboard_link:
             self.echo(f"engine: dashboard at {self.dashboard_link}")
 
