@@ -86,20 +86,30 @@ LOOPBACK = "127.0.0.1"
 DEFAULT_DASHBOARD_PORT = 8787
 """The dashboard's port on 127.0.0.1 when it is free (another free port otherwise)."""
 EMBEDDED_CONFIG: dict[str, Any] = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "500ms",
     "distributed.admin.system-monitor.interval": "2s",
     "distributed.worker.memory.monitor-interval": "1s",
 }
-"""Dask settings of the embedded cluster. A cell is a fraction of a second of Python-bound
-work, so the statistical profiler (sampling the working thread every 10 ms, and the
-dashboard's Profile page with it) is off, and the event-loop health tick (20 ms), the system
-monitor (500 ms) and the memory monitor (100 ms) run less often: an idle embedded cluster
-then costs about 1 % of a core in this process and 0.4 % in each worker instead of 3 % and
-2 % (measured on a 2-core machine, 2 workers, 5 s idle). A ``--scheduler``
-cluster keeps its own settings; ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` and
-``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=500ms`` in the environment of ``dask worker``
-do the same there."""
+"""Dask settings of the embedded cluster, for workers that run short Python-bound cells
+and keep no data:
+
+* Dask's nanny starts its workers with ``MALLOC_TRIM_THRESHOLD_=65536``, against the
+  fragmentation of workers that hold data. That also stops glibc from raising its mmap
+  threshold, so each of a cell's large arrays is a fresh mapping: four times the page
+  faults and about 5 % more CPU per cell (measured: 2056 against 8946 minor faults, 0.213
+  against 0.223 s, for a 60 s cell). Unset here.
+* The statistical profiler samples the working thread every 10 ms (and fills the
+  dashboard's Profile page): off.
+* The event-loop health tick (20 ms), the system monitor (500 ms) and the memory monitor
+  (100 ms) run less often: an idle embedded cluster then costs about 1 % of a core in this
+  process and 0.4 % in each worker instead of 3 % and 2 % (2 workers, 5 s idle).
+
+A ``--scheduler`` cluster keeps its own settings; in the environment of ``dask worker``,
+``DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON__MALLOC_TRIM_THRESHOLD_=None``,
+``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` and
+``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=500ms`` do the same there."""
 CONNECT_TIMEOUT_S = 20.0
 """How long to try to reach an existing scheduler (s)."""
 
