@@ -99,7 +99,8 @@ def run(cells: int = 16, duration_s: float = 60.0, rounds: int = 3) -> dict[str,
     quiet: Callable[[str], None] = lambda _text: None  # noqa: E731
     times: dict[str, list[float]] = {"direct": [], "1 worker": [], "2 workers": []}
     cpu: dict[str, list[float]] = {k: [] for k in times}
-    results: dict[str, list[CellOutcome]] = {}
+    gaps: list[float] = []
+    results: dict[str, list[CellOutcome]] = {k: [] for k in times}
     # One cluster at a time: an idle cluster's event loops would take CPU from the other.
     for r in range(rounds):
         for name in _NAMES[r % 3 :] + _NAMES[: r % 3]:
@@ -108,11 +109,14 @@ def run(cells: int = 16, duration_s: float = 60.0, rounds: int = 3) -> dict[str,
                 if name != "direct":
                     engine = Engine(workers=_WORKERS[name], dashboard_port=None, echo=quiet)
                     runner = _engine(stack.enter_context(engine))
+                    runner(jobs[: 2 * _WORKERS[name]])  # warm, as this process is
                 start = time.perf_counter()
                 outcomes, spent = runner(jobs)
                 times[name].append(time.perf_counter() - start)
             cpu[name].append((spent - sum(o.cpu_s for o in outcomes)) / cells)
-            results.setdefault(name, outcomes)
+            if name == "1 worker":  # one worker runs the cells one after the other
+                gaps.append((times[name][-1] - sum(o.compute_s for o in outcomes)) / cells)
+            results[name] += outcomes
     rate = {k: cells / statistics.median(v) for k, v in times.items()}
     direct_cell = 1.0 / rate["direct"]
     one_cell = 1.0 / rate["1 worker"]
@@ -122,6 +126,7 @@ def run(cells: int = 16, duration_s: float = 60.0, rounds: int = 3) -> dict[str,
     identical = _same(results["direct"], results["1 worker"]) and _same(
         results["direct"], results["2 workers"]
     )
+    gap = statistics.median(gaps)
     cell_cpu = {k: statistics.median(o.cpu_s for o in v) for k, v in results.items()}
     around = {k: statistics.median(v) for k, v in cpu.items()}
     print()
@@ -141,17 +146,20 @@ def run(cells: int = 16, duration_s: float = 60.0, rounds: int = 3) -> dict[str,
         f"{100 * overhead:+.2f} % (goal < {100 * GOAL_OVERHEAD:g} % for 60 s cells: {verdict})"
     )
     print(
-        f"  CPU time of a cell's own thread (median): direct {cell_cpu['direct']:.4f} s, in a "
-        f"worker {cell_cpu['1 worker']:.4f} s; CPU spent around the cells, per cell: direct "
-        f"{1e3 * around['direct']:.1f} ms, 1 worker {1e3 * around['1 worker']:.1f} ms, 2 "
-        f"workers {1e3 * around['2 workers']:.1f} ms (all processes of the engine)"
+        f"  of which the engine's time between two cells in the worker (task in, result out): "
+        f"{1e3 * gap:.1f} ms ({100 * gap / direct_cell:.2f} %); the rest is the cell itself "
+        f"running slower or faster there: its thread's CPU time {cell_cpu['1 worker']:.4f} s in "
+        f"a worker, {cell_cpu['direct']:.4f} s here (medians over every cell; other load on "
+        "a shared machine moves both)"
     )
     cpu_overhead = (
         cell_cpu["1 worker"] + around["1 worker"] - cell_cpu["direct"] - around["direct"]
     ) / (cell_cpu["direct"] + around["direct"])
     print(
-        f"  in CPU time, which other load on the machine moves less: the engine costs "
-        f"{100 * cpu_overhead:+.2f} % per cell over the direct call"
+        f"  CPU of the engine's processes beyond the cells, per cell: 1 worker "
+        f"{1e3 * around['1 worker']:.1f} ms, 2 workers {1e3 * around['2 workers']:.1f} ms "
+        f"(direct {1e3 * around['direct']:.1f} ms); in CPU time the engine costs "
+        f"{100 * cpu_overhead:+.2f} % per cell"
     )
     print(f"every figure of every cell the same to the bit in all three runs: {identical}")
     eff = min(1.0, speedup / 2.0)
@@ -174,6 +182,7 @@ def run(cells: int = 16, duration_s: float = 60.0, rounds: int = 3) -> dict[str,
         "overhead_s_per_cell": overhead_s,
         "overhead_fraction": overhead,
         "cell_cpu_s": cell_cpu,
+        "dispatch_gap_s_per_cell": gap,
         "cpu_around_cells_s_per_cell": around,
         "cpu_overhead_fraction": cpu_overhead,
         "identical": identical,
