@@ -1,4 +1,6 @@
-"""Circuit study: the four reference circuits of SPEC 3, the dead zone, and the sensitivity.
+"""Circuit study: the four reference circuits, the dead zone, and the sensitivity.
+
+The circuits are docs/model.md §6, the dead zone and the emulation §5.3 and §5.5.
 
 ``study circuits --out DIR`` writes:
 
@@ -11,9 +13,9 @@
   over the damper velocity, with and without the boost converter (the chain of the
   simulator: K = 40 N/A machine, 12 V battery, with the value set's diodes), the converter
   emulating c1 = 1388 N·s/m, with switched-model spot checks;
-* ``sensitivity.csv`` and ``sensitivity.png`` — the results as the values SPEC 3 does not
-  give (source resistance, boost inductance, filter capacitance, diode model) move,
-  one at a time;
+* ``sensitivity.csv`` and ``sensitivity.png`` — the results as the values the circuits
+  leave open (docs/model.md §6.3: source resistance, boost inductance, filter capacitance,
+  diode model) move, one at a time;
 * ``energy.csv`` — where the mechanical energy of a quarter-car run goes (class C road at
   60 km/h), with and without the converter;
 * ``changes.csv`` — every result of the study with the other value set and the change;
@@ -114,7 +116,7 @@ SENSITIVITY_COLUMNS: tuple[str, ...] = ("parameter", "value", "unit", *CIRCUIT_C
 
 DEFAULT_OUT_DIR = "results/circuits"
 DEFAULT_DAMPING_NS_PER_M = 1388.0
-"""The damping the converter emulates in the dead-zone sweep (SPEC 2's c1)."""
+"""The damping the converter emulates in the dead-zone sweep (c1, docs/model.md §2.2)."""
 
 DIODE_MODELS: dict[str, DiodeParams] = {
     "schottky": DiodeParams(0.35, 0.03),
@@ -637,7 +639,7 @@ def plot_sensitivity(rows: list[SensitivityRow], path: Path) -> Path:
 
 UNCALIBRATED_WHY: dict[str, str] = {
     "source_resistance_ohm": "a small PM generator's winding",
-    "diode_forward_voltage_v": "silicon (SPEC: about 0.7 V)",
+    "diode_forward_voltage_v": "silicon (about 0.7 V)",
     "diode_on_resistance_ohm": "a 1N540x-class rectifier at a few amperes",
     "boost_inductance_h": "CCM on the battery, DCM on 1 kΩ (critical L = 16 mH)",
     "filter_capacitance_f": "as the output capacitor; 2.5 % ripple at 1 kΩ",
@@ -709,9 +711,10 @@ def markdown_report(result: CircuitStudyResult, params: PowerChainParams | None 
         "",
         "## Values",
         "",
-        "SPEC 3 gives the source (100 Hz, 7 V amplitude), the 1 kΩ load, the boost stage's "
-        "timing (t_on 0.8 ms of 1 ms) and its 1 mF output capacitor, and the 12 V / 0.2 Ω "
-        "battery. The values it leaves open, in the two sets:",
+        "The reference circuits (docs/model.md §6.1) give the source (100 Hz, 7 V "
+        "amplitude), the 1 kΩ load, the boost stage's timing (t_on 0.8 ms of 1 ms) and its "
+        "1 mF output capacitor, and the 12 V / 0.2 Ω battery. The values they leave open, "
+        "in the two sets:",
         "",
         md_table(
             ("value", "calibrated", "uncalibrated", "calibrated: from", "uncalibrated: why"),
