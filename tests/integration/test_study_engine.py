@@ -15,6 +15,7 @@ import urllib.request
 from pathlib import Path
 
 import dask
+import numpy as np
 import psutil
 import pyarrow.parquet as pq
 import pytest
@@ -135,7 +136,8 @@ def test_sweep_rows_are_the_cells_computed_directly(two_workers: Engine, tmp_pat
     assert table.column("cell_id").to_pylist() == [c.cell_id for c in cells]
     meta = results.read_metadata(out / "cells.parquet")
     assert meta["spec"] == SWEEP and meta["study"] == "sweep"
-    assert '"numpy": "2.4.6"' in meta["versions"]
+    versions = json.loads(meta["versions"])
+    assert versions == results.versions() and versions["numpy"] == np.__version__
     designs = pq.read_table(out / "designs.parquet").to_pylist()
     assert len(designs) == 4 and all(d["status"] == "ok" for d in designs)
     summary = (out / "summary.md").read_text()
@@ -189,12 +191,14 @@ def test_a_failing_cell_is_recorded_and_the_study_goes_on(
     failed = [r for r in res.cell_rows if r["status"] == "failed"]
     assert len(failed) == 8 and res.failed_cells == 8
     assert all(r["boost_converter_node.machine_constant_n_per_a"] == 0.0 for r in failed)
-    assert failed[0]["error"].startswith("PowerChainError: machine_constant_n_per_a must be")
+    assert failed[0]["error"].startswith(
+        "ClosedLoopError: boost_converter_node: machine_constant_n_per_a must be"
+    )
     ok = [d for d in res.design_rows if d["status"] == "ok"]
     assert len(ok) == 2 and all(d["net_power_w"] >= 0.0 for d in ok)
     assert max(d["net_power_w"] for d in ok) > 0.0
     summary = (tmp_path / "out" / "summary.md").read_text()
-    assert "## Failed cells" in summary and "PowerChainError" in summary
+    assert "## Failed cells" in summary and "machine_constant_n_per_a must be" in summary
 
 
 def die(_item: int) -> int:

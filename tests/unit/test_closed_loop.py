@@ -71,7 +71,7 @@ def test_the_documented_sequence_to_the_bit() -> None:
 
 
 def test_deterministic_runs_agree() -> None:
-    # In other processes too: tests/unit/test_study_engine.py runs cells on the engine.
+    # In other processes too: tests/integration/test_study_engine.py runs cells on the engine.
     scenarios = [
         ClosedLoopScenario(road_class="C", duration_s=3.0, strategy=s) for s in ("regen", "active")
     ]

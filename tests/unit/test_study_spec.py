@@ -294,7 +294,9 @@ def test_a_cell_the_configuration_refuses_is_a_failed_outcome(tmp_path: Path) ->
     sp = sweep(tmp_path, "parameters:\n  boost_converter_node.machine_constant_n_per_a: [0.0]\n")
     out = evaluate(sp.cells()[0])
     assert out.status == "failed"
-    assert out.error.startswith("PowerChainError: machine_constant_n_per_a must be")
+    assert out.error.startswith(
+        "ClosedLoopError: boost_converter_node: machine_constant_n_per_a must be"
+    )
     assert all(math.isnan(v) for v in out.metrics.values())
 
 
