@@ -26,6 +26,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from regen_suspension.closed_loop import scenario_from_params
 from regen_suspension.study.engine import Engine
 from regen_suspension.study.evaluate import CellOutcome, evaluate, warm
 from regen_suspension.study.spec import Cell, MixEntry, Runs
@@ -52,6 +53,17 @@ def bench_cells(cells: int, duration_s: float) -> list[Cell]:
         fixed=(),
     )
     return runs.cells(())
+
+
+def refusal(cells: int, duration_s: float) -> str | None:
+    """Why the benchmark cannot run ``cells`` cells of ``duration_s`` (None if it can)."""
+    if cells < 2:
+        return f"--sweep-cells = {cells}: at least 2 (a cell for each of the two workers)"
+    try:
+        scenario_from_params(bench_cells(1, duration_s)[0].node_params())
+    except ValueError as exc:  # the scenario's own refusal (under one block, too long)
+        return f"--sweep-duration = {duration_s:g} s: {exc}"
+    return None
 
 
 Runner = Callable[[Sequence[Cell]], tuple[list[CellOutcome], float]]

@@ -66,16 +66,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="graph benchmark: runs per configuration, each row their median (default 5)",
     )
     p.add_argument(
-        "--sweep-cells", type=int, default=16, help="sweep benchmark: cells per measurement"
+        "--sweep-cells",
+        type=positive_count,
+        default=16,
+        help="sweep benchmark: cells per measurement (at least 2, default 16)",
     )
     p.add_argument(
         "--sweep-duration",
-        type=float,
+        type=positive_seconds,
         default=60.0,
         help="sweep benchmark: simulated seconds per cell (default 60)",
     )
     p.add_argument(
-        "--sweep-rounds", type=int, default=3, help="sweep benchmark: rounds (medians reported)"
+        "--sweep-rounds",
+        type=positive_count,
+        default=3,
+        help="sweep benchmark: rounds, the medians reported (default 3)",
     )
     return p
 
@@ -90,6 +96,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 pass
         except OSError as exc:
             parser.error(f"argument --json: cannot write {os_error_text(exc)}")
+    if args.which in ("sweep", "all"):  # before the other benchmarks' minutes
+        from regen_suspension import bench_sweep
+
+        reason = bench_sweep.refusal(args.sweep_cells, args.sweep_duration)
+        if reason is not None:
+            print(f"benchmark: error: sweep: {reason}", file=sys.stderr)
+            return 2
     results: dict[str, Any] = {}
     if args.which in ("road", "all"):
         from regen_suspension import bench_road
@@ -122,13 +135,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.which in ("sweep", "all"):
         from regen_suspension import bench_sweep
 
-        if args.sweep_cells < 2 or args.sweep_rounds < 1 or not args.sweep_duration > 0.0:
-            print(
-                "benchmark: --sweep-cells must be >= 2, --sweep-rounds >= 1 and "
-                "--sweep-duration > 0 s",
-                file=sys.stderr,
-            )
-            return 2
         results["sweep"] = bench_sweep.run(
             args.sweep_cells, args.sweep_duration, args.sweep_rounds
         )

@@ -454,6 +454,8 @@ def _to_stderr(text: str) -> None:
 
 def engine_arguments(parser: Any, workers_help: str | None = None) -> None:
     """Add ``--scheduler`` and ``--workers`` to a study's (sub)parser."""
+    from regen_suspension.cli import positive_count  # here: workers import this module
+
     parser.add_argument(
         "--scheduler",
         metavar="tcp://HOST:8786",
@@ -462,7 +464,7 @@ def engine_arguments(parser: Any, workers_help: str | None = None) -> None:
     )
     parser.add_argument(
         "--workers",
-        type=int,
+        type=positive_count,
         default=None,
         help=workers_help
         or f"worker processes of the embedded cluster (default: the usable cores, "
