@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import pytest
@@ -187,6 +188,21 @@ sample:
         ("parameters:\n  quarter_car_node.k1: [1.0, 1.0]\n", "repeats a value"),
         ("fixed:\n  quarter_car_node.m1: 0.0\n", "quarter_car_node.m1 = 0.0 is out of range"),
         ("wrong_key: 1\n", "unknown key 'wrong_key' in the spec; allowed are duration_s"),
+        (
+            "parameters:\n  quarter_car_node.k1: {low: 1.0, high: 2.0, num: 1000000000}\n",
+            "quarter_car_node.k1 num = 1000000000 must be an integer in [1, 1000000]",
+        ),
+        (
+            "sample:\n  method: lhs\n  n: 2000000\n  parameters:\n"
+            "    quarter_car_node.k1: {low: 1.0, high: 2.0}\n",
+            "sample: n = 2000000 is more than a study's 1000000 cells",
+        ),
+        (
+            "parameters:\n  quarter_car_node.k1: {low: 1.0, high: 2.0, num: 1000}\n"
+            "  quarter_car_node.m1: {low: 100.0, high: 400.0, num: 300}\n",
+            "the sweep has 300000 designs × 2 road(s) × 2 seed(s) = 1200000 cells; at most "
+            "1000000 in one study",
+        ),
     ],
 )
 def test_bad_specs_name_the_parameter_and_its_range(
@@ -217,6 +233,14 @@ def test_bad_specs_name_the_parameter_and_its_range(
         ),
         ("weight: 3}", "weight: 0}", "weight = 0.0 must be > 0"),
         ("duration_s: 2.0", "duration_s: -1.0", "duration_s = -1.0 is out of range"),
+        (
+            "duration_s: 2.0",
+            "duration_s: 0.01",
+            "duration_s = 0.01 is out of range: allowed [0.05, 3600] s per cell (at least one "
+            "exchange block",
+        ),
+        ("duration_s: 2.0", "duration_s: 1e6", "duration_s = 1000000.0 is out of range"),
+        ("seeds: {count: 2, base: 3}", "seeds: {count: 10000000}", "more than a study's"),
         ("settle_s: 0.5", "settle_s: 2.0", "settle_s = 2.0 must be in [0, duration_s = 2)"),
     ],
 )
@@ -228,8 +252,26 @@ def test_bad_shared_keys(tmp_path: Path, replace: str, by: str, message: str) ->
 
 
 def test_unreadable_specs(tmp_path: Path) -> None:
-    with pytest.raises(SpecError, match="cannot read the spec"):
+    with pytest.raises(SpecError, match=r"the spec .*missing\.yaml does not exist"):
         load_sweep(tmp_path / "missing.yaml")
+    with pytest.raises(SpecError, match="is a directory"):
+        load_sweep(tmp_path)
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)  # would block a plain read for ever
+    with pytest.raises(SpecError, match="is not a regular file"):
+        load_sweep(fifo)
+    with pytest.raises(SpecError, match="bytes; at most 1048576 are read"):
+        load_sweep(write(tmp_path, BASE + "#" * (1 << 20)))
+    latin = tmp_path / "latin.yaml"
+    latin.write_bytes(BASE.encode() + b"# \xe9\n")
+    with pytest.raises(SpecError, match="is not UTF-8 text"):
+        load_sweep(latin)
+    with pytest.raises(SpecError, match=r"gives 'mix' twice in one mapping \(line \d+\)"):
+        load_sweep(write(tmp_path, BASE + "mix: []\n"))
+    with pytest.raises(SpecError, match=r"gives 'num' twice"):
+        sweep(
+            tmp_path, "parameters:\n  quarter_car_node.k1: {low: 1.0, high: 2.0, num: 2, num: 3}\n"
+        )
     with pytest.raises(SpecError, match="is not valid YAML"):
         load_sweep(write(tmp_path, "mix: [\n"))
     with pytest.raises(SpecError, match="must be a mapping"):
@@ -255,6 +297,10 @@ def test_optimise_spec_and_its_errors(tmp_path: Path) -> None:
         (good.replace("constraints: {travel_peak_max_m: 0.1}\n", ""), "give travel_peak_max_m"),
         (good.replace("0.1}", "-1}"), "travel_peak_max_m = -1 must be > 0 m"),
         (good.replace("trials: 5", "trials: 0"), "trials = 0 must be an integer >= 1"),
+        (
+            good.replace("trials: 5", "trials: 300000"),
+            "300000 trials × 2 road(s) × 2 seed(s) = 1200000 cells; at most 1000000",
+        ),
         (good.replace("high: 1000.0", "high: 9e9"), "is out of range: allowed [0, 1e+06] N·s/m"),
         (good.replace("[12, 48]", "[]"), "is empty: give at least one value"),
         (good + "sampler: {method: grid}\n", "sampler: method = 'grid': allowed are nsga2"),

@@ -50,37 +50,40 @@ class ParamsFileError(ValueError):
     """A params file that cannot be read or does not have the ROS 2 layout."""
 
 
-def _read_text(p: Path) -> str:
-    """The text of a params file: a regular UTF-8 file of at most MAX_PARAMS_FILE_BYTES."""
+def read_text_file(p: Path, what: str = "params file") -> str:
+    """The text of a regular UTF-8 file of at most MAX_PARAMS_FILE_BYTES (``what`` names it).
+
+    Raises:
+        ParamsFileError: a missing, unreadable, special, too large or non-UTF-8 file.
+    """
     if str(p) in ("", "."):
-        raise ParamsFileError("the params file path is empty")
+        raise ParamsFileError(f"the {what} path is empty")
     try:
         st = p.stat()
     except FileNotFoundError:
-        raise ParamsFileError(f"params file {p} does not exist") from None
+        raise ParamsFileError(f"{what} {p} does not exist") from None
     except OSError as exc:
-        raise ParamsFileError(f"params file {p}: {exc.strerror or exc}") from None
+        raise ParamsFileError(f"{what} {p}: {exc.strerror or exc}") from None
     if stat.S_ISDIR(st.st_mode):
-        raise ParamsFileError(f"params file {p} is a directory, not a YAML file")
+        raise ParamsFileError(f"{what} {p} is a directory, not a YAML file")
     if not stat.S_ISREG(st.st_mode):
-        raise ParamsFileError(f"params file {p} is not a regular file (a device, FIFO or socket)")
+        raise ParamsFileError(f"{what} {p} is not a regular file (a device, FIFO or socket)")
     if st.st_size > MAX_PARAMS_FILE_BYTES:
         raise ParamsFileError(
-            f"params file {p} is {st.st_size} bytes; at most {MAX_PARAMS_FILE_BYTES} are read"
+            f"{what} {p} is {st.st_size} bytes; at most {MAX_PARAMS_FILE_BYTES} are read"
         )
     try:
         with p.open("rb") as f:
             data = f.read(MAX_PARAMS_FILE_BYTES + 1)
     except OSError as exc:
-        raise ParamsFileError(f"params file {p}: {exc.strerror or exc}") from None
+        raise ParamsFileError(f"{what} {p}: {exc.strerror or exc}") from None
     if len(data) > MAX_PARAMS_FILE_BYTES:
-        raise ParamsFileError(f"params file {p} grew past {MAX_PARAMS_FILE_BYTES} bytes")
+        raise ParamsFileError(f"{what} {p} grew past {MAX_PARAMS_FILE_BYTES} bytes")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ParamsFileError(
-            f"params file {p} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
-            f"{exc.start})"
+            f"{what} {p} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start})"
         ) from None
 
 
@@ -247,7 +250,7 @@ def read_params_file(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
             (:func:`parse_params_text`).
     """
     p = Path(path)
-    return parse_params_text(_read_text(p), f"params file {p}")
+    return parse_params_text(read_text_file(p), f"params file {p}")
 
 
 def parse_value(text: str, where: str) -> Any:

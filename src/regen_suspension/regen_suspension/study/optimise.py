@@ -64,6 +64,7 @@ from regen_suspension.study.results import (
 )
 from regen_suspension.study.spec import (
     COMMON_KEYS,
+    MAX_CELLS,
     Cell,
     Design,
     Range,
@@ -213,6 +214,12 @@ def load_optimise(path: str | Path) -> OptimiseSpec:
     if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not limit > 0.0:
         raise SpecError(f"constraints: travel_peak_max_m = {limit!r} must be > 0 m")
     trials = _count(doc, "trials", 24, 1)
+    cells = trials * len(runs.mix) * runs.seeds
+    if cells > MAX_CELLS:
+        raise SpecError(
+            f"{trials} trials × {len(runs.mix)} road(s) × {runs.seeds} seed(s) = {cells} cells; "
+            f"at most {MAX_CELLS} in one study"
+        )
     sampler = doc.get("sampler") or {}
     if not isinstance(sampler, Mapping) or set(sampler) - {"method", "seed", "population"}:
         raise SpecError("sampler must be a mapping with keys method, seed, population")

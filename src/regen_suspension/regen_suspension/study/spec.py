@@ -56,6 +56,7 @@ import yaml
 
 from regen_graph.contract import NODE_NAMES
 from regen_graph.parameters import ParamSpec
+from regen_suspension.params import ParamsFileError, read_text_file
 from road_profile_node.iso8608 import CLASS_LETTERS
 
 Value = bool | int | float | str
@@ -81,6 +82,14 @@ ROAD_OWNED: tuple[str, ...] = (
 
 CONTROLLER_KEYS: tuple[str, ...] = ("strategy", "preference")
 """The ``controller`` shorthand: ``harvest_controller.strategy`` and ``.preference``."""
+
+MAX_CELLS = 1_000_000
+"""The most cells one study may have. Building them takes about a minute and 1.3 GB in
+the study's process (measured: 100,000 cells in 6 s, 130 MB), and at 0.25 s each they are
+some 70 core-hours of 60 s cells; a larger question is several studies."""
+MAX_CELL_DURATION_S = 3600.0
+"""The longest simulated time of one cell (s): a worker holds its whole run, about 0.75 GB
+for an hour (measured peak resident memory), so every worker of a machine can hold one."""
 
 SAMPLE_METHODS: tuple[str, ...] = ("sobol", "halton", "lhs", "random")
 SCALES: tuple[str, ...] = ("linear", "log")
@@ -265,8 +274,10 @@ def parse_axis(name: str, entry: Any, where: str = "parameters") -> Axis:
     elif isinstance(entry, Mapping):
         grid = _mapping(f"{where}: {name}", entry, ("low", "high", "num", "scale"), ("num",))
         num = grid.pop("num")
-        if isinstance(num, bool) or not isinstance(num, int) or num < 0:
-            raise SpecError(f"{where}: {name} num = {num!r} must be an integer >= 1")
+        if isinstance(num, bool) or not isinstance(num, int) or not 0 <= num <= MAX_CELLS:
+            raise SpecError(
+                f"{where}: {name} num = {num!r} must be an integer in [1, {MAX_CELLS}]"
+            )
         if num == 0:
             values = ()
         elif num == 1:
@@ -331,6 +342,8 @@ def parse_sample(entry: Any) -> Sample:
     n = m["n"]
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise SpecError(f"sample: n = {n!r} must be an integer >= 1 (the sweep is empty)")
+    if n > MAX_CELLS:
+        raise SpecError(f"sample: n = {n} is more than a study's {MAX_CELLS} cells")
     if method == "sobol" and n & (n - 1):
         lo = 1 << (n.bit_length() - 1)
         raise SpecError(
@@ -561,10 +574,17 @@ def parse_runs(doc: Mapping[str, Any]) -> tuple[Runs, dict[str, Any]]:
     Raises:
         SpecError: for any bad shared key.
     """
-    duration = node_parameter("road_profile_node.duration")
+    from regen_suspension.closed_loop import ClosedLoopScenario
+
+    block = ClosedLoopScenario(duration_s=MAX_CELL_DURATION_S).timing
+    block_s = block.block_ns * 1e-9
     d = _number("duration_s", doc.get("duration_s", 60.0))
-    if d <= 0.0 or duration.check(d) is not None:
-        raise SpecError(f"duration_s = {d!r} is out of range: allowed (0, {duration.high:g}] s")
+    if not block_s <= d <= MAX_CELL_DURATION_S:
+        raise SpecError(
+            f"duration_s = {d!r} is out of range: allowed [{block_s:g}, "
+            f"{MAX_CELL_DURATION_S:g}] s per cell (at least one exchange block; a worker "
+            "holds its whole run)"
+        )
     settle = _number("settle_s", doc.get("settle_s", 2.0))
     if not 0.0 <= settle < d:
         raise SpecError(f"settle_s = {settle!r} must be in [0, duration_s = {d:g}) s")
@@ -572,6 +592,8 @@ def parse_runs(doc: Mapping[str, Any]) -> tuple[Runs, dict[str, Any]]:
     count = seeds.get("count", 1)
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
         raise SpecError(f"seeds: count = {count!r} must be an integer >= 1 (the sweep is empty)")
+    if count > MAX_CELLS:
+        raise SpecError(f"seeds: count = {count} is more than a study's {MAX_CELLS} cells")
     base = _integer("seeds: base", seeds.get("base", 1), 0)
     common = seeds.get("common_roads", True)
     if not isinstance(common, bool):
@@ -594,7 +616,24 @@ def parse_runs(doc: Mapping[str, Any]) -> tuple[Runs, dict[str, Any]]:
 
 
 class _SpecLoader(yaml.SafeLoader):
-    """YAML with YAML 1.2's floats: ``2e6`` and ``1e-3`` are numbers (1.1 reads text)."""
+    """The spec's YAML: YAML 1.2's floats, each key once.
+
+    ``2e6`` and ``1e-3`` are numbers (YAML 1.1 reads them as text), and a key given twice
+    in one mapping is refused (PyYAML would keep the last one silently).
+    """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: set[tuple[str, str]] = set()
+        for key, _ in node.value:
+            if not isinstance(key, yaml.ScalarNode) or key.value == "<<":
+                continue
+            if (key.tag, key.value) in seen:
+                raise SpecError(
+                    f"the spec gives {key.value!r} twice in one mapping (line "
+                    f"{key.start_mark.line + 1}); give each key once"
+                )
+            seen.add((key.tag, key.value))
+        return super().construct_mapping(node, deep=deep)
 
 
 _SpecLoader.add_implicit_resolver(
@@ -615,13 +654,14 @@ def read_spec(path: str | Path, keys: Sequence[str]) -> tuple[dict[str, Any], st
     """A spec file's mapping and its text, its top-level keys checked against ``keys``.
 
     Raises:
-        SpecError: a missing or unreadable file, bad YAML, an unknown top-level key.
+        SpecError: a missing, unreadable, special or larger than 1 MiB file, bad YAML, a key
+            given twice, an unknown top-level key.
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SpecError(f"cannot read the spec {p}: {exc.strerror or exc}") from None
+        text = read_text_file(p, "the spec")
+    except ParamsFileError as exc:
+        raise SpecError(str(exc)) from None
     try:
         doc = yaml.load(text, Loader=_SpecLoader)
     except yaml.YAMLError as exc:
@@ -732,6 +772,13 @@ def load_sweep(path: str | Path) -> SweepSpec:
     doc, runs = p.doc, p.runs
     axes = tuple(parse_axis(name, entry) for name, entry in p.entries.items())
     sample = parse_sample(doc["sample"]) if doc.get("sample") is not None else None
+    designs = math.prod(len(a.values) for a in axes) * (sample.n if sample else 1)
+    cells = designs * len(runs.mix) * runs.seeds
+    if cells > MAX_CELLS:
+        raise SpecError(
+            f"the sweep has {designs} designs × {len(runs.mix)} road(s) × {runs.seeds} seed(s) "
+            f"= {cells} cells; at most {MAX_CELLS} in one study"
+        )
     names = [a.name for a in axes] + ([r.name for r in sample.ranges] if sample else [])
     for name in names:
         if names.count(name) > 1:
