@@ -72,7 +72,6 @@ def test_short_study_writes_every_row(tmp_path: Path) -> None:
         (["--strategies", "passive,sport"], "unknown strategy"),
         (["--duration", "-1"], "--duration"),
         (["--duration", "2", "--settle", "2"], "--settle"),
-        (["--workers", "0"], "--workers"),
     ],
 )
 def test_bad_arguments(tmp_path: Path, argv: list[str], match: str) -> None:
@@ -80,4 +79,13 @@ def test_bad_arguments(tmp_path: Path, argv: list[str], match: str) -> None:
     with pytest.raises(StudyArgumentError, match=match):
         _cases(args)
     assert main(["control", "--out", str(tmp_path), *argv]) == 2
+    assert not (tmp_path / "control.csv").exists()
+
+
+def test_workers_below_one_are_refused_by_argparse(tmp_path: Path, capsys) -> None:
+    # The engine's --workers option is typed (regen_suspension.cli.positive_count).
+    with pytest.raises(SystemExit) as info:
+        main(["control", "--out", str(tmp_path), "--workers", "0"])
+    assert info.value.code == 2
+    assert "argument --workers: '0': allowed a whole number >= 1" in capsys.readouterr().err
     assert not (tmp_path / "control.csv").exists()
