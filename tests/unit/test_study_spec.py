@@ -375,7 +375,7 @@ def test_the_journal_resumes_drops_a_torn_line_and_refuses_other_code(tmp_path: 
     again.add(outcome("c"))
     again.close()
     assert set(results.Journal(path, "sweep").done) == {"a", "b", "c"}
-    with pytest.raises(results.JournalError, match="not the journal of a optimise study"):
+    with pytest.raises(results.JournalError, match="not the journal of an optimise study"):
         results.Journal(path, "optimise")
     lines = path.read_text().splitlines()
     head = json.loads(lines[0])

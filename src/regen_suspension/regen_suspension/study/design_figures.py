@@ -78,13 +78,17 @@ def harvest_vs_comfort(
             linewidths=1.5,
             label="Pareto front",
         )
+    xs = [r["net_power_w"] for r in [*pts, *fr, *grey]]
+    middle = 0.5 * (min(xs) + max(xs)) if xs else 0.0
     for name, r in (chosen or {}).items():
         if _finite(r, *keys[:2]):
+            right = r["net_power_w"] > middle  # labelled towards the middle, inside the axes
             ax.annotate(
                 name,
                 (r["net_power_w"], r["aw_rms_mps2"]),
-                xytext=(6, 6),
+                xytext=(-6 if right else 6, 6),
                 textcoords="offset points",
+                ha="right" if right else "left",
                 fontsize=8,
                 color="crimson",
             )

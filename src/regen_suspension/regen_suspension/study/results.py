@@ -145,8 +145,8 @@ class Journal:
             head = {}
         if head.get("journal") != JOURNAL_FORMAT or head.get("kind") != self.kind:
             raise JournalError(
-                f"{self.path} is not the journal of a {self.kind} study; use another --out or "
-                "--fresh to discard it"
+                f"{self.path} is not the journal of {_article(self.kind)} {self.kind} study; use "
+                "another --out or --fresh to discard it"
             )
         theirs, ours = numeric_versions(head.get("versions", {})), numeric_versions(self.versions)
         changed = [f"{k} {theirs[k]} -> {ours[k]}" for k in ours if theirs[k] != ours[k]]
@@ -174,6 +174,10 @@ class Journal:
             self._fh.flush()
             os.fsync(self._fh.fileno())
             self._fh.close()
+
+
+def _article(word: str) -> str:
+    return "an" if word[:1] in "aeiou" else "a"
 
 
 def lost_outcome(cell: Cell, error: str) -> CellOutcome:
