@@ -201,6 +201,18 @@ def test_a_failing_cell_is_recorded_and_the_study_goes_on(
     assert "## Failed cells" in summary and "machine_constant_n_per_a must be" in summary
 
 
+def square(x: int) -> int:
+    return x * x
+
+
+def test_short_items_go_several_to_a_task(two_workers: Engine) -> None:
+    first = next(two_workers._keys)
+    out = list(two_workers.stream(square, list(range(200)), "square"))
+    tasks = next(two_workers._keys) - first - 1
+    assert sorted(out) == [(i, i * i) for i in range(200)]  # each once, its own result
+    assert 4 < tasks < 60  # not one task per item
+
+
 def die(_item: int) -> int:
     os._exit(3)
 

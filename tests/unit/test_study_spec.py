@@ -440,3 +440,16 @@ def test_progress_shows_rate_time_left_and_failures(capsys) -> None:
     err = capsys.readouterr().err.splitlines()
     assert err[0].startswith("sweep: 1/4 ") and "cells/s" in err[0] and "left" in err[0]
     assert err[-1].startswith("sweep: 3/3 ") and "0:00 left, 1 failed" in err[-1]
+
+
+def test_chunks_fill_a_second_but_keep_every_thread_busy() -> None:
+    from regen_suspension.study.engine import TASK_TARGET_S, chunk_size
+
+    assert TASK_TARGET_S == 1.0
+    assert chunk_size([], 100, 2) == 1  # no pace yet: one item per task
+    assert chunk_size([0.25, 0.3, 0.2], 100, 2) == 4  # a 60 s cell: four to a second
+    assert chunk_size([2.0], 100, 2) == 1  # a long item goes alone
+    assert chunk_size([0.001], 100, 2) == 25  # fast ones: a quarter of what is left
+    assert chunk_size([0.25], 6, 2) == 1  # the tail: one each for every thread
+    assert chunk_size([0.0], 3, 1) == 1
+    assert chunk_size([0.25], 0, 2) == 0

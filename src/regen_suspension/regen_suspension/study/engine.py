@@ -62,12 +62,15 @@ the others (``srun``, or ``mpirun`` under PBS) does the same.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import itertools
 import logging
 import os
 import socket
+import statistics
 import sys
+import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -112,6 +115,44 @@ A ``--scheduler`` cluster keeps its own settings; in the environment of ``dask w
 ``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=500ms`` do the same there."""
 CONNECT_TIMEOUT_S = 20.0
 """How long to try to reach an existing scheduler (s)."""
+
+
+TASK_TARGET_S = 1.0
+"""About how long one task should keep a worker busy (s). Dask costs a few ms of CPU per
+task in the scheduler's process and in the worker (measured here: 2-4 ms each for a task
+that does nothing), which is several per cent of a 60 s cell (a quarter of a second), so
+short items go several to a task; an item that takes longer goes alone."""
+PACE_ITEMS = 32
+"""The last items whose times set the pace of the chunks."""
+THREADS_REFRESH_S = 1.0
+"""How often the engine asks the scheduler how many threads it has while it feeds (s)."""
+
+
+def chunk_size(seconds: Sequence[float], left: int, threads: int) -> int:
+    """How many of ``left`` items the next task takes.
+
+    Args:
+        seconds: The times of the latest items (s); none yet: one item per task.
+        left: Items not sent yet.
+        threads: Threads of the cluster.
+    """
+    if not seconds or left <= 0:
+        return 1 if left > 0 else 0
+    pace = statistics.median(seconds)
+    want = left if pace <= 0.0 else max(1, int(TASK_TARGET_S / pace))
+    share = max(1, left // (2 * max(threads, 1)))  # the tail: every thread busy
+    return min(want, share, left)
+
+
+def run_chunk(job: tuple[Callable[[T], R], Sequence[T]]) -> list[tuple[R, float]]:
+    """The engine's task: ``fn`` on each item of a chunk, [(result, wall time (s))]."""
+    fn, items = job
+    out = []
+    for item in items:
+        start = time.perf_counter()
+        result = fn(item)
+        out.append((result, time.perf_counter() - start))
+    return out
 
 
 class EngineError(RuntimeError):
@@ -333,44 +374,56 @@ class Engine(_ClosesOnExit):
     ) -> Iterator[tuple[int, R | TaskLost]]:
         """Run ``fn`` on every item; yield (index, result) as the results come.
 
-        At most about twice as many tasks as the cluster has threads are out at once, so a
-        large study does not flood the scheduler, and a study that stops loses only those.
-        A task whose worker dies is retried by Dask on another worker and, after that
-        fails too, yields a :class:`TaskLost`; an exception ``fn`` raises is re-raised.
+        Items go to the workers in chunks, one Dask task each: one item per task at first,
+        then as many as take about :data:`TASK_TARGET_S` at the pace measured so far, fewer
+        towards the end so that every thread stays busy. At most about twice as many tasks
+        as the cluster has threads are out at once, so a large study does not flood the
+        scheduler, and a study that stops loses only the items of those. A task whose
+        worker dies is retried by Dask on another worker and, after that fails too, yields
+        a :class:`TaskLost` for each of its items; an exception ``fn`` raises is re-raised.
         """
         from distributed import as_completed
         from distributed.client import FutureCancelledError
         from distributed.scheduler import KilledWorker
 
         assert self.client is not None, "start the engine first"
-        todo: Iterator[tuple[int, T]] = iter(enumerate(items))
-        pending: dict[Any, int] = {}
+        todo = collections.deque(range(len(items)))
+        pending: dict[Any, list[int]] = {}
         done = as_completed()
+        seconds: collections.deque[float] = collections.deque(maxlen=PACE_ITEMS)
+        threads, asked = self.nthreads(), time.monotonic()
 
         def feed() -> None:
-            window = max(4, 2 * self.nthreads())
-            while len(pending) < window:
-                nxt = next(todo, None)
-                if nxt is None:
-                    return
-                i, item = nxt
+            nonlocal threads, asked
+            if time.monotonic() - asked > THREADS_REFRESH_S:  # workers may join or leave
+                threads, asked = self.nthreads(), time.monotonic()
+            window = max(4, 2 * threads)
+            while len(pending) < window and todo:
+                size = chunk_size(list(seconds), len(todo), threads)
+                chunk = [todo.popleft() for _ in range(size)]
                 fut = self.client.submit(
-                    fn, item, key=f"{label}-{self._key_prefix}-{next(self._keys)}", pure=False
+                    run_chunk,
+                    (fn, [items[i] for i in chunk]),
+                    key=f"{label}-{self._key_prefix}-{next(self._keys)}",
+                    pure=False,
                 )
-                pending[fut] = i
+                pending[fut] = chunk
                 done.add(fut)
 
         feed()
         try:
             for fut in done:
-                i = pending.pop(fut)
+                chunk = pending.pop(fut)
                 try:
-                    result: R | TaskLost = fut.result()
+                    pairs: list[tuple[R, float]] = fut.result()
+                    results: list[R | TaskLost] = [r for r, _ in pairs]
+                    seconds.extend(t for _, t in pairs)
                 except (KilledWorker, FutureCancelledError) as exc:
-                    result = TaskLost(f"worker lost ({type(exc).__name__}): {exc}"[:400])
+                    lost = TaskLost(f"worker lost ({type(exc).__name__}): {exc}"[:400])
+                    results = [lost] * len(chunk)
                 fut.release()
                 feed()
-                yield i, result
+                yield from zip(chunk, results, strict=True)
         finally:
             for fut in pending:
                 fut.cancel()
