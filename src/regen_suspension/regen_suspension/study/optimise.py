@@ -73,6 +73,7 @@ from regen_suspension.study.spec import (
     Value,
     allowed,
     coerce,
+    distinct,
     nest,
     parse_range,
     parse_spec,
@@ -169,13 +170,7 @@ class OptimiseSpec:
 
 def _dimension(name: str, entry: Any) -> Dimension:
     if isinstance(entry, list):
-        choices = tuple(coerce(name, v) for v in entry)
-        if not choices:
-            raise SpecError(
-                f"parameters: {name} is empty: give at least one value (allowed {allowed(name)})"
-            )
-        if len(set(choices)) != len(choices):
-            raise SpecError(f"parameters: {name} repeats a value: {list(choices)!r}")
+        choices = distinct(name, tuple(coerce(name, v) for v in entry), "parameters")
         return Dimension(name, choices=choices)
     if isinstance(entry, Mapping):
         return Dimension(name, range=parse_range(name, entry, "parameters"))

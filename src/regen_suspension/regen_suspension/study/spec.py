@@ -292,13 +292,22 @@ def parse_axis(name: str, entry: Any, where: str = "parameters") -> Axis:
             f"{where}: {name} must be a list of values or {{low, high, num}} "
             f"(allowed {allowed(name)}); a single value goes under fixed"
         )
+    return Axis(name, distinct(name, values, where))
+
+
+def distinct(name: str, values: tuple[Value, ...], where: str) -> tuple[Value, ...]:
+    """``values`` of ``name``, checked: at least one, none twice.
+
+    Raises:
+        SpecError: no value, or a value given twice.
+    """
     if not values:
         raise SpecError(
             f"{where}: {name} is empty: give at least one value (allowed {allowed(name)})"
         )
     if len(set(values)) != len(values):
         raise SpecError(f"{where}: {name} repeats a value: {list(values)!r}")
-    return Axis(name, values)
+    return values
 
 
 @dataclass(frozen=True)
