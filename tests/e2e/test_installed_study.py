@@ -100,6 +100,7 @@ def _cell_lines(journal: Path) -> int:
         return 0
 
 
+@pytest.mark.slow  # three sweeps of 24 cells of 30 s: about 20 s on 2 cores
 def test_a_killed_sweep_loses_only_its_cells_in_flight(install_dir: Path, tmp_path: Path) -> None:
     spec = tmp_path / "s.yaml"
     spec.write_text(KILL_SPEC)
