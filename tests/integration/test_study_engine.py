@@ -352,3 +352,19 @@ def test_a_sweep_on_an_existing_cluster_gives_the_same_rows(
     assert remote.cell_rows == local.cell_rows
     with pytest.raises(EngineError, match="--workers sizes the embedded cluster"):
         Engine(scheduler=external_cluster, workers=2)
+
+
+def test_the_sweep_benchmark_runs_all_three_on_the_same_cells(capsys) -> None:
+    from regen_suspension import bench_sweep
+
+    res = bench_sweep.run(cells=4, duration_s=1.0, rounds=1)
+    out = capsys.readouterr().out
+    rate = res["cells_per_s"]
+    assert set(rate) == {"direct", "1 worker", "2 workers"} and min(rate.values()) > 0.0
+    assert res["identical"] is True
+    speedup = rate["2 workers"] / rate["1 worker"]
+    assert res["speedup_2_over_1"] == pytest.approx(speedup)
+    assert res["overhead_fraction"] == pytest.approx(rate["direct"] / rate["1 worker"] - 1.0)
+    minutes = 10_000 / rate["1 worker"] / (64 * min(1.0, speedup / 2.0)) / 60.0
+    assert res["projection_minutes"] == pytest.approx(minutes)
+    assert "2 workers / 1 worker:" in out and "projection: 10000 cells of 1 s on 64" in out

@@ -453,3 +453,15 @@ def test_chunks_fill_a_second_but_keep_every_thread_busy() -> None:
     assert chunk_size([0.25], 6, 2) == 1  # the tail: one each for every thread
     assert chunk_size([0.0], 3, 1) == 1
     assert chunk_size([0.25], 0, 2) == 0
+
+
+def test_the_sweep_benchmark_refuses_what_it_cannot_measure_and_compares_every_figure() -> None:
+    from regen_suspension import bench_sweep
+
+    assert bench_sweep.refusal(16, 60.0) is None
+    assert "at least 2" in str(bench_sweep.refusal(1, 60.0))
+    assert "at least one block (0.05 s)" in str(bench_sweep.refusal(4, 0.01))
+    a = [outcome("x", net_power_w=1.0), outcome("y")]
+    assert bench_sweep._same(a, list(a))
+    assert not bench_sweep._same(a, [a[0], outcome("y", travel_peak_m=1e-300)])
+    assert not bench_sweep._same(a, [a[0], CellOutcome("y", "failed", "e", a[1].metrics)])

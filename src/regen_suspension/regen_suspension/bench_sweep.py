@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from regen_suspension.closed_loop import scenario_from_params
-from regen_suspension.study.engine import Engine
+from regen_suspension.study.engine import TASK_TARGET_S, Engine
 from regen_suspension.study.evaluate import CellOutcome, evaluate, warm
 from regen_suspension.study.spec import Cell, MixEntry, Runs
 
@@ -180,7 +180,9 @@ def run(cells: int = 16, duration_s: float = 60.0, rounds: int = 3) -> dict[str,
         f"projection: {PROJECTION_CELLS} cells of {duration_s:g} s on {PROJECTION_CORES} "
         f"single-threaded workers = {PROJECTION_CELLS} × {one_cell:.3f} s / "
         f"({PROJECTION_CORES} × {eff:.2f} parallel efficiency) = {60 * hours:.1f} min "
-        f"({PROJECTION_CORES / one_cell:.0f} tasks/s for the scheduler; "
+        f"({PROJECTION_CORES / one_cell:.0f} cells/s, in tasks of about "
+        f"{max(one_cell, TASK_TARGET_S):.1f} s: "
+        f"{PROJECTION_CORES / max(one_cell, TASK_TARGET_S):.0f} tasks/s for the scheduler; "
         f"one machine with these 2 workers: {PROJECTION_CELLS / rate['2 workers'] / 3600:.1f} h)"
     )
     return {
