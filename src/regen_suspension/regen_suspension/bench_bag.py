@@ -134,3 +134,28 @@ def run(
         f"sim second and {real_time_factor:g}× real time (lockstep, composed)"
     )
     return out
+
+
+HISTORY_DESCRIPTION = (
+    "Writing the recorded graph's stream: the recorder's writer (mcap's Writer with the 0.5 s "
+    "sim-time flush policy), mcap's Writer alone and the floor (records packed by hand), "
+    "median microseconds per message over alternating rounds in one process."
+)
+HISTORY_COLUMNS = (
+    "recorder (us/msg)",
+    "mcap Writer (us/msg)",
+    "floor (us/msg)",
+    "recorder / floor",
+)
+
+
+def history_rows(result: dict[str, float]) -> list[list[str]]:
+    """The history's cells of one run."""
+    return [
+        [
+            f"{result['ours_us']:.2f}",
+            f"{result['library_us']:.2f}",
+            f"{result['floor_us']:.2f}",
+            f"{result['ours_vs_floor']:.2f}",
+        ]
+    ]

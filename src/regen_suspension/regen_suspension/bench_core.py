@@ -19,19 +19,16 @@ and the load.
 
 from __future__ import annotations
 
-import os
-import platform
 import statistics
-import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from quarter_car_node.compiled import COMPILED, REFERENCE, Kernel
 from regen_graph.contract import Mode
+from regen_suspension import bench_history
 from regen_suspension.closed_loop import (
     ClosedLoopResult,
     ClosedLoopScenario,
@@ -41,7 +38,6 @@ from regen_suspension.closed_loop import (
 from road_profile_node.drive import RoughnessSchedule
 from road_profile_node.iso8608 import phi0_for_class
 
-DEFAULT_HISTORY = Path("docs/results/benchmarks.md")
 GOAL_RTF = 1000.0
 """The compiled default scenario's goal (real-time factor)."""
 GOAL_RATIO = 40.0
@@ -148,91 +144,57 @@ def measure(case: Case, repeats: int) -> dict[str, Any]:
     return out
 
 
-def machine() -> str:
-    """CPU model and usable cores."""
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:  # pragma: no cover - not Linux
-        pass
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    return f"{model}, {cores} cores"
-
-
-def code_version() -> str:
-    """The git commit of the working directory, if it is a checkout ("n/a" if not)."""
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "n/a"
-    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "n/a"
-
-
-def _load() -> str:
-    try:
-        return "/".join(f"{x:.2f}" for x in os.getloadavg())
-    except OSError:  # pragma: no cover
-        return "n/a"
-
-
-HISTORY_HEADER = (
-    "# Benchmark history\n\n"
-    "Written by `benchmark core` (one row per case and run): real-time factors from the CPU "
-    "time of the benchmark's process, median [min-max] over the repeats, reference and "
-    "compiled kernels alternating in one process; code is the commit of the directory it ran "
-    "in; load is the 1/5/15-minute load average at the start.\n\n"
-    "| date (UTC) | code | machine | load | case | reference RTF | compiled RTF | ratio | "
-    "compiled us/block | max rel. difference |\n"
-    "|---|---|---|---|---|---|---|---|---|---|\n"
+HISTORY_DESCRIPTION = (
+    "The closed loop without ROS: real-time factors from the CPU time of the benchmark's "
+    "process, median [min-max] over the repeats, the pure-Python reference kernels and the "
+    "compiled ones alternating in one process; the largest relative difference of the run's "
+    "figures between them."
+)
+HISTORY_COLUMNS = (
+    "case",
+    "reference RTF",
+    "compiled RTF",
+    "ratio",
+    "compiled us/block",
+    "max rel. difference",
 )
 
 
-def append_history(
-    path: Path, rows: dict[str, dict[str, Any]], labels: dict[str, str], load: str
-) -> None:
-    """Append one row per case to the markdown history (created with its header)."""
-    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M")
-    code = code_version()
-    lines = []
+def history_rows(rows: dict[str, dict[str, Any]], labels: dict[str, str]) -> list[list[str]]:
+    """The history's cells of one run, one row per case."""
+    out = []
     for key, r in rows.items():
         ref = (
             f"{r['reference_rtf']:.0f} [{r['reference_rtf_min']:.0f}-{r['reference_rtf_max']:.0f}]"
         )
         com = f"{r['compiled_rtf']:.0f} [{r['compiled_rtf_min']:.0f}-{r['compiled_rtf_max']:.0f}]"
-        tail = f"{r['compiled_us_per_block']:.1f} | {r['max_rel_difference']:.1e}"
-        lines.append(
-            f"| {stamp} | {code} | {machine()} | {load} | {labels[key]} | {ref} | {com} | "
-            f"{r['ratio']:.1f} | {tail} |\n"
+        out.append(
+            [
+                labels[key],
+                ref,
+                com,
+                f"{r['ratio']:.1f}",
+                f"{r['compiled_us_per_block']:.1f}",
+                f"{r['max_rel_difference']:.1e}",
+            ]
         )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    new = not path.exists()
-    with path.open("a", encoding="utf-8") as fh:
-        if new:
-            fh.write(HISTORY_HEADER)
-        fh.writelines(lines)
+    return out
 
 
 def run(
-    repeats: int = 5, duration_s: float = 120.0, history: Path | None = DEFAULT_HISTORY
+    repeats: int = 5,
+    duration_s: float = 120.0,
+    history: Path | None = bench_history.DEFAULT_HISTORY,
 ) -> dict[str, Any]:
     """Measure, print and record; returns the numbers by case."""
-    load = _load()
+    load = bench_history.load()
     chosen = cases(duration_s)
     rows = {case.key: measure(case, repeats) for case in chosen}
     labels = {case.key: case.label for case in chosen}
-    print(f"core benchmark: {machine()}, load {load}, {repeats} runs per kernel, alternating")
+    print(
+        f"core benchmark: {bench_history.machine()}, load {load}, {repeats} runs per kernel, "
+        "alternating"
+    )
     print(
         f"{'case':46s} {'reference RTF':>16s} {'compiled RTF':>18s} {'ratio':>7s} "
         f"{'us/block':>9s} {'max rel diff':>12s}"
@@ -255,9 +217,11 @@ def run(
     )
     met = fast and ratio
     if history is not None:
-        append_history(history, rows, labels, load)
+        bench_history.append(
+            history, "core", HISTORY_DESCRIPTION, HISTORY_COLUMNS, history_rows(rows, labels), load
+        )
         print(f"history: {history}")
-    return {**rows, "load": load, "machine": machine(), "goals_met": float(met)}
+    return {**rows, "load": load, "machine": bench_history.machine(), "goals_met": float(met)}
 
 
 if __name__ == "__main__":

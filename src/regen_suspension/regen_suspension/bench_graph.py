@@ -129,3 +129,45 @@ def run(duration_s: float = 60.0, runs: int = 5) -> dict[str, float]:
         "recording ≥ 0.8 of the composed speed"
     )
     return out
+
+
+HISTORY_DESCRIPTION = (
+    "The whole graph at 1 kHz physics on the default scenario: real-time factor of each "
+    "configuration (median of the runs, each in a process of its own), its fraction of the "
+    "reference closed loop without ROS measured in the same rounds, and the recorded run's "
+    "speed against the unrecorded one (goal >= 0.8)."
+)
+HISTORY_COLUMNS = ("configuration", "runs", "RTF", "of the reference", "dropped")
+
+
+def history_rows(result: dict[str, float]) -> list[list[str]]:
+    """The history's cells of one run, one row per configuration."""
+    rows = [
+        [
+            "reference closed loop (no ROS)",
+            f"{result['runs']:.0f}",
+            f"{result['closed_loop_rtf']:.1f}",
+            "1",
+            "-",
+        ]
+    ]
+    for key, (label, _) in GRAPH_ROWS.items():
+        rows.append(
+            [
+                label,
+                f"{result['runs']:.0f}",
+                f"{result[f'{key}_rtf']:.1f}",
+                f"{result[f'{key}_fraction_of_reference']:.3f}",
+                f"{result[f'{key}_dropped']:.0f}",
+            ]
+        )
+    rows.append(
+        [
+            "recorded / unrecorded",
+            f"{result['runs']:.0f}",
+            f"{result['record_ratio']:.3f}",
+            "-",
+            "-",
+        ]
+    )
+    return rows

@@ -182,5 +182,34 @@ def _full_study_estimate(
     return total
 
 
+HISTORY_DESCRIPTION = (
+    "The harvest study's subset under scipy's solve_ivp RK45 (the baseline) and the project's "
+    "exact discretisation, in one process; the worst deviation of a cell's mean power from "
+    "the oracle for each."
+)
+HISTORY_COLUMNS = (
+    "samples",
+    "RK45 (s)",
+    "exact (s)",
+    "speed-up",
+    "worst error RK45",
+    "worst error exact",
+)
+
+
+def history_rows(result: dict[str, float]) -> list[list[str]]:
+    """The history's cells of one run."""
+    return [
+        [
+            f"{result['samples']:.0f}",
+            f"{result['rk45_s']:.1f}",
+            f"{result['project_s']:.2f}",
+            f"{result['speed_ratio']:.0f}",
+            f"{100 * result['rk45_worst_rel_error']:.2f} %",
+            f"{100 * result['project_worst_rel_error']:.2f} %",
+        ]
+    ]
+
+
 if __name__ == "__main__":
     run()

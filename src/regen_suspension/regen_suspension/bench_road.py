@@ -121,5 +121,25 @@ def run(n_samples: int = 1_000_000, n_components: int = 10_000) -> dict[str, flo
     return result
 
 
+HISTORY_DESCRIPTION = (
+    "Road generation, 10^6 samples of class C from 10^4 components: the chunked numpy direct "
+    "sum (the baseline) against the chirp-z fast path, in one process; the largest deviation "
+    "from the direct sum as a fraction of the road's RMS."
+)
+HISTORY_COLUMNS = ("direct sum (s)", "chirp-z (s)", "speed-up", "max deviation / RMS")
+
+
+def history_rows(result: dict[str, float]) -> list[list[str]]:
+    """The history's cells of one run."""
+    return [
+        [
+            f"{result['direct_s']:.1f}",
+            f"{result['fast_s']:.3f}",
+            f"{result['speedup']:.0f}",
+            f"{result['max_rel_error']:.1e}",
+        ]
+    ]
+
+
 if __name__ == "__main__":
     run()

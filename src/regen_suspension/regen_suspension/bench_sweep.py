@@ -202,3 +202,38 @@ def run(cells: int = 16, duration_s: float = 60.0, rounds: int = 3) -> dict[str,
         "identical": identical,
         "projection_minutes": 60.0 * hours,
     }
+
+
+HISTORY_DESCRIPTION = (
+    "The design-study engine: cells of the closed loop per second called directly, on an "
+    "embedded Dask cluster of 1 and of 2 workers (medians of the rounds, one process), the "
+    "engine's overhead per cell against the direct call, and the projection of 10^4 cells "
+    "on 64 workers."
+)
+HISTORY_COLUMNS = (
+    "cells x duration",
+    "direct (cells/s)",
+    "1 worker (cells/s)",
+    "2 workers (cells/s)",
+    "2 / 1",
+    "overhead per cell",
+    "identical",
+    "64-core projection (min)",
+)
+
+
+def history_rows(result: dict[str, Any]) -> list[list[str]]:
+    """The history's cells of one run."""
+    rate = result["cells_per_s"]
+    return [
+        [
+            f"{result['cells']} x {result['duration_s']:g} s",
+            f"{rate['direct']:.2f}",
+            f"{rate['1 worker']:.2f}",
+            f"{rate['2 workers']:.2f}",
+            f"{result['speedup_2_over_1']:.2f}",
+            f"{100 * result['overhead_fraction']:+.1f} %",
+            "yes" if result["identical"] else "NO",
+            f"{result['projection_minutes']:.1f}",
+        ]
+    ]

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from regen_suspension import bench_history
 from regen_suspension.cli import os_error_text, positive_count, positive_seconds
 
 
@@ -57,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--history",
         type=Path,
         default=Path("docs/results/benchmarks.md"),
-        help="core benchmark: markdown file the run appends its medians to ('-': none)",
+        help="markdown file each benchmark appends its medians to, in its own section "
+        "(default docs/results/benchmarks.md; '-': none)",
     )
     p.add_argument(
         "--runs",
@@ -104,40 +106,51 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"benchmark: error: sweep: {reason}", file=sys.stderr)
             return 2
     results: dict[str, Any] = {}
+    history = None if str(args.history) == "-" else args.history
+
+    def keep(name: str, module: Any, result: Any) -> None:
+        results[name] = result
+        if history is not None:
+            rows = module.history_rows(result)
+            bench_history.append(
+                history, name, module.HISTORY_DESCRIPTION, module.HISTORY_COLUMNS, rows, load
+            )
+            print(f"history: {history} ({name})")
+
+    load = bench_history.load()
     if args.which in ("road", "all"):
         from regen_suspension import bench_road
 
-        results["road"] = bench_road.run()
+        keep("road", bench_road, bench_road.run())
     if args.which in ("integrator", "all"):
         from regen_suspension import bench_integrator
 
-        results["integrator"] = bench_integrator.run()
+        keep("integrator", bench_integrator, bench_integrator.run())
     if args.which in ("core", "all"):
         from regen_suspension import bench_core
 
         if args.repeats < 1 or not args.core_duration > 0.0:
             print("benchmark: --repeats must be >= 1 and --core-duration > 0 s", file=sys.stderr)
             return 2
-        history = None if str(args.history) == "-" else args.history
         results["core"] = bench_core.run(args.repeats, args.core_duration, history)
     if args.which in ("graph", "all"):
         from regen_suspension import bench_graph
 
         try:
-            results["graph"] = bench_graph.run(duration_s=args.duration, runs=args.runs)
+            graph = bench_graph.run(duration_s=args.duration, runs=args.runs)
         except ValueError as exc:  # a duration the scenario refuses (under one block)
             print(f"benchmark: error: graph: {exc}", file=sys.stderr)
             return 2
+        keep("graph", bench_graph, graph)
     if args.which in ("bag", "all"):
         from regen_suspension import bench_bag
 
-        results["bag"] = bench_bag.run()
+        keep("bag", bench_bag, bench_bag.run())
     if args.which in ("sweep", "all"):
         from regen_suspension import bench_sweep
 
-        results["sweep"] = bench_sweep.run(
-            args.sweep_cells, args.sweep_duration, args.sweep_rounds
-        )
+        sweep = bench_sweep.run(args.sweep_cells, args.sweep_duration, args.sweep_rounds)
+        keep("sweep", bench_sweep, sweep)
     if args.json is not None:
         try:
             args.json.write_text(json.dumps(results, indent=2, default=float) + "\n")
