@@ -40,7 +40,7 @@ deterministic: a scenario gives the same result to the bit.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -600,14 +600,3 @@ _ACTUATOR_POWER = STATE_CHANNELS.index("actuator_power_w")
 _DISTANCE = ROAD_CHANNELS.index("distance_m")
 _ROAD_ELEVATION = ROAD_CHANNELS.index("elevation_m")
 _ROAD_SPEED = ROAD_CHANNELS.index("speed_mps")
-
-
-def run_many(scenarios: Sequence[ClosedLoopScenario], workers: int = 1) -> list[ClosedLoopResult]:
-    """Run scenarios, in ``workers`` processes when > 1 (results in the given order)."""
-    if workers <= 1 or len(scenarios) <= 1:
-        return [run_closed_loop(s) for s in scenarios]
-    import multiprocessing
-
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(workers, len(scenarios))) as pool:
-        return pool.map(run_closed_loop, scenarios, chunksize=1)
