@@ -17,8 +17,20 @@ def test_graph_benchmark_reports_every_configuration_and_the_reference(
 ) -> None:
     exe = install_dir / "regen_suspension" / "lib" / "regen_suspension" / "benchmark"
     out = tmp_path / "bench.json"
+    history = tmp_path / "benchmarks.md"  # (not the repository's docs/results/benchmarks.md)
     res = subprocess.run(
-        [str(exe), "graph", "--duration", "2", "--runs", "1", "--json", str(out)],
+        [
+            str(exe),
+            "graph",
+            "--duration",
+            "2",
+            "--runs",
+            "1",
+            "--json",
+            str(out),
+            "--history",
+            str(history),
+        ],
         capture_output=True,
         text=True,
         env=dict(os.environ),
@@ -52,3 +64,4 @@ def test_graph_benchmark_reports_every_configuration_and_the_reference(
             g[f"{key}_rtf"] / g["closed_loop_rtf"]
         )
     assert "median with / without" in res.stdout and "reference closed loop" in res.stdout
+    assert "## graph" in history.read_text()
