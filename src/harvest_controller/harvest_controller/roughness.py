@@ -42,6 +42,7 @@ import functools
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -122,9 +123,8 @@ class RoughnessParams:
             )
 
 
-@dataclass(frozen=True)
-class RoughnessEstimate:
-    """The estimate after a block.
+class RoughnessEstimate(NamedTuple):
+    """The estimate after a block (a named tuple: the estimator makes one every block).
 
     Attributes:
         phi0_m3_per_rad: Estimated Φ0 (m³/rad); 0 before any sample was counted.
@@ -323,16 +323,11 @@ class RoughnessEstimator:
             )
             if status != roughness_kernel.OK:
                 raise RoughnessError("accelerometer samples must be finite")
-            phi0, samples, changed = io[roughness_kernel.PHI0 :].tolist()
+            phi0, samples, changed = io.tolist()[roughness_kernel.PHI0 :]
             if changed:
                 total = int(samples)
-                # RoughnessEstimate's fields in order, without its frozen __init__ (once a block)
-                estimate = self._estimate = object.__new__(RoughnessEstimate)
-                estimate.__dict__.update(
-                    phi0_m3_per_rad=phi0,
-                    class_index=class_index_of(phi0),
-                    valid=total >= self._window_n,
-                    window_s=total * self.dt_s,
+                self._estimate = RoughnessEstimate(
+                    phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s
                 )
             return self._estimate
         if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):

@@ -30,6 +30,7 @@ FloatArray = npt.NDArray[np.float64]
 
 CAR_CHANNELS = STATE_CHANNELS[:-1]
 """The state channels the car computes; the last, ``speed_mps``, is the road's."""
+_CAR_SUMS = len(CAR_CHANNELS)
 _SPEED = STATE_CHANNELS.index("speed_mps")
 
 
@@ -190,7 +191,7 @@ class CarStage:
         n = t.samples
         out = self._out
         samples = np.empty((n, len(STATE_CHANNELS))) if out is None else out[k * n : k * n + n]
-        sums = np.empty(len(CAR_CHANNELS))
+        sums = np.empty(_CAR_SUMS)
         self._car.step_into(elevation, law, samples, CAR_CHANNELS, sums)
         samples[:, _SPEED] = speed
         return CarBlock(k, k * t.block_ns, t.dt_ns, samples, sums)

@@ -536,8 +536,9 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
         # RunTotals.add_state, with the sums the car's kernel took as numpy does
         power = samples[:, damper_power]
         sums = b.sums
+        # (ndarray.dot is np.dot without its dispatch: the same BLAS call)
         totals.add_state_sums(
-            float(sums[damper_power]), float(np.dot(power, power)), float(sums[actuator_power]), n
+            sums.item(damper_power), float(power.dot(power)), sums.item(actuator_power), n
         )
         decision = controller.step(k, samples, soc)
         on_decision(decision)
