@@ -72,7 +72,13 @@ def test_installed_nodes_as_processes(install_dir: Path, tmp_path: Path) -> None
                 and counts.get(graph.CLOCK.name, 0) >= 5
             )
 
-        while time.monotonic() < deadline and not enough():
+        # Discovery may list a publisher after its messages arrived (a loaded machine):
+        # wait for every topic of the contract too before asserting on them.
+        def discovered() -> bool:
+            found = dict(node.get_topic_names_and_types())
+            return all(t.name in found for t in graph.ALL_TOPICS)
+
+        while time.monotonic() < deadline and not (enough() and discovered()):
             executor.spin_once(timeout_sec=0.1)
         assert all(p.poll() is None for p in procs), [p.communicate()[1] for p in procs]
         # Topics and types as the contract says.
