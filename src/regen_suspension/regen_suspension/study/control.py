@@ -252,11 +252,13 @@ def write_markdown(
     rows: Sequence[ControlRow], path: Path, args: argparse.Namespace, wall_s: float
 ) -> None:
     """``control.md``: settings, the full table and what to read from it."""
+    timing = ClosedLoopScenario()  # the study's cells keep the default timing
     lines = [
         "# Controller comparison",
         "",
         f"Each run: {args.duration:g} s at constant speed on one ISO 8608 realisation per "
-        f"class and speed (the same road for every strategy), physics at 1 kHz, 20-sample "
+        f"class and speed (the same road for every strategy), physics at "
+        f"{1.0 / timing.dt_s:g} Hz, {timing.samples_per_block}-sample "
         f"exchange blocks, preference `{args.preference}`, mechanical damper "
         f"{args.mechanical_damping:g} N·s/m in parallel with the machine, the power chain's "
         f"defaults (12 V battery). Ride figures after the first {args.settle:g} s. "
