@@ -79,15 +79,24 @@ from regen_graph.contract import Mode as Mode
 
 # --------------------------------------------------------------------------- QoS
 
+LOOP_DEPTH = 1000
+"""History of every data topic, publisher and subscriber side. In the loop at most W + 1
+messages of a topic are in flight (W = ``lookahead_blocks`` <= 100, the road's blocks; one
+for every other input: the lockstep waits for each); the rest is room for a listener that
+falls behind (a recorder, a bridge, ``simulate``'s summary may lag 1000 messages of a topic,
+50 s of sim time at 20 blocks/s, before it loses one)."""
+
 LOOP_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
+    depth=LOOP_DEPTH,
     reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    durability=DurabilityPolicy.VOLATILE,
 )
-"""Closed-loop and recorded data: reliable, deep enough that nothing is lost in lockstep
-(at most a few blocks are in flight), transient-local so that a node or recorder that
-matches a moment late still receives the first blocks."""
+"""The loop's data and what inspects it: reliable, so the lockstep loses nothing; volatile, so
+a reader sees current data and any publisher with the default QoS (reliable, volatile, depth
+10: ``ros2 topic pub``, a user's node) can feed an input. Nothing is lost at the start
+either: a node holds its first messages on a topic until that topic's consumers have
+subscribed (:func:`required_subscribers`)."""
 
 CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -95,7 +104,8 @@ CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
-"""``/clock``: reliable so that sim-time timers see every step."""
+"""``clock``: reliable so that sim-time timers see every step (a best-effort reader, as
+rclpy's time source, matches it too)."""
 
 CONFIG_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -103,7 +113,8 @@ CONFIG_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
-"""Configuration a node runs with: the last one, latched for whoever starts later."""
+"""Configuration a node runs with: the last one, latched for whoever starts later (as
+``/robot_description``; a publisher needs ``--qos-durability transient_local``)."""
 
 VIEW_QOS = qos_profile_sensor_data
 """Only for what only feeds a viewer."""
@@ -114,10 +125,28 @@ VIEW_QOS = qos_profile_sensor_data
 EVERY_NODE = "every node"
 """``Topic.publisher`` of a topic that each graph node publishes (``/diagnostics``)."""
 
+SUMMARY = "summary_collector"
+"""The node that sums a run up (``simulate``'s, or the ``summary`` executable's)."""
+
 
 @dataclass(frozen=True)
 class Topic:
-    """One topic of the graph: name, message type, QoS and who publishes it."""
+    """One topic of the graph: name, message type, QoS, who publishes and who takes it.
+
+    Attributes:
+        name: The topic in the root namespace (``/road/profile``); nodes use it relative
+            (:attr:`relative`), so ``-r __ns:=/car2`` moves the whole graph, and bags and
+            viewers name it so.
+        msg_type: The message type.
+        qos: Its QoS (publishers and subscribers alike).
+        publisher: The node that publishes it (one per topic and namespace).
+        description: What it carries.
+        channels: The channels of a block or record.
+        subscribers: The nodes that take it (the loop's and the summary); a publisher holds
+            its first messages until they have subscribed.
+        held: Publications wait for the subscribers (False for the latched configuration
+            and the 1 Hz diagnostics, which repeat themselves).
+    """
 
     name: str
     msg_type: Any
@@ -125,6 +154,13 @@ class Topic:
     publisher: str
     description: str
     channels: tuple[str, ...] = ()
+    subscribers: tuple[str, ...] = ()
+    held: bool = True
+
+    @property
+    def relative(self) -> str:
+        """The name nodes publish and subscribe with, relative to their namespace."""
+        return self.name.lstrip("/")
 
 
 CLOCK = Topic("/clock", Clock, CLOCK_QOS, "road_profile_node", "Sim time; one owner.")
@@ -135,6 +171,7 @@ ROAD_PROFILE = Topic(
     "road_profile_node",
     "Road under the wheel, one block per exchange period at the physics rate.",
     ROAD_CHANNELS,
+    ("quarter_car_node", SUMMARY),
 )
 SUSPENSION_STATE = Topic(
     contract.STATE_TOPIC,
@@ -144,6 +181,7 @@ SUSPENSION_STATE = Topic(
     "Body and wheel motion, accelerometers, travel, damper velocity, forces and power, one "
     "block per exchange period at the signal rate.",
     STATE_CHANNELS,
+    ("harvest_controller", "boost_converter_node", SUMMARY),
 )
 BODY_IMU = Topic(
     "/suspension/body/imu",
@@ -166,6 +204,7 @@ ACTUATOR_LAW = Topic(
     "boost_converter_node",
     "Force law of the machine for the next exchange period (the physical loop).",
     LAW_CHANNELS,
+    ("quarter_car_node", "road_profile_node"),
 )
 CONVERTER_STATE = Topic(
     "/converter/state",
@@ -174,6 +213,7 @@ CONVERTER_STATE = Topic(
     "boost_converter_node",
     "Duty cycle, emulated damping, voltages, power flow and losses over the last block.",
     CONVERTER_CHANNELS,
+    (SUMMARY,),
 )
 BATTERY_STATE = Topic(
     contract.BATTERY_TOPIC,
@@ -181,6 +221,8 @@ BATTERY_STATE = Topic(
     LOOP_QOS,
     "boost_converter_node",
     "Battery voltage, current, charge and state of charge.",
+    (),
+    ("harvest_controller", SUMMARY),
 )
 HARVEST_COMMAND = Topic(
     contract.COMMAND_TOPIC,
@@ -189,9 +231,16 @@ HARVEST_COMMAND = Topic(
     "harvest_controller",
     "Mode and command for the machine and converter, for the next exchange period.",
     COMMAND_CHANNELS,
+    ("boost_converter_node",),
 )
 HARVEST_MODE = Topic(
-    "/harvest/mode", String, LOOP_QOS, "harvest_controller", "Operating mode, on change."
+    "/harvest/mode",
+    String,
+    LOOP_QOS,
+    "harvest_controller",
+    "Operating mode, on change.",
+    (),
+    (SUMMARY,),
 )
 ROUGHNESS = Topic(
     "/harvest/roughness",
@@ -207,6 +256,9 @@ DIAGNOSTICS = Topic(
     LOOP_QOS,
     EVERY_NODE,
     "Health and counters; an ERROR status names a block the lockstep refused (the run ends).",
+    (),
+    ("road_profile_node", SUMMARY),
+    held=False,
 )
 VEHICLE = Topic(
     "/suspension/vehicle",
@@ -215,6 +267,9 @@ VEHICLE = Topic(
     "quarter_car_node",
     "The vehicle the car runs (its parameters m1 ... mechanical_damping); the controller "
     "designs its laws for it.",
+    (),
+    ("harvest_controller",),
+    held=False,
 )
 CHAIN = Topic(
     "/converter/chain",
@@ -222,6 +277,9 @@ CHAIN = Topic(
     CONFIG_QOS,
     "boost_converter_node",
     "The power chain the converter runs (its parameters); the controller respects its limits.",
+    (),
+    ("harvest_controller",),
+    held=False,
 )
 
 ALL_TOPICS: tuple[Topic, ...] = (
@@ -241,6 +299,30 @@ ALL_TOPICS: tuple[Topic, ...] = (
     CHAIN,
 )
 TOPICS_BY_NAME: dict[str, Topic] = {t.name: t for t in ALL_TOPICS}
+
+DECLARED_SUBSCRIBERS = frozenset(s for t in ALL_TOPICS for s in t.subscribers)
+"""Every node the contract says subscribes to some topic."""
+
+
+def required_subscribers(topic: Topic, wait_for: Sequence[str] = ()) -> tuple[str, ...]:
+    """The nodes a publisher of ``topic`` waits for before its first message goes out.
+
+    The loop's consumers of the topic always; of the ``wait_for`` nodes, those the contract
+    names (the summary) where it says they subscribe, any other (a recorder, a bridge) on
+    every topic.
+    """
+    loop = [s for s in topic.subscribers if s in NODE_NAMES]
+    extra = [
+        w
+        for w in wait_for
+        if w not in loop and (w in topic.subscribers or w not in DECLARED_SUBSCRIBERS)
+    ]
+    return tuple(loop + extra)
+
+
+def topics_taken_by(node: str) -> tuple[Topic, ...]:
+    """The topics the contract says ``node`` subscribes to."""
+    return tuple(t for t in ALL_TOPICS if node in t.subscribers)
 
 
 # --------------------------------------------------------------------------- time

@@ -255,6 +255,8 @@ class Join:
         given: Inputs known in advance, by block (e.g. "no state before block 0").
         grid: The block grid, or None until the first block tells it (:meth:`set_grid`);
             until then a message stamped after 0 is held (at most MAX_EARLY_MESSAGES).
+        offsets: Input name → what its block k is joined as (k + offset): the converter
+            makes law k+1 from state k. Refusals name the input's own block.
     """
 
     def __init__(
@@ -263,8 +265,10 @@ class Join:
         first: int = 0,
         given: Mapping[str, Mapping[int, Any]] | None = None,
         grid: BlockGrid | None = None,
+        offsets: Mapping[str, int] | None = None,
     ) -> None:
         self.horizons = dict(horizons)
+        self.offsets = dict(offsets or {})
         self.next = first
         self.grid = grid
         self._have: dict[str, dict[int, Any]] = {name: {} for name in self.horizons}
@@ -298,33 +302,35 @@ class Join:
         self.put(name, stamp_ns, self.grid.index(name, stamp_ns), value)
 
     def put(self, name: str, stamp_ns: int, k: int, value: Any) -> None:
-        """Take input ``name`` of block k.
+        """Take input ``name`` of block k (its own block: see ``offsets``).
 
         Raises:
             BlockRefused: block k was taken already, is ahead of the input's horizon, or
                 already has this input.
         """
         have = self._have[name]
-        if k < self.next:
+        offset = self.offsets.get(name, 0)
+        key, waits = k + offset, self.next - offset
+        if key < self.next:
             raise BlockRefused(
                 name, stamp_ns, k, f"block {k} was taken already (a repeat or a second publisher)"
             )
-        if k > self.next + self.horizons[name]:
+        if key > self.next + self.horizons[name]:
             raise BlockRefused(
                 name,
                 stamp_ns,
                 k,
-                f"ahead of the loop: the node waits for block {self.next}",
+                f"ahead of the loop: the node waits for block {waits}",
             )
-        if k in have:
+        if key in have:
             raise BlockRefused(
                 name, stamp_ns, k, "a second message for the same block (a second publisher?)"
             )
-        have[k] = value
+        have[key] = value
 
     def has(self, name: str, k: int) -> bool:
         """True when input ``name`` of block k is in (and not handed out yet)."""
-        return k in self._have[name]
+        return k + self.offsets.get(name, 0) in self._have[name]
 
     def ready(self) -> Iterator[tuple[int, dict[str, Any]]]:
         """Hand out (k, {input: value}) for every complete block from the next one, in order."""

@@ -4,14 +4,22 @@ The physics stays in the pure cores; this module only wires ROS 2 to them:
 
 * :func:`declare_parameters` declares a node's :class:`~regen_graph.parameters.ParamSpec`
   table with descriptors and returns the node's typed configuration, built by the
-  package's pure ``from_params``. A bad value at start raises
-  :class:`StartupParameterError` (``run_node`` prints it and exits 2); at run time a
+  package's pure ``from_params``. The start values come from the node's command line in
+  the project's precedence (:mod:`regen_graph.overrides`: later files over earlier ones,
+  ``-p`` over files, ``/**`` and node sections alike), strictly typed; a bad value, a value
+  of another type or a name the node does not have (a typo in its section) raises
+  :class:`StartupParameterError` (``run_node`` prints it and exits 2). At run time a
   change is validated in the on-set callback (refused with the reason: the node keeps its
   last good configuration) and applied in the post-set callback.
 * :class:`Health` counts what a node received, published and refused, and publishes it
   on ``/diagnostics``; a refused block is published at once as an ERROR status that names
   the node, the topic and the block, and ends the run (the road and ``simulate`` listen).
-* :class:`GraphNode` is the base of the four loop nodes.
+* :class:`HeldPublisher` holds a node's first messages on a topic until the topic's
+  consumers have subscribed (the topics are volatile: nothing reaches a reader that is
+  not matched yet).
+* :class:`GraphNode` is the base of the four loop nodes: it also refuses a message on a
+  lockstep input that has a second publisher (a second graph or a stray publisher in the
+  namespace), naming every publisher.
 * :func:`run_node` is the Jazzy ``main()``: init, spin, clean exit on SIGINT or SIGTERM,
   non-zero when the node's run failed.
 """
@@ -19,6 +27,7 @@ The physics stays in the pure cores; this module only wires ROS 2 to them:
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Generic, Protocol, TypeVar
@@ -26,14 +35,18 @@ from typing import Any, Generic, Protocol, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSCompatibility, qos_check_compatible
 
 from regen_graph import cdr, graph, stop
 from regen_graph.lockstep import BlockGrid, BlockRefused
-from regen_graph.parameters import ParamSpec
+from regen_graph.overrides import CommandLine, OverrideError, Overrides, node_overrides
+from regen_graph.parameters import GRAPH_PARAMS, WAIT_FOR, ParameterError, ParamSpec
 
 C = TypeVar("C")
 
@@ -51,11 +64,68 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def command_line_overrides(node: Node, cli_args: Sequence[str] | None = None) -> Overrides | None:
+    """The node's parameters from its command line, in the project's precedence.
+
+    Args:
+        node: The node.
+        cli_args: The node's own arguments (``Node(cli_args=...)``), after its context's.
+
+    Returns:
+        None when the context was not started through :func:`regen_graph.stop.init` and
+        the node has no arguments of its own (its command line is unknown: the node keeps
+        rcl's values).
+
+    Raises:
+        StartupParameterError: a params file or ``-p`` that cannot be read.
+    """
+    context_args = stop.arguments(node.context)
+    if context_args is None and cli_args is None:
+        return None
+    argv = [*(context_args or ()), "--", *(cli_args or ())]
+    try:
+        line = CommandLine.parse(argv)
+        return node_overrides(node.get_fully_qualified_name(), line.params_files, line.params)
+    except OverrideError as exc:
+        raise StartupParameterError(f"{node.get_name()}: {exc}") from exc
+
+
+def _declare_array(node: Node, spec: ParamSpec, use_rcl: bool) -> Parameter:
+    """Declare an array parameter to start as [] (or as rcl's value with ``use_rcl``).
+
+    rclpy cannot infer an array's type from [] and leaves a parameter declared by its
+    type alone unset (its parameter service then answers no ``get_parameters`` request
+    that names it, so ``ros2 param get`` and ``dump`` fail): declare it by type, set it to
+    the typed [] when nothing else set it, then give it its (read-only) descriptor.
+    """
+    kind = Parameter.Type.DOUBLE_ARRAY if spec.kind == "double[]" else Parameter.Type.STRING_ARRAY
+    descriptor = spec.descriptor()
+    writable = type(descriptor)(description=descriptor.description)
+    node.declare_parameter(spec.name, kind, writable, ignore_override=not use_rcl)
+    if node.get_parameter_or(spec.name).type_ == Parameter.Type.NOT_SET:
+        node.set_parameters([Parameter(spec.name, kind, [])])
+    node.set_descriptor(spec.name, descriptor)
+    return node.get_parameter(spec.name)
+
+
+def _start_value(node: Node, spec: ParamSpec, overrides: Overrides | None) -> Any:
+    """The value to declare ``spec`` with: the override (strictly typed) or the default."""
+    if overrides is None or spec.name not in overrides.values:
+        return spec.default
+    try:
+        return spec.coerce(overrides.values[spec.name])
+    except ParameterError as exc:
+        raise StartupParameterError(
+            f"{node.get_name()}: {exc} (from {overrides.sources[spec.name]})"
+        ) from exc
+
+
 def declare_parameters(
     node: Node,
     specs: Sequence[ParamSpec],
     build: Callable[[dict[str, Any]], C],
     apply: Callable[[C], None] | None = None,
+    overrides: Overrides | None = None,
 ) -> C:
     """Declare ``specs`` on ``node`` and return the typed configuration of their values.
 
@@ -65,23 +135,24 @@ def declare_parameters(
         build: Turns a whole set of values into the typed configuration; raises
             ValueError with the reason (every core's own errors are ValueErrors).
         apply: Called with the new configuration after an accepted run-time change.
+        overrides: The start values (:func:`command_line_overrides`); None keeps rcl's.
 
     Raises:
         StartupParameterError: a start value (from a params file or the command line)
-            is not allowed; the message names the parameter, the value and the range.
+            is not allowed or of another type; the message names the parameter, the value,
+            the range and where the value came from.
     """
     values: dict[str, Any] = {}
     by_name = {s.name: s for s in specs}
     for spec in specs:
-        default: Any = spec.default
-        if spec.array_type is not None and spec.default == []:
-            default = (
-                Parameter.Type.DOUBLE_ARRAY
-                if spec.array_type == "double"
-                else Parameter.Type.STRING_ARRAY
-            )
+        start = _start_value(node, spec, overrides)
         try:
-            param = node.declare_parameter(spec.name, default, spec.descriptor())
+            if spec.kind.endswith("[]") and (start == [] or overrides is None):
+                param = _declare_array(node, spec, use_rcl=overrides is None)
+            else:
+                param = node.declare_parameter(
+                    spec.name, start, spec.descriptor(), ignore_override=overrides is not None
+                )
         except Exception as exc:  # rclpy's range/type exceptions
             raise StartupParameterError(
                 f"{node.get_name()}: parameter {spec.name}: {exc}; allowed {spec.allowed()}"
@@ -131,6 +202,34 @@ def declare_parameters(
     node.add_on_set_parameters_callback(validate)
     node.add_post_set_parameters_callback(take)
     return config
+
+
+def refuse_unknown(node: Node, overrides: Overrides | None) -> None:
+    """Refuse a name set for this node (its own section or ``-p``) that it does not have.
+
+    Call after every parameter is declared. A ``/**`` entry may be another node's: only
+    ``simulate``, which knows every node, refuses an unknown one there.
+
+    Raises:
+        StartupParameterError: names the parameter, where it was set and the node's own.
+    """
+    if overrides is None:
+        return
+    unknown = sorted(n for n in overrides.own if not node.has_parameter(n))
+    if unknown:
+        where = "; ".join(f"{n} (from {overrides.sources[n]})" for n in unknown)
+        known = ", ".join(sorted(node._parameters))  # rclpy has no getter
+        raise StartupParameterError(
+            f"{node.get_name()}: unknown parameter(s) {where}; it has {known}"
+        )
+    sim_time = overrides.values.get("use_sim_time")
+    if sim_time is not None and sim_time != node.get_parameter("use_sim_time").value:
+        if not isinstance(sim_time, bool):
+            raise StartupParameterError(
+                f"{node.get_name()}: use_sim_time = {sim_time!r} is not true or false "
+                f"(from {overrides.sources['use_sim_time']})"
+            )
+        node.set_parameters([Parameter("use_sim_time", value=sim_time)])
 
 
 @dataclass
@@ -191,6 +290,14 @@ class Health:
         msg.status = [self.status()]
         self._pub.publish(msg)
 
+    def settle(self, timeout_s: float = 1.0) -> bool:
+        """Wait (up to ``timeout_s``) until every subscriber has the statuses published.
+
+        A process that ends right after its ERROR status would take it along, unsent
+        (``simulate`` then saw only the road's exit code, not the refusal it reported).
+        """
+        return bool(self._pub.wait_for_all_acked(Duration(seconds=timeout_s)))
+
 
 def refusal(
     topic: graph.Topic, raw: bytes, exc: Exception, grid: BlockGrid | None = None
@@ -220,18 +327,113 @@ def error_of(status: DiagnosticStatus) -> str | None:
 
 
 def publisher(node: Node, topic: graph.Topic) -> Any:
-    """A publisher on one of the contract's topics, with its type and QoS."""
-    return node.create_publisher(topic.msg_type, topic.name, topic.qos)
+    """A publisher on one of the contract's topics (relative name), with its type and QoS."""
+    return node.create_publisher(topic.msg_type, topic.relative, topic.qos)
 
 
 def subscription(
     node: Node, topic: graph.Topic, callback: Callable[[Any], None], raw: bool = False
 ) -> Any:
-    """A subscription to one of the contract's topics, with its type and QoS.
+    """A subscription to one of the contract's topics (relative name), with its type and QoS.
 
     With ``raw`` the callback gets the serialised bytes (for the codecs of :mod:`.graph`).
     """
-    return node.create_subscription(topic.msg_type, topic.name, callback, topic.qos, raw=raw)
+    return node.create_subscription(topic.msg_type, topic.relative, callback, topic.qos, raw=raw)
+
+
+def missing_subscribers(node: Node, pub: Any, required: Sequence[str]) -> list[str]:
+    """Which of the ``required`` nodes (in ``node``'s namespace) ``pub`` cannot reach yet.
+
+    A required node must have a subscription on the topic in the ROS graph, and the
+    publisher must have matched (in DDS, where a volatile message goes only to readers
+    matched when it is written) every subscription the graph shows whose QoS is
+    compatible with its own. Empty when every message published now reaches them all.
+    """
+    infos = node.get_subscriptions_info_by_topic(pub.topic_name)
+    ns = node.get_namespace()
+    present = {i.node_name for i in infos if i.node_namespace == ns}
+    missing = [r for r in required if r not in present]
+    if missing:
+        return missing
+    compatible = sum(
+        1
+        for i in infos
+        if qos_check_compatible(pub.qos_profile, i.qos_profile)[0] != QoSCompatibility.ERROR
+    )
+    if pub.get_subscription_count() < compatible:
+        return ["(subscriptions not matched yet)"]
+    return []
+
+
+class HeldPublisher:
+    """A publisher that holds its messages until the topic's consumers have subscribed.
+
+    The loop's topics are volatile (a reader gets what is published once it is matched),
+    so the first message of each publisher waits until every node that must get it can
+    (:func:`regen_graph.graph.required_subscribers`); after that, messages go out at
+    once. Held messages go out in order.
+
+    Args:
+        node: The publishing node.
+        topic: The topic.
+        wait_for: Listener nodes to wait for besides the topic's consumers.
+    """
+
+    def __init__(self, node: Node, topic: graph.Topic, wait_for: Sequence[str] = ()) -> None:
+        self.node = node
+        self.topic = topic
+        self.pub = publisher(node, topic)
+        self.required = graph.required_subscribers(topic, wait_for) if topic.held else ()
+        self._held: list[Any] | None = [] if self.required else None
+
+    @property
+    def open(self) -> bool:
+        """True once messages go out at once (checks the subscribers while closed)."""
+        return self.try_open()
+
+    def try_open(self) -> bool:
+        """Open when the consumers can be reached, and send what was held; True when open."""
+        if self._held is None:
+            return True
+        if missing_subscribers(self.node, self.pub, self.required):
+            return False
+        held, self._held = self._held, None
+        for msg in held:
+            self.pub.publish(msg)
+        return True
+
+    def waiting_for(self) -> list[str]:
+        """The nodes it still waits for (empty when open)."""
+        if self._held is None:
+            return []
+        return missing_subscribers(self.node, self.pub, self.required)
+
+    def publish(self, msg: Any) -> None:
+        """Publish ``msg`` (a message or its serialised bytes), or hold it until open."""
+        if self._held is None:
+            self.pub.publish(msg)
+            return
+        self._held.append(msg)
+        self.try_open()
+
+
+def publishers_on(node: Node, topic_name: str) -> list[str]:
+    """The nodes that publish ``topic_name`` (resolved), by fully qualified name."""
+    return sorted(
+        f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+        for i in node.get_publishers_info_by_topic(topic_name)
+    )
+
+
+def second_publisher(node: Node, sub: Any) -> str | None:
+    """Why a lockstep input with more than one publisher is refused (None with one)."""
+    if sub.get_publisher_count() <= 1:
+        return None
+    names = publishers_on(node, sub.topic_name)
+    return (
+        f"{len(names) or 'several'} publishers on {sub.topic_name}: {', '.join(names)} "
+        "(a second graph or a stray publisher in this namespace; the lockstep takes one)"
+    )
 
 
 class Stage(Protocol):
@@ -251,6 +453,10 @@ S = TypeVar("S", bound=Stage)
 class GraphNode(Node, Generic[C, S]):
     """The base of the loop's nodes: typed parameters, their stage, health, refusals.
 
+    Its outputs (:meth:`output`) hold their first messages until the topic's consumers
+    (and the nodes of the ``wait_for`` parameter) have subscribed; its lockstep inputs
+    (:meth:`subscribe`) refuse a message when the topic has a second publisher.
+
     Args:
         name: Node name.
         specs: The node's parameters.
@@ -258,6 +464,9 @@ class GraphNode(Node, Generic[C, S]):
         make_stage: The node's pure stage, from its configuration.
         **kwargs: Passed to :class:`rclpy.node.Node`.
     """
+
+    HOLD_CHECK_S = 0.02
+    """Wall seconds between two checks of the held outputs' subscribers."""
 
     def __init__(
         self,
@@ -270,10 +479,45 @@ class GraphNode(Node, Generic[C, S]):
         super().__init__(name, **kwargs)
         self.progress_ns = 0  # the sim time the node has computed through
         self.health = Health(self, lambda: self.progress_ns)
-        self.config: C = declare_parameters(self, specs, build, self._reconfigure)
+        overrides = command_line_overrides(self, kwargs.get("cli_args"))
+        shared = declare_parameters(self, GRAPH_PARAMS, dict, None, overrides)
+        self.wait_for: tuple[str, ...] = tuple(shared[WAIT_FOR.name])
+        self.config: C = declare_parameters(self, specs, build, self._reconfigure, overrides)
+        refuse_unknown(self, overrides)
         self.stage: S = make_stage(self.config)
+        self._outputs: list[HeldPublisher] = []
+        self._held_since = time.monotonic()
+        self._held_logged = 0.0
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._hold_timer = self.create_timer(self.HOLD_CHECK_S, self._check_held, clock=steady)
         # Wall time: the counters' rate does not follow the simulation's speed.
-        self.create_timer(1.0, self.health.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(1.0, self.health.publish, clock=steady)
+
+    def output(self, topic: graph.Topic) -> HeldPublisher:
+        """A publisher on ``topic`` that holds its first messages until they can arrive."""
+        out = HeldPublisher(self, topic, self.wait_for)
+        self._outputs.append(out)
+        return out
+
+    def _check_held(self) -> None:
+        waiting = {o.topic.name: o.waiting_for() for o in self._outputs if not o.try_open()}
+        if not waiting:
+            self._hold_timer.cancel()
+            return
+        now = time.monotonic()
+        if now - self._held_since > 2.0 and now - self._held_logged > 10.0:
+            self._held_logged = now
+            self.get_logger().info(
+                "holding the first messages until their subscribers are there: "
+                + "; ".join(f"{t}: {', '.join(w)}" for t, w in sorted(waiting.items()))
+            )
+
+    def settle(self, timeout_s: float = 1.0) -> None:
+        """Before the node goes: let every subscriber take what it published (bounded)."""
+        end = time.monotonic() + timeout_s
+        self.health.settle(timeout_s)
+        for o in self._outputs:
+            o.pub.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
 
     def _reconfigure(self, config: C) -> None:
         self.config = config
@@ -291,18 +535,75 @@ class GraphNode(Node, Generic[C, S]):
     def on_refused(self, exc: BlockRefused) -> None:
         """Called after the node refused a message (default: nothing more to do)."""
 
-    def subscribe(self, topic: graph.Topic, take: Callable[[bytes], None]) -> Any:
-        """A raw subscription whose refusals (decode errors, lockstep) are the node's."""
+    def refuse(self, topic: graph.Topic, raw: bytes | None, exc: Exception) -> None:
+        """Refuse a message of ``topic``: count it, say so at once (ERROR), tell the node."""
+        refused = refusal(topic, raw or b"", exc, self.grid)
+        self.health.refuse(refused)
+        self.on_refused(refused)
 
-        def callback(raw: bytes) -> None:
+    def subscribe(self, topic: graph.Topic, take: Callable[[Any], None], raw: bool = True) -> Any:
+        """A lockstep input: one publisher only, and its refusals are the node's.
+
+        A message is refused (and the run ends) when it does not decode, the lockstep
+        cannot take it (:class:`BlockRefused`), the core refuses it, or the topic has a
+        second publisher (named, with the first, in the refusal).
+        """
+        sub: Any = None
+
+        def callback(msg: Any) -> None:
             try:
-                take(raw)
+                stranger = second_publisher(self, sub)
+                if stranger is not None:
+                    raise ValueError(stranger)
+                take(msg)
             except (BlockRefused, ValueError) as exc:  # codec and core errors are ValueErrors
-                refused = refusal(topic, raw, exc, self.grid)
-                self.health.refuse(refused)
-                self.on_refused(refused)
+                self.refuse(topic, msg if raw else None, exc)
 
-        return subscription(self, topic, callback, raw=True)
+        sub = subscription(self, topic, callback, raw=raw)
+        return sub
+
+
+def read_parameters(
+    node: Node,
+    wanted: Mapping[str, Sequence[str]],
+    spin_until: Callable[[Callable[[], bool], Callable[[], str]], None],
+) -> dict[str, dict[str, Any]]:
+    """Read parameters of other nodes over their parameter services (as ``ros2 param get``).
+
+    Args:
+        node: The node that asks.
+        wanted: Fully qualified node name → parameter names.
+        spin_until: Spins the executor until its first argument returns True; raises with
+            the text of its second when it gives up.
+
+    Returns:
+        Node → parameter → value (Python types; arrays as lists; None when not set).
+    """
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+
+    clients = {n: AsyncParameterClient(node, n) for n in wanted}
+    spin_until(
+        lambda: all(c.services_are_ready() for c in clients.values()),
+        lambda: (
+            "the parameter services of "
+            + ", ".join(n for n, c in clients.items() if not c.services_are_ready())
+            + " did not appear"
+        ),
+    )
+    futures = {n: clients[n].get_parameters(list(wanted[n])) for n in wanted}
+    spin_until(
+        lambda: all(f.done() for f in futures.values()),
+        lambda: "the nodes did not answer over their parameter services",
+    )
+    out: dict[str, dict[str, Any]] = {}
+    for n, future in futures.items():
+        values = [parameter_value_to_python(v) for v in future.result().values]
+        out[n] = {
+            name: (v.tolist() if hasattr(v, "tolist") else list(v) if isinstance(v, tuple) else v)
+            for name, v in zip(wanted[n], values, strict=True)
+        }
+    return out
 
 
 def make_executor(kind: str | None = None) -> rclpy.executors.Executor:
@@ -349,7 +650,11 @@ def run_node(
     cleanly with 0 (see :mod:`regen_graph.stop`).
     """
     codes: dict[type[Exception], int] = {StartupParameterError: 2, **(errors or {})}
-    stop.init(args if args is not None else sys.argv)
+    try:
+        stop.init(args if args is not None else sys.argv)
+    except RCLError as exc:  # e.g. a params file rcl cannot parse
+        print(f"error: cannot start: {exc}", file=sys.stderr)
+        return 2
     node: Node | None = None
     executor: rclpy.executors.Executor | None = None
     code = 0
@@ -371,6 +676,8 @@ def run_node(
         if executor is not None:
             executor.shutdown()  # before the node: it holds the node's entities
         if node is not None:
+            if isinstance(node, GraphNode) and node.context.ok():
+                node.settle()  # what it said last (an ERROR status) must reach its readers
             if finish is not None:
                 code = finish(node) or code
             node.destroy_node()

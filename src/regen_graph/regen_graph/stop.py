@@ -15,24 +15,35 @@ second signal raises :class:`KeyboardInterrupt`, for a process that does not sto
 
 Outside the main thread (where Python cannot install signal handlers) :func:`init` leaves
 rclpy's default handlers in place.
+
+:func:`init` also keeps DDS on this host (:func:`keep_local_discovery`) unless the user set
+a non-empty ``ROS_AUTOMATIC_DISCOVERY_RANGE``, and remembers the command line it started
+rclpy with (:func:`arguments`): the nodes read their parameter overrides from it in the
+project's precedence (:mod:`regen_graph.overrides`).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
+import weakref
 from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.context import Context
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+DISCOVERY_RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+LOCAL_RANGE = "LOCALHOST"
 
 # A plain flag, not a threading.Event: the handler runs in the main thread between two
 # bytecodes, possibly while that thread holds the very lock an Event would take.
@@ -58,24 +69,51 @@ def _on_signal(signum: int, frame: FrameType | None) -> None:
     request()
 
 
+_arguments: weakref.WeakKeyDictionary[Context, tuple[str, ...]] = weakref.WeakKeyDictionary()
+
+
+def keep_local_discovery(env: dict[str, str] | None = None) -> dict[str, str]:
+    """DDS discovery on this host only, unless the user set a non-empty range.
+
+    rcl reads ``ROS_AUTOMATIC_DISCOVERY_RANGE`` when rclpy starts; unset or empty it means
+    the whole subnet. This sets it to ``LOCALHOST`` in ``env`` (default: this process's
+    environment, before rclpy starts) and returns a copy, e.g. for a child process.
+    """
+    target: Any = os.environ if env is None else env
+    if not target.get(DISCOVERY_RANGE, "").strip():
+        target[DISCOVERY_RANGE] = LOCAL_RANGE
+    return dict(target)
+
+
+def arguments(context: Context | None = None) -> tuple[str, ...] | None:
+    """The command line :func:`init` started ``context`` with (default: rclpy's default).
+
+    None for a context started otherwise.
+    """
+    ctx = context if context is not None else rclpy.get_default_context()
+    return _arguments.get(ctx)
+
+
 def init(args: Sequence[str] | None = None) -> None:
-    """``rclpy.init`` with SIGINT and SIGTERM turned into a stop request.
+    """``rclpy.init`` with SIGINT and SIGTERM turned into a stop request, DDS on this host.
 
     Args:
         args: The command line, ROS arguments included (default ``sys.argv``).
     """
+    import sys
+
     global _requested
     _requested = False
+    keep_local_discovery()
+    argv = tuple(args) if args is not None else tuple(sys.argv)
     if threading.current_thread() is not threading.main_thread():
-        rclpy.init(args=list(args) if args is not None else None)
-        return
-    for sig in SIGNALS:
-        _previous.setdefault(sig, signal.getsignal(sig))
-        signal.signal(sig, _on_signal)
-    rclpy.init(
-        args=list(args) if args is not None else None,
-        signal_handler_options=SignalHandlerOptions.NO,
-    )
+        rclpy.init(args=list(argv))
+    else:
+        for sig in SIGNALS:
+            _previous.setdefault(sig, signal.getsignal(sig))
+            signal.signal(sig, _on_signal)
+        rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
+    _arguments[rclpy.get_default_context()] = argv
 
 
 def shutdown() -> None:

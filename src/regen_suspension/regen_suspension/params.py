@@ -1,7 +1,9 @@
 """ROS 2 params files: load, merge and write them (the runner's view of the configuration).
 
 A params file maps a node name (or the wildcard ``/**``) to ``ros__parameters``. Later
-files override earlier ones and a node's own section overrides the wildcard, as in rcl.
+files override earlier ones, and within a file a node's own section overrides the
+wildcard (:mod:`regen_graph.overrides`, the one precedence; rcl puts every wildcard entry
+under every node section whatever the order).
 """
 
 from __future__ import annotations
@@ -45,13 +47,19 @@ def read_params_file(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
 
 
 def effective_params(files: Iterable[str | os.PathLike[str]], node: str) -> dict[str, Any]:
-    """The parameters ``node`` gets from ``files`` (wildcard first, then its own section)."""
-    result: dict[str, Any] = {}
-    for f in files:
-        data = read_params_file(f)
-        result.update(data.get(WILDCARD, {}))
-        result.update(data.get(node, {}))
-    return result
+    """The parameters ``node`` (in the root namespace) gets from ``files``.
+
+    In the one precedence every executable applies (:mod:`regen_graph.overrides`).
+    """
+    from regen_graph.overrides import OverrideError, node_overrides
+
+    paths = [str(f) for f in files]
+    for f in paths:
+        read_params_file(f)  # the clear messages for a file that cannot be read
+    try:
+        return node_overrides(f"/{node}", paths).values
+    except OverrideError as exc:
+        raise ParamsFileError(str(exc)) from exc
 
 
 def write_params_file(
@@ -101,6 +109,7 @@ def parameters_markdown() -> str:
         "of the chain the converter publishes on `/converter/chain`; set those on the car",
         "and on the converter.",
     ]
+    header = ["| parameter | default | allowed | description |", "|---|---|---|---|"]
     for node in (
         "road_profile_node",
         "quarter_car_node",
@@ -108,20 +117,19 @@ def parameters_markdown() -> str:
         "boost_converter_node",
     ):
         module = importlib.import_module(f"{node}.config")
-        lines += [
-            "",
-            f"## {node}",
-            "",
-            "| parameter | default | allowed | description |",
-            "|---|---|---|---|",
-        ]
-        for spec in module.PARAMS:
-            default = "[]" if spec.default == [] else spec.default
-            ro = " (read-only)" if spec.read_only else ""
-            lines.append(
-                f"| `{spec.name}` | {default} | {spec.allowed()} | {spec.description}{ro} |"
-            )
+        lines += ["", f"## {node}", "", *header]
+        lines += [_row(spec) for spec in module.PARAMS]
+    from regen_graph.parameters import GRAPH_PARAMS
+
+    lines += ["", "## Every node of the loop", "", *header]
+    lines += [_row(spec) for spec in GRAPH_PARAMS]
     return "\n".join(lines) + "\n"
+
+
+def _row(spec: Any) -> str:
+    default = "[]" if spec.default == [] else spec.default
+    ro = " (read-only)" if spec.read_only else ""
+    return f"| `{spec.name}` | {default} | {spec.allowed()} | {spec.description}{ro} |"
 
 
 if __name__ == "__main__":
