@@ -22,7 +22,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "boost_converter_node = boost_converter_node.node:main",
+            "boost_converter_node = boost_converter_node.start:main",
         ],
     },
 )

@@ -22,7 +22,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "harvest_controller = harvest_controller.node:main",
+            "harvest_controller = harvest_controller.start:main",
         ],
     },
 )

@@ -22,7 +22,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "quarter_car_node = quarter_car_node.node:main",
+            "quarter_car_node = quarter_car_node.start:main",
         ],
     },
 )

@@ -25,12 +25,13 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "simulate = regen_suspension.simulate:main",
-            "study = regen_suspension.study.cli:main",
-            "record = regen_suspension.record:main",
-            "replay = regen_suspension.replay:main",
-            "rerun_bridge = regen_suspension.rerun_bridge:main",
-            "benchmark = regen_suspension.benchmark:main",
+            "simulate = regen_suspension.start:simulate",
+            "summary = regen_suspension.start:summary",
+            "study = regen_suspension.start:study",
+            "record = regen_suspension.start:record",
+            "replay = regen_suspension.start:replay",
+            "rerun_bridge = regen_suspension.start:rerun_bridge",
+            "benchmark = regen_suspension.start:benchmark",
         ],
     },
 )

@@ -22,7 +22,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "road_profile_node = road_profile_node.node:main",
+            "road_profile_node = road_profile_node.start:main",
         ],
     },
 )

@@ -21,7 +21,7 @@ from boost_converter_node import config
 from boost_converter_node.params import PowerChainParams
 from boost_converter_node.stage import ConverterStage, ConverterStep
 from regen_graph import graph
-from regen_graph.node_support import GraphNode, publisher, run_node
+from regen_graph.node_support import GraphNode, run_node
 from regen_graph.wire import Command
 
 NODE_NAME = "boost_converter_node"
@@ -32,10 +32,10 @@ class BoostConverterNode(GraphNode[PowerChainParams, ConverterStage]):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, config.PARAMS, config.from_params, ConverterStage, **kwargs)
-        self._law_pub = publisher(self, graph.ACTUATOR_LAW)
-        self._conv_pub = publisher(self, graph.CONVERTER_STATE)
-        self._bat_pub = publisher(self, graph.BATTERY_STATE)
-        self._chain_pub = publisher(self, graph.CHAIN)
+        self._law_pub = self.output(graph.ACTUATOR_LAW)
+        self._conv_pub = self.output(graph.CONVERTER_STATE)
+        self._bat_pub = self.output(graph.BATTERY_STATE)
+        self._chain_pub = self.output(graph.CHAIN)
         self.subscribe(graph.SUSPENSION_STATE, self._on_state)
         self.subscribe(graph.HARVEST_COMMAND, self._on_command)
         self._publish_chain(0)

@@ -53,7 +53,12 @@ class ConverterStage:
     def __init__(self, params: PowerChainParams) -> None:
         self.chain = PowerChain(params)
         self._pending: PowerChainParams | None = None
-        self._join = Join({COMMAND_TOPIC: 0, STATE_TOPIC: 0}, given={STATE_TOPIC: {0: None}})
+        # Law j from command j and state j-1: state k is joined as k+1 (none for law 0).
+        self._join = Join(
+            {COMMAND_TOPIC: 0, STATE_TOPIC: 0},
+            given={STATE_TOPIC: {0: None}},
+            offsets={STATE_TOPIC: 1},
+        )
 
     @property
     def params(self) -> PowerChainParams:
@@ -100,7 +105,7 @@ class ConverterStage:
             self._join.set_grid(BlockGrid(block.end_ns - block.start_ns))
         assert self._join.grid is not None
         k = self._join.grid.check_block(STATE_TOPIC, block.start_ns, block.end_ns)
-        self._join.put(STATE_TOPIC, block.start_ns, k + 1, block)
+        self._join.put(STATE_TOPIC, block.start_ns, k, block)
         return self._advance()
 
     def _advance(self) -> list[ConverterStep]:

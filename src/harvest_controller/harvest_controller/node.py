@@ -26,7 +26,7 @@ from quarter_car_node import config as car_config
 from regen_graph import graph
 from regen_graph.contract import Mode
 from regen_graph.lockstep import BlockRefused
-from regen_graph.node_support import GraphNode, publisher, run_node, subscription
+from regen_graph.node_support import GraphNode, run_node
 
 NODE_NAME = "harvest_controller"
 
@@ -37,13 +37,13 @@ class HarvestControllerNode(GraphNode[ControllerParams, ControllerStage]):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, config.PARAMS, config.from_params, ControllerStage, **kwargs)
         self._mode: Mode | None = None
-        self._cmd_pub = publisher(self, graph.HARVEST_COMMAND)
-        self._mode_pub = publisher(self, graph.HARVEST_MODE)
-        self._rough_pub = publisher(self, graph.ROUGHNESS)
+        self._cmd_pub = self.output(graph.HARVEST_COMMAND)
+        self._mode_pub = self.output(graph.HARVEST_MODE)
+        self._rough_pub = self.output(graph.ROUGHNESS)
         self.subscribe(graph.SUSPENSION_STATE, self._on_state)
         self.subscribe(graph.BATTERY_STATE, self._on_battery)
-        subscription(self, graph.VEHICLE, self._on_vehicle)
-        subscription(self, graph.CHAIN, self._on_chain)
+        self.subscribe(graph.VEHICLE, self._on_vehicle, raw=False)
+        self.subscribe(graph.CHAIN, self._on_chain, raw=False)
         self.get_logger().info(
             f"waiting for the vehicle on {graph.VEHICLE.name} and the power chain on "
             f"{graph.CHAIN.name}"

@@ -19,7 +19,7 @@ from quarter_car_node import config
 from quarter_car_node.stage import CarBlock, CarStage
 from quarter_car_node.vehicle import GRAVITY_MPS2
 from regen_graph import graph
-from regen_graph.node_support import GraphNode, publisher, run_node
+from regen_graph.node_support import GraphNode, run_node
 from regen_graph.wire import ActuatorLaw
 
 NODE_NAME = "quarter_car_node"
@@ -33,10 +33,10 @@ class QuarterCarNode(GraphNode[config.CarConfig, CarStage]):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, config.PARAMS, config.from_params, CarStage, **kwargs)
-        self._state_pub = publisher(self, graph.SUSPENSION_STATE)
-        self._body_pub = publisher(self, graph.BODY_IMU)
-        self._wheel_pub = publisher(self, graph.WHEEL_IMU)
-        self._vehicle_pub = publisher(self, graph.VEHICLE)
+        self._state_pub = self.output(graph.SUSPENSION_STATE)
+        self._body_pub = self.output(graph.BODY_IMU)
+        self._wheel_pub = self.output(graph.WHEEL_IMU)
+        self._vehicle_pub = self.output(graph.VEHICLE)
         self.subscribe(graph.ROAD_PROFILE, self._on_road)
         self.subscribe(graph.ACTUATOR_LAW, self._on_law)
         self._publish_vehicle()

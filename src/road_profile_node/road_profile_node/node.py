@@ -1,11 +1,13 @@
 """``road_profile_node``: the road under the wheel, block by block; owns ``/clock`` and the run.
 
-Lockstep (:class:`~road_profile_node.stage.RoadStage`): blocks 0..W−1 go out at start;
-block k+W goes out once the loop has taken block k, which the converter's law for block
-k+1 on ``/actuator/law`` says (it exists only once the controller and the converter have
-accepted state k). Paced: the same, and no block before its start time on the wall clock
-(divided by ``rate_factor``). ``/clock`` carries the sim time through which the loop has
-computed.
+Lockstep (:class:`~road_profile_node.stage.RoadStage`): blocks 0..W−1 go out once the car
+(and the ``wait_for`` nodes) subscribe; block k+W goes out once the loop has taken block
+k, which the converter's law for block k+1 on ``actuator/law`` says (it exists only once
+the controller and the converter have accepted state k). Paced: the same, and no block
+before its time on the wall clock at ``rate_factor`` sim seconds per wall second, measured
+from the first block or the last change of ``rate_factor`` or ``time_mode``
+(:class:`~road_profile_node.stage.Pacer`). ``clock`` carries the sim time through which the
+loop has computed.
 
 The road owns the run: it ends it when every block is taken (and exits with
 ``shutdown_when_done``), and it ends it at once, whatever ``shutdown_when_done`` says, with
@@ -20,13 +22,14 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.task import Future
 
 from regen_graph import graph
 from regen_graph.lockstep import BlockRefused
-from regen_graph.node_support import GraphNode, error_of, publisher, run_node, subscription
+from regen_graph.node_support import GraphNode, error_of, run_node, subscription
 from road_profile_node import config
-from road_profile_node.stage import RoadStage
+from road_profile_node.stage import Pacer, RoadStage
 
 NODE_NAME = "road_profile_node"
 
@@ -42,14 +45,20 @@ class RoadProfileNode(GraphNode[config.RoadConfig, RoadStage]):
         self.finished: Future = Future()
         """Completes when the process should exit: on an error, or at the end of the run
         with ``shutdown_when_done``."""
-        self._road_pub = publisher(self, graph.ROAD_PROFILE)
-        self._clock_pub = publisher(self, graph.CLOCK)
+        self._road_pub = self.output(graph.ROAD_PROFILE)
+        self._clock_pub = self.output(graph.CLOCK)
         self.subscribe(graph.ACTUATOR_LAW, self._on_law)
         subscription(self, graph.DIAGNOSTICS, self._on_diagnostics)
-        self._wall0: float | None = None
+        self.pacer = Pacer()
+        self._paced = c.time_mode == "paced"
+        self._rate = c.rate_factor
         self._publish_clock(0)
-        period = 0.5 / c.exchange_rate_hz if c.time_mode == "paced" else 0.05
-        self.create_timer(period, self._pump)
+        # Wall time: pacing and the first blocks do not follow a sim clock.
+        self.create_timer(
+            min(0.05, 0.5 / c.exchange_rate_hz),
+            self._pump,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
         n = self.stage.window.n_blocks
         self.get_logger().info(
             f"road Φ0 = {self.stage.source.spec.phi0:.3g} m³/rad, {self.stage.timing.samples} "
@@ -59,17 +68,26 @@ class RoadProfileNode(GraphNode[config.RoadConfig, RoadStage]):
 
     # ------------------------------------------------------------------ lockstep
 
+    def on_config(self, config: config.RoadConfig) -> None:
+        """Take a change of ``time_mode`` or ``rate_factor``: paced from now on."""
+        super().on_config(config)
+        paced, rate = config.time_mode == "paced", config.rate_factor
+        if paced and (not self._paced or rate != self._rate) and self.pacer.started:
+            self.pacer.change(time.monotonic(), self.stage.next_ns, rate)
+        self._paced, self._rate = paced, rate
+        self._pump()
+
     def _pump(self) -> None:
         """Publish every block the lockstep (and in paced mode the wall clock) allows."""
-        if self.done.done():
+        if self.done.done() or not self._road_pub.open:  # the car is not there yet
             return
-        if self._wall0 is None:
-            self._wall0 = time.monotonic()
         grid, dt_ns = self.stage.grid, self.stage.timing.dt_ns
         for k in self.stage.due():
-            if self.config.time_mode == "paced":
-                due = grid.start_ns(k) * 1e-9 / self.config.rate_factor
-                if time.monotonic() - self._wall0 < due:
+            if self._paced:
+                now = time.monotonic()
+                if not self.pacer.started:
+                    self.pacer.start(now, grid.start_ns(k), self._rate)
+                if now < self.pacer.due_s(grid.start_ns(k)):
                     return
             samples = self.stage.send(k)
             self._road_pub.publish(
@@ -90,7 +108,7 @@ class RoadProfileNode(GraphNode[config.RoadConfig, RoadStage]):
             self.get_logger().info(f"done: {acked + 1} blocks computed")
             self.health.publish()
             self._end(None)
-        elif self.config.time_mode == "lockstep":
+        elif not self._paced:
             self._pump()
 
     def on_refused(self, exc: BlockRefused) -> None:

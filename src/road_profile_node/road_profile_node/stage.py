@@ -17,6 +17,52 @@ from road_profile_node.config import RoadConfig
 from road_profile_node.drive import RoadBlockSource
 
 
+class Pacer:
+    """Paced mode: when a block may go out on the wall clock, at ``rate`` sim s per wall s.
+
+    The schedule is a line through an anchor (wall time, sim time): block k is due at
+    ``anchor_wall + (t_k - anchor_sim) / rate``. It is anchored when the first block goes
+    out and again at every change of the rate (or from lockstep to paced), at the wall time
+    of the change and the sim time the schedule had reached then (never beyond the next
+    block due: a loop that lagged does not run flat out to catch up). So a change takes
+    effect from the moment it is made, not as if the run had had that rate from its start.
+    """
+
+    def __init__(self) -> None:
+        self._anchor: tuple[float, int] | None = None
+        self._rate: float | None = None
+
+    @property
+    def started(self) -> bool:
+        """True once anchored."""
+        return self._anchor is not None
+
+    def start(self, wall_s: float, sim_ns: int, rate: float) -> None:
+        """Anchor the schedule: the block starting at ``sim_ns`` is due at ``wall_s``."""
+        self._anchor = (wall_s, sim_ns)
+        self._rate = rate
+
+    def change(self, wall_s: float, next_ns: int, rate: float) -> None:
+        """The rate is ``rate`` from ``wall_s`` on; ``next_ns`` is the next block's start."""
+        if self._anchor is None or self._rate is None:
+            self.start(wall_s, next_ns, rate)
+            return
+        reached = self.sim_at(wall_s)
+        self.start(wall_s, min(reached, next_ns), rate)
+
+    def sim_at(self, wall_s: float) -> int:
+        """The sim time (ns) the schedule has reached at ``wall_s``."""
+        assert self._anchor is not None and self._rate is not None
+        wall0, sim0 = self._anchor
+        return sim0 + round((wall_s - wall0) * self._rate * 1e9)
+
+    def due_s(self, start_ns: int) -> float:
+        """The wall time (s) the block starting at ``start_ns`` is due."""
+        assert self._anchor is not None and self._rate is not None
+        wall0, sim0 = self._anchor
+        return wall0 + (start_ns - sim0) * 1e-9 / self._rate
+
+
 class RoadStage:
     """The road's side of the lockstep over a road source.
 
@@ -56,6 +102,11 @@ class RoadStage:
     def due(self) -> range:
         """The blocks that may go out now, in order."""
         return self.window.due()
+
+    @property
+    def next_ns(self) -> int:
+        """The start of the next block to go out (ns)."""
+        return self.grid.start_ns(self.window.sent)
 
     def send(self, k: int) -> npt.NDArray[np.float64]:
         """The samples of block k (``ROAD_CHANNELS``), the next one due; it counts as sent."""
