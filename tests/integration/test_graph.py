@@ -61,7 +61,11 @@ IDEAL = [
 
 
 class Tap(Node):
-    """Keeps the serialized bytes of every message on the loop topics, by topic."""
+    """Keeps the serialized bytes of every message on the loop topics, by topic.
+
+    In simulate's process, so in the run's namespace (relative names); simulate starts it
+    before the graph, and the nodes wait for it (``wait_for``): it gets every message.
+    """
 
     def __init__(self) -> None:
         super().__init__("test_tap")
@@ -69,7 +73,7 @@ class Tap(Node):
         for t in LOOP_TOPICS:
             self.create_subscription(
                 t.msg_type,
-                t.name,
+                t.relative,
                 lambda m, n=t.name: self.raw[n].append(bytes(m)),
                 t.qos,
                 raw=True,
@@ -160,18 +164,35 @@ def test_composed_and_multiprocess_give_identical_streams(tmp_path: Path) -> Non
     assert sa["mean_damper_power_w"] == sb["mean_damper_power_w"]
 
 
-def test_the_multiprocess_start_waits_for_each_topics_publishers() -> None:
-    # What the multi-process start waits for before it starts the road (which starts the loop):
-    # every subscription in its own process matched to the nodes already started.
-    from regen_suspension.simulate import expected_publishers
+def test_a_node_holds_its_first_messages_for_the_topics_consumers() -> None:
+    # Who a publisher waits for before its first message (the topics are volatile): the
+    # loop's consumers, the summary where it subscribes, any other listener everywhere.
+    assert graph.required_subscribers(graph.ROAD_PROFILE) == ("quarter_car_node",)
+    listeners = ["summary_collector", "recorder"]
+    assert graph.required_subscribers(graph.ROAD_PROFILE, listeners) == (
+        "quarter_car_node",
+        "summary_collector",
+        "recorder",
+    )
+    assert graph.required_subscribers(graph.BODY_IMU, listeners) == ("recorder",)
+    assert graph.required_subscribers(graph.ACTUATOR_LAW) == (
+        "quarter_car_node",
+        "road_profile_node",
+    )
+    # the summary's subscriptions are those the contract names for it
+    import rclpy
 
-    first = ["boost_converter_node", "harvest_controller", "quarter_car_node"]
-    assert expected_publishers(graph.BODY_IMU.name, first) == 1
-    assert expected_publishers(graph.BODY_IMU.name, first[:2]) == 0
-    assert expected_publishers(graph.ROAD_PROFILE.name, first) == 0
-    assert expected_publishers(graph.CLOCK.name, [*first, "road_profile_node"]) == 1
-    assert expected_publishers(graph.DIAGNOSTICS.name, first) == 3
-    assert expected_publishers("/not/in/the/graph", first) == 0
+    from regen_suspension.summary import SummaryCollector
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = SummaryCollector(1, 1, context=context)
+        taken = sorted(s.topic_name for s in node.subscriptions)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert taken == sorted(t.name for t in graph.topics_taken_by(graph.SUMMARY))
 
 
 def test_summary_keys_and_energy_flow(tmp_path: Path) -> None:
@@ -300,16 +321,17 @@ def test_graph_composed_and_multiprocess_match_the_reference_loop(
 
 
 class Poison(Node):
-    """Publishes a road block full of NaN for block 60 once the car has computed block 20."""
+    """Publishes a road block full of NaN for block 60 once the car has computed block 20.
+
+    Its publisher appears only then (in the run's namespace): a second road publisher.
+    """
 
     def __init__(self) -> None:
         super().__init__("poison")
-        self._pub = self.create_publisher(
-            graph.ROAD_PROFILE.msg_type, graph.ROAD_PROFILE.name, graph.ROAD_PROFILE.qos
-        )
+        self._pub = None
         self.create_subscription(
             graph.SUSPENSION_STATE.msg_type,
-            graph.SUSPENSION_STATE.name,
+            graph.SUSPENSION_STATE.relative,
             self._on_state,
             graph.SUSPENSION_STATE.qos,
             raw=True,
@@ -318,17 +340,26 @@ class Poison(Node):
 
     def _on_state(self, raw: bytes) -> None:
         block = graph.decode_block(raw, graph.STATE_CHANNELS)
-        if block.start_ns >= 20 * SAMPLES_PER_BLOCK * 1_000_000 and not self.sent:
-            bad = np.full((SAMPLES_PER_BLOCK, len(graph.ROAD_CHANNELS)), np.nan)
-            start = 60 * SAMPLES_PER_BLOCK * 1_000_000
-            self._pub.publish(graph.pack_block(start, 1_000_000, graph.ROAD_CHANNELS, bad))
-            self.sent = True
+        if block.start_ns < 20 * SAMPLES_PER_BLOCK * 1_000_000 or self.sent:
+            return
+        if self._pub is None:
+            self._pub = self.create_publisher(
+                graph.ROAD_PROFILE.msg_type, graph.ROAD_PROFILE.relative, graph.ROAD_PROFILE.qos
+            )
+        if self._pub.get_subscription_count() == 0:
+            return  # not matched yet: a volatile message would go nowhere
+        bad = np.full((SAMPLES_PER_BLOCK, len(graph.ROAD_CHANNELS)), np.nan)
+        start = 60 * SAMPLES_PER_BLOCK * 1_000_000
+        self._pub.publish(graph.pack_block(start, 1_000_000, graph.ROAD_CHANNELS, bad))
+        self.sent = True
 
 
 def test_a_refused_block_ends_the_run_with_its_node_topic_and_block(tmp_path: Path) -> None:
-    """A NaN road block injected in the middle of a long run: the car refuses it, says so
-    at once on /diagnostics (ERROR), and simulate ends with that error, not with its
-    timeout (60 s here, against a 600 s run: a stall would end there instead)."""
+    """A NaN road block from a second publisher in the middle of a long run: the car
+    refuses it (naming both publishers), says so at once on /diagnostics (ERROR), and
+    simulate ends with that error, not with its timeout (60 s here, against a 600 s run:
+    a stall would end there instead). The NaN from the road's own publisher:
+    tests/integration/test_lockstep_live.py."""
     from regen_suspension.simulate import SimulationError, simulate
 
     poisons: list[Poison] = []
@@ -346,7 +377,8 @@ def test_a_refused_block_ends_the_run_with_its_node_topic_and_block(tmp_path: Pa
     assert poisons[0].sent
     assert "did not complete" not in message
     assert "quarter_car_node refused /road/profile block 60 (t = 3.000 s)" in message, message
-    assert "non-finite values in channels distance_m, elevation_m" in message
+    assert "2 publishers on /sim_" in message and "/poison, /sim_" in message, message
+    assert "/road_profile_node (a second graph or a stray publisher" in message
 
 
 def test_what_if_replays_the_recorded_road_into_the_live_graph(tmp_path: Path) -> None:

@@ -38,7 +38,9 @@ class Tap(Node):
         super().__init__("test_tap")
         self.raw: dict[str, list[bytes]] = {t.name: [] for t in graph.ALL_TOPICS}
         for t in graph.ALL_TOPICS:
-            self.create_subscription(t.msg_type, t.name, self.raw[t.name].append, t.qos, raw=True)
+            self.create_subscription(
+                t.msg_type, t.relative, self.raw[t.name].append, t.qos, raw=True
+            )
 
 
 def spin_for(executor: Executor, seconds: float) -> None:
@@ -72,8 +74,10 @@ def test_records_every_message_as_it_arrived(tmp_path: Path, ros: None) -> None:
         assert modes and modes == sorted(modes) and modes[-1] <= 150 * sg.BLOCK_NS
         assert r.end_ns == 150 * sg.BLOCK_NS  # the last /clock
         qos = {t: i.offered_qos_profiles[0] for t, i in r.topics.items()}
-    assert qos[graph.SUSPENSION_STATE.name]["durability"] == "transient_local"
+    # the loop's data is volatile (current data for any reader; issue 11), reliable
+    assert qos[graph.SUSPENSION_STATE.name]["durability"] == "volatile"
     assert qos[graph.SUSPENSION_STATE.name]["reliability"] == "reliable"
+    assert qos[graph.VEHICLE.name]["durability"] == "transient_local"  # the latched config
     assert qos[graph.CLOCK.name]["durability"] == "volatile"
     # discovered offers carry no history depth (DDS does not tell it), as in rosbag2
     assert qos[graph.SUSPENSION_STATE.name]["history"] == "unknown"
@@ -87,47 +91,75 @@ def test_records_every_message_as_it_arrived(tmp_path: Path, ros: None) -> None:
         n.destroy_node()
 
 
-def test_late_start_gets_transient_local_history_and_filters(tmp_path: Path, ros: None) -> None:
+def test_a_late_recorder_gets_what_is_latched_and_filters(tmp_path: Path, ros: None) -> None:
+    """Started late, a recorder gets the latched configuration and any other topic offered
+    transient-local (as rosbag2), none of the loop's volatile data from before it came
+    (a reader sees current data), and everything from then on."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
     pub_node = Node("early_publisher")
-    road = pub_node.create_publisher(PointCloud2, graph.ROAD_PROFILE.name, graph.LOOP_QOS)
-    extra = pub_node.create_publisher(String, "/extra/notes", graph.LOOP_QOS)
-    for k in range(30):
-        road.publish(
-            graph.pack_block(k * sg.BLOCK_NS, sg.DT_NS, graph.ROAD_CHANNELS, sg.road_samples(k))
-        )
+    road = pub_node.create_publisher(PointCloud2, graph.ROAD_PROFILE.relative, graph.LOOP_QOS)
+    vehicle = pub_node.create_publisher(
+        graph.VEHICLE.msg_type, graph.VEHICLE.relative, graph.VEHICLE.qos
+    )
+    latched = QoSProfile(
+        depth=10,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+    extra = pub_node.create_publisher(String, "/extra/notes", latched)
+
+    def blocks(ks: range) -> None:
+        for k in ks:
+            road.publish(
+                graph.pack_block(
+                    k * sg.BLOCK_NS, sg.DT_NS, graph.ROAD_CHANNELS, sg.road_samples(k)
+                )
+            )
+
+    blocks(range(10))
+    vehicle.publish(graph.pack_parameters(0, "/early_publisher", {"m1": 300.0}))
     extra.publish(String(data="not in the contract"))
     executor = EventsExecutor()
     executor.add_node(pub_node)
     spin_for(executor, 0.2)
     everything = Recorder(tmp_path / "all", node_name="rec_all")
-    only_road = Recorder(tmp_path / "road", [graph.ROAD_PROFILE.name], node_name="rec_road")
-    for n in (everything, only_road):
+    only_vehicle = Recorder(tmp_path / "vehicle", [graph.VEHICLE.name], node_name="rec_veh")
+    for n in (everything, only_vehicle):
         executor.add_node(n)
+    deadline = time.monotonic() + 10.0
+    while road.get_subscription_count() < 1 and time.monotonic() < deadline:
+        spin_for(executor, 0.05)
+    blocks(range(10, 40))
     deadline = time.monotonic() + 10.0
 
     def heard_all() -> bool:  # every message asserted on below, not just the first
         return (
             everything.message_counts.get("/extra/notes", 0) >= 1
             and everything.message_counts.get(graph.ROAD_PROFILE.name, 0) >= 30
-            and only_road.message_counts.get(graph.ROAD_PROFILE.name, 0) >= 30
+            and only_vehicle.message_counts.get(graph.VEHICLE.name, 0) >= 1
         )
 
     while time.monotonic() < deadline and not heard_all():
         spin_for(executor, 0.1)
     spin_for(executor, 0.3)
     executor.shutdown()
-    for n in (everything, only_road):
+    for n in (everything, only_vehicle):
         n.close()
         n.destroy_node()
     pub_node.destroy_node()
     with BagReader(tmp_path / "all") as r:
-        assert r.topics[graph.ROAD_PROFILE.name].message_count == 30  # published before
-        assert r.topics["/extra/notes"].message_count == 1  # discovered, not in the contract
+        read = leading_stamp_reader("sensor_msgs/msg/PointCloud2")
+        assert read is not None
+        stamps = [read(m.data) for m in r.messages([graph.ROAD_PROFILE.name])]
+        assert stamps == [k * sg.BLOCK_NS for k in range(10, 40)]  # from when it came
+        assert r.topics[graph.VEHICLE.name].message_count == 1  # latched, from before
+        assert r.topics["/extra/notes"].message_count == 1  # discovered, offered latched
         assert r.topics["/extra/notes"].msg_type == "std_msgs/msg/String"
         assert "/rosout" not in r.topics and "/parameter_events" not in r.topics
-    with BagReader(tmp_path / "road") as r:
-        assert set(r.topics) == {graph.ROAD_PROFILE.name}
-        assert r.topics[graph.ROAD_PROFILE.name].message_count == 30
+    with BagReader(tmp_path / "vehicle") as r:
+        assert set(r.topics) == {graph.VEHICLE.name}
+        assert r.topics[graph.VEHICLE.name].message_count == 1
 
 
 def test_recorder_hot_path_cost(tmp_path: Path, ros: None) -> None:

@@ -2,8 +2,9 @@
 
 :class:`Recorder` is a node: ``simulate --record DIR`` adds it to its executor, the launch
 file and ``ros2 run`` start it as a process. It subscribes with ``raw=True`` (the bytes as
-they arrived, never decoded) using the contract's QoS, so a late start still receives the
-transient-local history, and stores every message at its own sim stamp (see
+they arrived, never decoded) using the contract's QoS (reliable, volatile: started beside
+the graph under launch, it is in the nodes' ``wait_for``, so they hold their first messages
+until it has subscribed), and stores every message at its own sim stamp (see
 :mod:`regen_suspension.bag`). Chunks reach the file at least every ``flush_period_s`` of sim
 time (0.5 s by default) and every ``flush_wall_period_s`` of wall time, so a recorder
 killed with SIGKILL loses at most that much; ``record --recover BAG`` then makes the bag
@@ -17,7 +18,9 @@ wall clock) is replaced by the last ``/clock`` too, and counted in a warning at 
 Topics: by default every topic of the contract (``graph.ALL_TOPICS``) and every other topic
 that appears on the graph (discovered once a second; ``/rosout``, ``/parameter_events`` and
 hidden topics excepted), each registered in the bag at its first message with the QoS its
-publishers offer.
+publishers offer. Names are the recorder's namespace's: started with ``-r __ns:=/car2`` it
+records ``/car2/suspension/state`` as ``/suspension/state`` (and a topic outside its
+namespace by its full name), so a bag replays into a graph in any namespace.
 """
 
 from __future__ import annotations
@@ -142,12 +145,13 @@ def adapt_qos_to_offers(offers: Sequence[QoSProfile], depth: int = 1000) -> QoSP
 
 @dataclass
 class _Topic:
-    name: str
+    name: str  # in the bag: relative to the recorder's namespace, made absolute
     msg_type: str
     qos: QoSProfile
     stamp: StampReader | None
     is_clock: bool
     channel: int | None = None
+    resolved: str = ""  # on the wire
 
 
 class Recorder(Node):
@@ -193,7 +197,7 @@ class Recorder(Node):
         self._closed = False
         for t in graph.ALL_TOPICS:
             if wanted is None or t.name in wanted:
-                self._subscribe(t.name, msg_type_name(t.msg_type), t.msg_type, _deep(t.qos))
+                self._subscribe(t.relative, msg_type_name(t.msg_type), t.msg_type, _deep(t.qos))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._flush_timer = self.create_timer(_TIMER_PERIOD_S, self._on_timer, clock=steady)
         self._pending = set() if wanted is None else set(wanted) - set(self._topics)
@@ -214,17 +218,27 @@ class Recorder(Node):
 
     # ------------------------------------------------------------------ subscriptions
 
-    def _subscribe(self, name: str, msg_type: str, cls: Any, qos: QoSProfile) -> None:
+    def bag_name(self, resolved: str) -> str:
+        """The name a topic on the wire has in the bag: relative to our namespace."""
+        ns = self.get_namespace().rstrip("/")
+        if ns and resolved.startswith(ns + "/"):
+            return resolved[len(ns) :]
+        return resolved
+
+    def _subscribe(self, wire: str, msg_type: str, cls: Any, qos: QoSProfile) -> None:
+        """Subscribe to ``wire`` (relative: in our namespace; or absolute)."""
         message_definition(msg_type)  # fail now, not at the first message
         st = _Topic(
-            name,
+            "",
             msg_type,
             qos,
             leading_stamp_reader(msg_type),
             msg_type == "rosgraph_msgs/msg/Clock",
         )
-        self._topics[name] = st
-        self.create_subscription(cls, name, self._callback(st), qos, raw=True)
+        sub = self.create_subscription(cls, wire, self._callback(st), qos, raw=True)
+        st.resolved = sub.topic_name
+        st.name = self.bag_name(st.resolved)
+        self._topics[st.name] = st
 
     def _callback(self, st: _Topic) -> Callable[[bytes], None]:
         """The per-topic hot path: read the stamp from the bytes, append them to the chunk.
@@ -267,7 +281,8 @@ class Recorder(Node):
         return on_message
 
     def _discover_topics(self) -> None:
-        for name, types in self.get_topic_names_and_types():
+        for resolved, types in self.get_topic_names_and_types():
+            name = self.bag_name(resolved)
             if name in self._topics or name in IGNORED_TOPICS or topic_or_service_is_hidden(name):
                 continue
             if self._wanted is not None and name not in self._wanted:
@@ -282,10 +297,10 @@ class Recorder(Node):
                 continue
             try:
                 cls = import_msg_type(types[0])
-                offers = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
+                offers = [i.qos_profile for i in self.get_publishers_info_by_topic(resolved)]
                 if not offers:
                     continue
-                self._subscribe(name, types[0], cls, adapt_qos_to_offers(offers))
+                self._subscribe(resolved, types[0], cls, adapt_qos_to_offers(offers))
             except BagError as exc:
                 self.get_logger().warning(f"not recording {name}: {exc}", once=True)
                 continue
@@ -295,7 +310,8 @@ class Recorder(Node):
             self._discovery_timer.cancel()
 
     def _open_channel(self, st: _Topic) -> int:
-        offers = [qos_to_dict(i.qos_profile) for i in self.get_publishers_info_by_topic(st.name)]
+        infos = self.get_publishers_info_by_topic(st.resolved)
+        offers = [qos_to_dict(i.qos_profile) for i in infos]
         if not offers:  # the publisher is gone already: keep what we asked for
             offers = [qos_to_dict(st.qos)]
         st.channel = self._bag.add_topic(st.name, st.msg_type, offers)

@@ -48,7 +48,7 @@ from rosgraph_msgs.msg import Clock
 
 from regen_graph import graph, stop
 from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, BlockRefused, SendWindow
-from regen_graph.node_support import error_of, subscription
+from regen_graph.node_support import error_of, missing_subscribers, subscription
 from regen_suspension.bag import (
     NS_PER_S,
     BagError,
@@ -216,11 +216,14 @@ class Replayer(Node):
         for name in selected:
             info = self.reader.topics[name]
             cls = import_msg_type(info.msg_type)
+            # Relative: a bag replays into the replayer's namespace (see record).
             self._pubs[name] = self.create_publisher(
-                cls, name, qos_for_replay(name, info.offered_qos_profiles)
+                cls, name.lstrip("/"), qos_for_replay(name, info.offered_qos_profiles)
             )
         self._clock_pub = (
-            self.create_publisher(Clock, CLOCK, graph.CLOCK_QOS) if self.own_clock else None
+            self.create_publisher(Clock, graph.CLOCK.relative, graph.CLOCK_QOS)
+            if self.own_clock
+            else None
         )
         self._cond = threading.Condition()
         self._stop = threading.Event()
@@ -342,6 +345,16 @@ class Replayer(Node):
     # ------------------------------------------------------------------ worker
 
     def _wait_subscribers(self) -> None:
+        if self.lockstep:
+            # The road's consumer must get the first block (the topics are volatile): wait
+            # for the car, as the road node does, however long it takes to come.
+            road = self._pubs[ROAD]
+            needed = graph.required_subscribers(graph.ROAD_PROFILE)
+            logged = time.monotonic()
+            while missing_subscribers(self, road, needed) and not self._stop.wait(0.02):
+                if time.monotonic() - logged > 10.0:
+                    logged = time.monotonic()
+                    self.get_logger().info(f"waiting for {', '.join(needed)} to take {ROAD}")
         end = time.monotonic() + self.wait_for_subscribers_s
         missing = list(self.topics)
         while missing and time.monotonic() < end and not self._stop.is_set():
@@ -351,7 +364,7 @@ class Replayer(Node):
             time.sleep(0.02)
         if missing and self.wait_for_subscribers_s > 0:
             self.get_logger().info(f"nobody subscribes to {', '.join(missing)} yet; starting")
-        if self.own_clock and self.count_publishers(CLOCK) > 1:
+        if self.own_clock and self.count_publishers(graph.CLOCK.relative) > 1:
             self.get_logger().warning(
                 f"another node publishes {CLOCK} (the road node?): two clocks will fight"
             )

@@ -4,6 +4,15 @@ The four nodes run either composed in this process on one executor, or as one pr
 per node (the installed executables, as ``ros2 run`` would start them). Either way the
 summary comes from what the graph published, collected by a node in this process, and
 is printed and optionally written as JSON.
+
+A run has an identity: its namespace, one of its own unless ``--namespace`` names one
+(``/sim_<8 hex digits>``, printed at the start), so a second run, graph or leftover node
+on the same domain cannot reach it. Before the loop starts, ``simulate`` reads back every
+parameter the nodes hold over their parameter services (as ``ros2 param get`` does) and
+refuses to start when one differs from what it planned, and it refuses a namespace where
+another node publishes one of the graph's topics. The road's first block waits until the
+summary (and the recorder, the bridge and any extra node of this process) has subscribed
+(the nodes' ``wait_for`` parameter), so they get every message from the first.
 """
 
 from __future__ import annotations
@@ -11,12 +20,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import secrets
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +34,10 @@ import rclpy
 from rclpy.node import Node
 
 from regen_graph import graph, stop
+from regen_graph.overrides import OverrideError, load_yaml, node_overrides
+from regen_graph.parameters import GRAPH_PARAMS, RCLPY_PARAMETERS, WAIT_FOR, ParameterError
 from regen_suspension.bag import BagError
-from regen_suspension.params import ParamsFileError, effective_params, write_params_file
+from regen_suspension.params import ParamsFileError, read_params_file, write_params_file
 from regen_suspension.summary import Summary, SummaryCollector
 
 
@@ -53,13 +65,6 @@ class SimulationInterrupted(Exception):  # noqa: N818 (a stop, like KeyboardInte
     def __init__(self, summary: Summary | None) -> None:
         super().__init__("interrupted")
         self.summary = summary
-
-
-def ensure_local_discovery(env: dict[str, str] | None = None) -> dict[str, str]:
-    """Keep DDS on this host unless the user chose a discovery range."""
-    target = os.environ if env is None else env
-    target.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return dict(target)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -139,13 +144,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="give up after this many wall seconds (0: 60 s + 10× sim time)",
     )
+    p.add_argument(
+        "--namespace",
+        metavar="NS",
+        help="the graph's namespace (default: one of its own per run, /sim_<hex>; '/' "
+        "for the root namespace, where a second graph is refused)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     return p
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
-    import yaml
-
     o: dict[str, dict[str, Any]] = {n: {} for n in graph.NODE_NAMES}
     road = o["road_profile_node"]
     if args.road_class is not None:
@@ -181,27 +190,93 @@ def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
                 f"error: --set {item!r}: {node} has no parameter {param!r}; it has "
                 f"{', '.join(sorted(_node_specs(node)))}"
             )
-        parsed = yaml.safe_load(value)
-        if isinstance(spec.default, float) and isinstance(parsed, int):
-            parsed = float(parsed)  # YAML reads 50 as an integer; the parameter is a double
-        o[node][param] = parsed
+        try:
+            o[node][param] = spec.coerce(load_yaml(value) if value.strip() else value)
+        except (ParameterError, ValueError) as exc:  # the YAML parser's errors are ValueErrors
+            raise SystemExit(f"error: --set {item!r}: {exc}") from None
     return o
 
 
 def _node_specs(node: str) -> dict[str, Any]:
-    """The declared parameters of one of the graph's nodes (graph.NODE_NAMES), by name."""
+    """The parameters of one of the graph's nodes (graph.NODE_NAMES), by name.
+
+    Its own (its package's pure config) and the graph layer's (``wait_for``).
+    """
     import importlib
 
-    module = importlib.import_module(f"{node}.config")  # each node package's pure config
-    return {s.name: s for s in module.PARAMS}
+    module = importlib.import_module(f"{node}.config")
+    return {s.name: s for s in (*module.PARAMS, *GRAPH_PARAMS)}
 
 
-def _road_timing(files: Sequence[Path]) -> tuple[int, int]:
-    """(number of blocks, block duration ns) of the run described by ``files``."""
+def fresh_namespace() -> str:
+    """A namespace of its own for one run: ``/sim_`` and 8 random hex digits."""
+    return f"/sim_{secrets.token_hex(4)}"
+
+
+def full_name(namespace: str, node: str) -> str:
+    """The fully qualified name of ``node`` in ``namespace``."""
+    return f"{namespace.rstrip('/')}/{node}"
+
+
+def plan(files: Sequence[Path], namespace: str) -> dict[str, dict[str, Any]]:
+    """Every parameter of each node, as the nodes will hold them (the documented precedence).
+
+    Args:
+        files: The params files, in order (the last: ``simulate``'s own overrides).
+        namespace: The graph's namespace.
+
+    Raises:
+        SimulationError: a name a node does not have (in its section, or in ``/**`` for no
+            node of the graph), a value of another type or out of range; each names the
+            node, the parameter and where it was set.
+    """
+    specs = {n: _node_specs(n) for n in graph.NODE_NAMES}
+    out: dict[str, dict[str, Any]] = {}
+    everywhere: dict[str, str] = {}
+    for node in graph.NODE_NAMES:
+        try:
+            o = node_overrides(full_name(namespace, node), [str(f) for f in files])
+        except OverrideError as exc:
+            raise SimulationError(str(exc)) from exc
+        unknown = sorted(n for n in o.own if n not in specs[node] and n not in RCLPY_PARAMETERS)
+        if unknown:
+            raise SimulationError(
+                f"{node} has no parameter "
+                + ", ".join(f"{n} (set in {o.sources[n]})" for n in unknown)
+                + f"; it has {', '.join(sorted(specs[node]))}"
+            )
+        everywhere.update({n: o.sources[n] for n in set(o.values) - o.own})
+        values = {s.name: s.default for s in specs[node].values()}
+        for name, value in o.values.items():
+            if name not in specs[node]:
+                continue
+            try:
+                values[name] = specs[node][name].coerce(value)
+            except ParameterError as exc:
+                raise SimulationError(f"{node}: {exc} (from {o.sources[name]})") from exc
+            reason = specs[node][name].check(values[name])
+            if reason is not None:
+                raise SimulationError(f"{node}: {reason} (from {o.sources[name]})")
+        out[node] = values
+    nobody = sorted(
+        n
+        for n in everywhere
+        if n not in RCLPY_PARAMETERS and not any(n in specs[x] for x in graph.NODE_NAMES)
+    )
+    if nobody:
+        raise SimulationError(
+            "no node of the graph has the parameter(s) "
+            + ", ".join(f"{n} (set in {everywhere[n]})" for n in nobody)
+        )
+    return out
+
+
+def _road_timing(road_params: Mapping[str, Any]) -> tuple[int, int]:
+    """(number of blocks, block duration ns) of the run the road's parameters describe."""
     from road_profile_node import config
 
     try:
-        road = config.from_params(effective_params(files, "road_profile_node"))
+        road = config.from_params({k: v for k, v in road_params.items() if k != WAIT_FOR.name})
     except ValueError as exc:
         raise SimulationError(f"road_profile_node: {exc}") from exc
     if road.n_blocks is None:
@@ -209,7 +284,8 @@ def _road_timing(files: Sequence[Path]) -> tuple[int, int]:
     return road.n_blocks, road.timing.block_ns
 
 
-def _extra_nodes(args: argparse.Namespace) -> list[Node]:
+def _listeners(args: argparse.Namespace) -> list[Node]:
+    """A recorder and a bridge when asked: they must get every message from the first."""
     nodes: list[Node] = []
     if args.record is not None:
         from regen_suspension.record import Recorder
@@ -265,8 +341,10 @@ def _spin_until_done(
         )
     except SimulationError:
         # A node process ended: when it ended the run on a refused block, the collector
-        # hears the ERROR status that says which (published at once; wait a moment for
-        # it). Else the error is the process's (which printed its own reason above).
+        # has the ERROR status that says which (the node waits until its readers have its
+        # last statuses before it exits, see GraphNode.settle), or gets it within a moment
+        # from the node that refused. Else the error is the process's own (it printed its
+        # reason above).
         end = time.monotonic() + 2.0
         while not collector.done.done() and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
@@ -287,81 +365,46 @@ def _spin_until_done(
 
 NodeFactory = Callable[[], Node]
 Children = list[subprocess.Popen[bytes]]
-GraphStart = Callable[[rclpy.executors.Executor, list[Node], Children], None]
-"""Starts the four nodes: adds those it makes to the nodes and the executor, or starts
-processes (into the children)."""
 
 
-def _composed(args: argparse.Namespace) -> GraphStart:
-    """All four nodes in this process on one executor."""
-
-    def start(executor: rclpy.executors.Executor, nodes: list[Node], children: Children) -> None:
-        from boost_converter_node.node import BoostConverterNode
-        from harvest_controller.node import HarvestControllerNode
-        from quarter_car_node.node import QuarterCarNode
-        from road_profile_node.node import RoadProfileNode
-
-        road: Node
-        if args.replay_road is not None:
-            from regen_suspension.replay import Replayer
-
-            road = Replayer(args.replay_road, [graph.ROAD_PROFILE.name], lockstep=True)
-        else:
-            road = RoadProfileNode()
-        for n in (BoostConverterNode(), HarvestControllerNode(), QuarterCarNode(), road):
-            nodes.append(n)
-            executor.add_node(n)
-
-    return start
-
-
-def _ros_args(files: Sequence[Path]) -> list[str]:
+def _ros_args(files: Sequence[Path], namespace: str | None = None) -> list[str]:
     args = ["--ros-args"]
+    if namespace is not None:
+        args += ["-r", f"__ns:={namespace}"]
     for f in files:
         args += ["--params-file", str(f)]
     return args
 
 
-def _local_nodes(
-    nodes: list[Node],
-    n_blocks: int,
-    block_ns: int,
-    args: argparse.Namespace,
-    extra: Sequence[NodeFactory],
-) -> SummaryCollector:
-    """The nodes of this process beside the graph: the summary, a recorder, a bridge, extras.
+def _start_composed(
+    args: argparse.Namespace, files: Sequence[Path], executor: Any, nodes: list[Node]
+) -> None:
+    """The four nodes in this process, on its executor (the namespace is the context's)."""
+    from boost_converter_node.node import BoostConverterNode
+    from harvest_controller.node import HarvestControllerNode
+    from quarter_car_node.node import QuarterCarNode
+    from road_profile_node.node import RoadProfileNode
 
-    They go into ``nodes`` as they are made, so that a failure still tears them down.
-    """
-    collector = SummaryCollector(n_blocks, block_ns)
-    nodes.append(collector)
-    nodes.extend(_extra_nodes(args))
-    nodes.extend(f() for f in extra)
-    return collector
+    own = {"cli_args": _ros_args(files)}
+    makers: list[Callable[[], Node]] = [
+        lambda: BoostConverterNode(**own),
+        lambda: HarvestControllerNode(**own),
+        lambda: QuarterCarNode(**own),
+    ]
+    if args.replay_road is not None:
+        from regen_suspension.replay import Replayer
 
-
-def _teardown(executor: rclpy.executors.Executor, nodes: Sequence[Node]) -> list[str]:
-    """Shut the executor down, then close and destroy the nodes and the context.
-
-    The executor first: an EventsExecutor that is not shut down keeps the publishers of
-    destroyed nodes alive, and with them their transient-local history, which a later run
-    in the same process then receives (seen here: a run refused the last one's blocks).
-
-    Returns:
-        What a recorder could not write (it closed its bag as far as it got).
-    """
-    executor.shutdown()
-    errors: list[str] = []
-    for n in reversed(nodes):
-        close = getattr(n, "close", None)
-        try:
-            if callable(close):
-                close()
-        except BagError as exc:
-            errors.append(str(exc))
-        n.destroy_node()
-    stop.shutdown()
-    return errors
+        makers.append(
+            lambda: Replayer(
+                args.replay_road, [graph.ROAD_PROFILE.name], lockstep=True, start=False
+            )
+        )
+    else:
+        makers.append(lambda: RoadProfileNode(**own))
+    for make in makers:
+        n = make()
+        nodes.append(n)
+        executor.add_node(n)
 
 
 def executable(package: str, name: str) -> Path:
@@ -374,104 +417,177 @@ def executable(package: str, name: str) -> Path:
     return path
 
 
-def expected_publishers(topic: str, started: Sequence[str]) -> int:
-    """How many of the ``started`` graph nodes publish ``topic`` (0 for other topics)."""
-    t = graph.TOPICS_BY_NAME.get(topic)
-    if t is None:
-        return 0
-    if t.publisher == graph.EVERY_NODE:
-        return len(started)
-    return int(t.publisher in started)
+def _start_processes(files: Sequence[Path], namespace: str, children: Children) -> None:
+    """One process per node, from the installed executables (as ``ros2 run`` starts them)."""
+    env = stop.keep_local_discovery(dict(os.environ))
+    for pkg in graph.NODE_NAMES:
+        cmd = [str(executable(pkg, pkg)), *_ros_args(files, namespace)]
+        # A process group of their own: a Ctrl-C in the terminal reaches only this
+        # process, which then signals each node once (a second SIGINT would force a node
+        # out in the middle of its shutdown).
+        children.append(subprocess.Popen(cmd, env=env, process_group=0))
 
 
-def _wait_until_matched(
-    executor: rclpy.executors.Executor,
-    nodes: Sequence[Node],
-    started: Sequence[str],
+def _spin_until(
+    executor: Any,
+    done: Callable[[], bool],
+    what: Callable[[], str],
     children: Sequence[subprocess.Popen[bytes]],
-    timeout_s: float = 60.0,
+    timeout_s: float,
 ) -> None:
-    """Spin until each subscription of ``nodes`` has matched every started publisher."""
+    """Spin until ``done()``; a stop request, an ended node process or the timeout ends it."""
     deadline = time.monotonic() + timeout_s
-    while True:
-        missing = sorted(
-            {
-                s.topic_name
-                for n in nodes
-                for s in n.subscriptions
-                if s.get_publisher_count() < expected_publishers(s.topic_name, started)
-            }
-        )
-        if not missing:
-            return
+    while not done():
         if stop.requested():
             raise SimulationInterrupted(None)
         if (ended := _ended_child(children)) is not None:
             raise ended
         if time.monotonic() > deadline:
-            raise SimulationError(
-                f"the nodes {', '.join(started)} were not discovered within {timeout_s:.0f} s: "
-                f"no publisher matched for {', '.join(missing)}"
-            )
+            raise SimulationError(f"{what()} within {timeout_s:.0f} s")
         executor.spin_once(timeout_sec=0.05)
 
 
-def _multiprocess(files: Sequence[Path]) -> GraphStart:
-    """One process per node, started from the installed executables."""
-    env = ensure_local_discovery(dict(os.environ))
+def read_back(
+    executor: Any,
+    probe: Node,
+    namespace: str,
+    planned: Mapping[str, Mapping[str, Any]],
+    children: Sequence[subprocess.Popen[bytes]] = (),
+    timeout_s: float = 60.0,
+) -> None:
+    """Read every planned parameter back from the nodes, over their parameter services.
 
-    def start(executor: rclpy.executors.Executor, nodes: list[Node], children: Children) -> None:
-        # The road starts the loop, so it starts last: every subscription in this process
-        # (the summary, a recorder, a bridge) is matched to the other nodes first. Their
-        # history is transient-local, but only while the publisher lives, and discovery
-        # across processes can lag by seconds on a loaded machine.
-        started: list[str] = []
-        for group in (
-            ("boost_converter_node", "harvest_controller", "quarter_car_node"),
-            ("road_profile_node",),
-        ):
-            for pkg in group:
-                cmd = [str(executable(pkg, pkg)), *_ros_args(files)]
-                # A process group of their own: a Ctrl-C in the terminal reaches only this
-                # process, which then signals each node once (a second SIGINT would force
-                # a node out in the middle of its shutdown).
-                children.append(subprocess.Popen(cmd, env=env, process_group=0))
-                started.append(pkg)
-            _wait_until_matched(executor, nodes, started, children)
+    Args:
+        executor: Spins ``probe`` (and, composed, the nodes that answer).
+        probe: The node that asks.
+        namespace: The graph's namespace.
+        planned: Node → parameter → the value ``simulate`` planned.
+        children: The node processes (one that ends is an error).
+        timeout_s: Wall seconds for the nodes' services to appear and answer.
 
-    return start
+    Raises:
+        SimulationError: a node holds another value or type (names the node, the
+            parameter and both values), or did not answer.
+    """
+    from regen_graph.node_support import read_parameters
+
+    held = read_parameters(
+        probe,
+        {full_name(namespace, n): list(v) for n, v in planned.items()},
+        lambda done, what: _spin_until(executor, done, what, children, timeout_s),
+    )
+    differ = []
+    for node, values in planned.items():
+        got = held[full_name(namespace, node)]
+        for name, want in values.items():
+            have = got[name]
+            if have is None and want == []:
+                have = []  # rclpy cannot type an empty array: the node holds it unset
+            same = have == want and type(have) is type(want)
+            if isinstance(want, list) and isinstance(have, list):
+                same = same and all(type(a) is type(b) for a, b in zip(want, have, strict=True))
+            if not same:
+                differ.append(f"{node}.{name}: planned {want!r}, the node holds {have!r}")
+    if differ:
+        raise SimulationError(
+            "the nodes do not hold the parameters simulate planned: " + "; ".join(differ)
+        )
+
+
+def check_alone(probe: Node, namespace: str, started: Sequence[str] = graph.NODE_NAMES) -> None:
+    """Refuse a namespace where another node publishes one of the graph's topics.
+
+    Raises:
+        SimulationError: names each topic and its publishers (a second graph, a leftover
+            node, a stray publisher).
+    """
+    strays = []
+    for t in graph.ALL_TOPICS:
+        if t.publisher == graph.EVERY_NODE:
+            continue
+        name = f"{namespace.rstrip('/')}{t.name}"
+        found = sorted(
+            f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            for i in probe.get_publishers_info_by_topic(name)
+        )
+        expected = [full_name(namespace, t.publisher)] if t.publisher in started else []
+        if found and found != expected:
+            strays.append(f"{name}: {', '.join(found)}")
+    if strays:
+        raise SimulationError(
+            f"namespace {namespace} has another graph or a stray publisher "
+            f"({'; '.join(strays)}): run elsewhere (--namespace) or stop them"
+        )
 
 
 def run_graph(
-    files: Sequence[Path],
-    n_blocks: int,
-    block_ns: int,
     args: argparse.Namespace,
+    user_files: Sequence[Path],
+    overrides: Mapping[str, Mapping[str, Any]],
+    out_dir: Path,
+    namespace: str,
     extra: Sequence[NodeFactory] = (),
 ) -> Summary:
     """Run the graph composed or one process per node (``args.processes``), and tear down.
 
     This process holds the summary, a recorder or bridge when asked, the ``extra`` nodes
-    and, composed, the four nodes too.
+    and, composed, the four nodes too. The recorder, the bridge and the ``extra`` nodes
+    start first; the nodes wait for them and for the summary (``wait_for``), which starts
+    once every node holds the planned parameters.
     """
     from regen_graph.node_support import make_executor
 
     composed = args.processes == "composed"
-    start = _composed(args) if composed else _multiprocess(files)
     # After the end: the last diagnostics and battery messages; across processes a
     # diagnostics period, so that the nodes' counters arrive.
     linger_s = 0.3 if composed else 1.5
 
-    stop.init(["simulate", *_ros_args(files)])
+    stop.init(["simulate", "--ros-args", "-r", f"__ns:={namespace}"])
     nodes: list[Node] = []
     children: Children = []
     executor = make_executor(args.executor)
+    summary: Summary | None = None
     try:
-        collector = _local_nodes(nodes, n_blocks, block_ns, args, extra)
+        nodes.extend(_listeners(args))
+        nodes.extend(f() for f in extra)
+        wait_for = [graph.SUMMARY, *(n.get_name() for n in nodes)]
+        sections = {  # a list each: one shared object would be a YAML alias, which rcl refuses
+            node: {**values, WAIT_FOR.name: list(wait_for)} for node, values in overrides.items()
+        }
+        files = [*user_files, write_params_file(out_dir / "params_overrides.yaml", sections)]
+        planned = plan(files, namespace)
+        if args.replay_road is not None:
+            from regen_suspension.replay import road_timing
+
+            n_blocks, block_ns = road_timing(args.replay_road)
+        else:
+            n_blocks, block_ns = _road_timing(planned["road_profile_node"])
+        probe = Node("simulate")
+        nodes.append(probe)
         for n in nodes:
             executor.add_node(n)
-        start(executor, nodes, children)
+        check_alone(probe, namespace, ())
+        if not args.quiet:
+            print(f"[simulate] the graph runs in namespace {namespace}", file=sys.stderr)
+        if composed:
+            _start_composed(args, files, executor, nodes)
+        else:
+            _start_processes(files, namespace, children)
+        asked = {
+            n: v
+            for n, v in planned.items()
+            if args.replay_road is None or n != "road_profile_node"
+        }
+        read_back(executor, probe, namespace, asked, children)
+        check_alone(probe, namespace, list(asked))
+        collector = SummaryCollector(n_blocks, block_ns)
+        nodes.append(collector)
+        executor.add_node(collector)
         collector.start_clock()
+        for n in nodes:
+            begin = getattr(n, "start", None)  # a replayed road starts now
+            if callable(begin) and n.get_name() == "replayer":
+                begin()
         timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
         _spin_until_done(executor, collector, timeout, args.quiet, children)
         for n in nodes:
@@ -485,9 +601,34 @@ def run_graph(
     finally:
         _stop_children(children)
         errors = _teardown(executor, nodes)
+    assert summary is not None  # the try block completed
     if errors:
         raise RecordingFailed(summary, args, errors)
     return summary
+
+
+def _teardown(executor: rclpy.executors.Executor, nodes: Sequence[Node]) -> list[str]:
+    """Shut the executor down, then close and destroy the nodes and the context.
+
+    The executor first: an EventsExecutor that is not shut down keeps the publishers of
+    destroyed nodes alive.
+
+    Returns:
+        What a recorder could not write (it closed its bag as far as it got), and what a
+        bridge could not show.
+    """
+    executor.shutdown()
+    errors: list[str] = []
+    for n in reversed(nodes):
+        close = getattr(n, "close", None)
+        try:
+            if callable(close):
+                close()
+        except BagError as exc:
+            errors.append(str(exc))
+        n.destroy_node()
+    stop.shutdown()
+    return errors
 
 
 def _stop_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
@@ -508,31 +649,34 @@ def simulate(
 ) -> tuple[Summary, argparse.Namespace]:
     """Run one scenario from command-line arguments; ``extra`` nodes join this process.
 
+    The ``extra`` nodes start before the graph, which waits until they have subscribed.
+
     Raises:
         ParamsFileError: a params file is missing or malformed.
-        SimulationError: the run did not complete.
+        SimulationError: the run did not complete, or could not start (a parameter the
+            nodes do not hold as planned, another graph in the namespace).
         StartupParameterError: a node refused its parameters.
         RecordingFailed: the run completed, its ``--record`` bag not (it carries the
             summary).
     """
+    from rclpy.validate_namespace import validate_namespace
+
     args = build_parser().parse_args(list(argv))
-    ensure_local_discovery()
+    stop.keep_local_discovery()
+    namespace = args.namespace or fresh_namespace()
+    try:
+        validate_namespace(namespace)
+    except Exception as exc:  # rclpy's InvalidNamespaceException
+        raise SimulationError(f"--namespace {namespace!r}: {exc}") from None
     files = [Path(f) for f in args.params_file or []]
     for f in files:
-        effective_params([f], "road_profile_node")  # reads and checks the layout
+        read_params_file(f)  # reads and checks the layout
     out_dir = args.out or Path(tempfile.mkdtemp(prefix="regen_simulate_"))
-    files.append(write_params_file(out_dir / "params_overrides.yaml", _overrides(args)))
-    if args.replay_road is not None:
-        if args.processes != "composed":
-            raise SimulationError(
-                "--replay-road runs composed (the replayer lives in this process)"
-            )
-        from regen_suspension.replay import road_timing
-
-        n_blocks, block_ns = road_timing(args.replay_road)
-    else:
-        n_blocks, block_ns = _road_timing(files)
-    return run_graph(files, n_blocks, block_ns, args, extra), args
+    if args.replay_road is not None and args.processes != "composed":
+        raise SimulationError("--replay-road runs composed (the replayer lives in this process)")
+    summary = run_graph(args, files, _overrides(args), out_dir, namespace, extra)
+    args.namespace = namespace
+    return summary, args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -561,6 +705,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(summary.text())
     data = summary.as_dict()
     data["processes"] = args.processes
+    data["namespace"] = args.namespace
     text = json.dumps(data, indent=2, sort_keys=True)
     code = 0 if summary.messages_dropped == 0 else 3
     targets = [args.out / "summary.json"] if args.out is not None else []

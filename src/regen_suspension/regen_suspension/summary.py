@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -78,7 +80,7 @@ class SummaryCollector(Node):
     ``done``'s result is None for a complete run, else the error that ended it.
     """
 
-    def __init__(self, n_blocks: int, block_ns: int, name: str = "summary_collector") -> None:
+    def __init__(self, n_blocks: int, block_ns: int, name: str = graph.SUMMARY) -> None:
         """Listen for a run of ``n_blocks`` blocks of ``block_ns`` each."""
         super().__init__(name)
         self.n_blocks = n_blocks
@@ -93,6 +95,10 @@ class SummaryCollector(Node):
         self._wall0: float | None = None  # set by the first state block: start-up excluded
         self._wall_end: float | None = None
         self._first_k = 0
+        self.road_blocks = 0
+        # The road's first block waits until the summary takes the road (wait_for), so
+        # a run cannot start before the summary listens; the blocks are only counted.
+        subscription(self, graph.ROAD_PROFILE, self._on_road, raw=True)
         subscription(self, graph.SUSPENSION_STATE, self._on_state, raw=True)
         subscription(self, graph.CONVERTER_STATE, self._on_conv, raw=True)
         subscription(self, graph.BATTERY_STATE, self._on_battery, raw=True)
@@ -110,6 +116,10 @@ class SummaryCollector(Node):
         if k != last + 1:
             self._gaps += int(k - last - 1)
         return int(k)
+
+    def _on_road(self, raw: bytes) -> None:
+        del raw
+        self.road_blocks += 1
 
     def _on_state(self, raw: bytes) -> None:
         try:
@@ -194,3 +204,109 @@ class SummaryCollector(Node):
             messages_refused=sum(self._node_refused.values()),
             messages_published=sum(self._node_published.values()),
         )
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def build_parser() -> Any:
+    """The ``summary`` command line."""
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="summary",
+        description="Print the summary of a run of the graph in this namespace (the one "
+        "simulate prints) when the run ends: the road's duration and rates are read from "
+        "its parameters. Started beside the graph (the launch file does), the nodes wait "
+        "for it (their wait_for parameter), so it counts every block.",
+    )
+    p.add_argument("--road", default="road_profile_node", help="the road node (in this namespace)")
+    p.add_argument("--summary-json", type=Path, help="also write the summary as JSON")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=60.0,
+        help="wall seconds to wait for the road's parameters",
+    )
+    return p
+
+
+def road_timing_of(values: Mapping[str, Any]) -> tuple[int, int]:
+    """(blocks, block ns) of a finite run from the road's parameters.
+
+    Raises:
+        ValueError: an endless run (duration 0) or parameters the road refuses.
+    """
+    from road_profile_node import config
+
+    road = config.from_params(values)
+    if road.n_blocks is None:
+        raise ValueError("the road runs until stopped (duration 0): a summary needs an end")
+    return road.n_blocks, road.timing.block_ns
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Wait for the run, print its summary; 0 when complete, 1 on an error, 130 on Ctrl-C."""
+    import json
+    import sys
+
+    from rclpy.utilities import remove_ros_args
+
+    from regen_graph import stop
+    from regen_graph.node_support import make_executor, read_parameters
+
+    full = list(sys.argv) if argv is None else ["summary", *argv]
+    args = build_parser().parse_args(remove_ros_args(full)[1:])
+    stop.init(full)
+    executor = make_executor()
+    probe = Node("summary_probe")
+    executor.add_node(probe)
+    nodes: list[Node] = [probe]
+    code = 0
+    try:
+        road = f"{probe.get_namespace().rstrip('/')}/{args.road}"
+        end = time.monotonic() + args.timeout
+
+        def spin_until(done: Any, what: Any) -> None:
+            while not done():
+                if stop.requested():
+                    raise KeyboardInterrupt
+                if time.monotonic() > end:
+                    raise TimeoutError(f"{what()} within {args.timeout:g} s")
+                executor.spin_once(timeout_sec=0.05)
+
+        names = ("duration", "physics_rate_hz", "exchange_rate_hz")
+        values = read_parameters(probe, {road: list(names)}, spin_until)[road]
+        n_blocks, block_ns = road_timing_of(values)
+        collector = SummaryCollector(n_blocks, block_ns)
+        nodes.append(collector)
+        executor.add_node(collector)
+        stopped = stop.spin_until_stopped(executor, collector, collector.done)
+        summary = collector.summary()
+        print(summary.text(), flush=True)
+        if args.summary_json is not None:
+            args.summary_json.write_text(
+                json.dumps(summary.as_dict(), indent=2, sort_keys=True) + "\n", encoding="utf-8"
+            )
+        if stopped:
+            code = 130
+        elif collector.done.result() is not None:
+            print(f"error: the run ended: {collector.done.result()}", file=sys.stderr)
+            code = 1
+    except KeyboardInterrupt:
+        code = 130
+    except (TimeoutError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        executor.shutdown()
+        for n in reversed(nodes):
+            n.destroy_node()
+        stop.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
