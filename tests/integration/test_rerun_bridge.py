@@ -153,7 +153,7 @@ def test_logger_files_foreign_stamps_at_sim_time(tmp_path: Path) -> None:
     from regen_suspension.rerun_bridge import RerunLogger, open_recording
 
     rrd = tmp_path / "x.rrd"
-    rec = open_recording(f"save:{rrd}", blueprint=False)
+    rec, _ = open_recording(f"save:{rrd}", blueprint=False)
     logger = RerunLogger(rec)
     logger.log_message("/clock", Clock(clock=graph.to_time_msg(5 * 10**9)))
     diag = DiagnosticArray(status=[DiagnosticStatus(name="/node", message="ok")])

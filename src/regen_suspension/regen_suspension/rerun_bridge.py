@@ -17,18 +17,30 @@ damper power, battery state of charge and current, and mode and duty cycle.
 Sinks: ``spawn`` (start a viewer), ``connect[:ADDR]`` (a running viewer, default
 ``rerun+http://127.0.0.1:9876/proxy``) or ``save:PATH.rrd`` (headless, no viewer).
 ``rerun_bridge --bag BAG --save out.rrd`` converts a recorded bag without ROS traffic.
+
+A viewer that is missing or goes away never blocks a run or a stop (:class:`ViewerLink`):
+the connection is made in a thread of its own after a quick check that something listens
+(``spawn`` on a machine without a display does not try), the bridge says at once when the
+viewer is not reachable and then drops what it would have sent, and closing waits at most
+about a second for a viewer before it gives up and says what was not shown. (The Rerun
+SDK's own ``flush`` and shutdown wait without limit, or 5 s per sink, for a viewer that is
+not there, and a signal cannot interrupt them.)
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import socket
 import sys
+import threading
 import uuid
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import numpy as np
 import numpy.typing as npt
@@ -178,8 +190,12 @@ class RerunLogger:
         flush_samples: Send once this many samples are buffered (besides :meth:`flush`).
     """
 
-    def __init__(self, rec: Any, flush_samples: int = 50_000) -> None:
+    def __init__(
+        self, rec: Any, flush_samples: int = 50_000, link: ViewerLink | None = None
+    ) -> None:
         self.rec = rec
+        self.link = link
+        self.dropped = 0
         self.flush_samples = flush_samples
         self.sample_counts: dict[str, int] = {}
         self._series: dict[str, _Series] = {}
@@ -232,8 +248,21 @@ class RerunLogger:
         self._pending += 1
 
     def flush(self) -> None:
-        """Send everything buffered."""
+        """Send everything buffered (drop it when the viewer is not reachable)."""
         import rerun as rr
+
+        if self.link is not None and self.link.failed is not None:
+            self.dropped += self._pending
+            for s in self._series.values():
+                s.times.clear()
+                s.values.clear()
+                s.pending = 0
+            for tx in self._texts.values():
+                tx.times.clear()
+                tx.texts.clear()
+                tx.levels.clear()
+            self._pending = 0
+            return
 
         for entity, s in self._series.items():
             if not s.pending:
@@ -332,38 +361,167 @@ class RerunLogger:
             )
 
 
+VIEWER_CLOSE_S = 0.8
+"""Wall seconds closing waits for a viewer to take what was sent."""
+
+
+def _listening(host: str, port: int, timeout_s: float = 1.0) -> bool:
+    """True when something accepts TCP connections at host:port."""
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
+def _no_display() -> bool:
+    """True on a Linux machine without a display (a spawned viewer cannot open a window)."""
+    return sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    )
+
+
+class ViewerLink:
+    """A recording stream's connection to a viewer, which never blocks its caller for long.
+
+    ``spawn`` and ``connect`` are made in a daemon thread: first a check that a viewer
+    listens (``connect``), or can be started (``spawn``: a display), then the SDK's own
+    ``spawn``/``connect_grpc``. :attr:`failed` says why the viewer is not reachable (None
+    while it is, or may still be).
+
+    Args:
+        rec: The recording stream.
+        sink: ``spawn`` or ``connect``.
+        blueprint: The default blueprint.
+        on_failure: Called once, from the thread, with the reason.
+    """
+
+    def __init__(
+        self,
+        rec: Any,
+        sink: Sink,
+        blueprint: Any = None,
+        on_failure: Any = None,
+    ) -> None:
+        self.rec = rec
+        self.sink = sink
+        self.failed: str | None = None
+        self.connected = threading.Event()
+        self.resolved = threading.Event()
+        """Set once connected or failed."""
+        self._blueprint = blueprint
+        self._on_failure = on_failure
+        self._thread = threading.Thread(target=self._connect, name="rerun-viewer", daemon=True)
+        self._thread.start()
+
+    @property
+    def where(self) -> str:
+        """The viewer, for messages."""
+        return self.sink.target or "spawned on 127.0.0.1:9876"
+
+    def _fail(self, reason: str) -> None:
+        if self.failed is None:
+            self.failed = reason
+            self.resolved.set()
+            if self._on_failure is not None:
+                self._on_failure(reason)
+
+    def _connect(self) -> None:
+        try:
+            if self.sink.kind == "connect":
+                assert self.sink.target is not None
+                url = urlsplit(self.sink.target)
+                host, port = url.hostname or "127.0.0.1", url.port or 9876
+                if not _listening(host, port):
+                    self._fail(f"the Rerun viewer at {self.sink.target} is not reachable")
+                    return
+                self.rec.connect_grpc(self.sink.target, default_blueprint=self._blueprint)
+            else:
+                if not _listening("127.0.0.1", 9876, 0.2) and _no_display():
+                    self._fail(
+                        "no Rerun viewer can be spawned here: no display (DISPLAY and "
+                        "WAYLAND_DISPLAY are unset); use save:PATH.rrd, or connect to a "
+                        "viewer elsewhere"
+                    )
+                    return
+                self.rec.spawn(default_blueprint=self._blueprint)
+                if not _listening("127.0.0.1", 9876):
+                    self._fail("the spawned Rerun viewer did not start (nothing on port 9876)")
+                    return
+            self.connected.set()
+            self.resolved.set()
+        except Exception as exc:  # the SDK raises RuntimeError/OSError subclasses from Rust
+            self._fail(f"the Rerun viewer ({self.where}) is not reachable: {exc}")
+
+    def close(self, timeout_s: float = VIEWER_CLOSE_S) -> str | None:
+        """Send what is left and disconnect, waiting at most about ``timeout_s``.
+
+        Returns:
+            Why not everything reached the viewer, or None when it did.
+        """
+        import rerun as rr
+
+        self._thread.join(timeout=0.0 if self.failed else timeout_s)
+        problem = self.failed
+        if problem is None and not self.connected.is_set():
+            problem = f"the Rerun viewer ({self.where}) did not answer"
+        if problem is None:
+            try:
+                self.rec.flush(timeout_sec=timeout_s)
+            except Exception:  # the SDK's "flush timed out"
+                problem = f"the Rerun viewer ({self.where}) went away or did not take everything"
+        rec, self.rec = self.rec, None
+        if problem is None:
+            rec.disconnect()
+            return None
+        # The SDK waits 5 s per unreachable sink when it disconnects, drops the stream or
+        # shuts down at exit: leave the stream to a daemon thread, and skip the SDK's
+        # shutdown hook, so that this process ends now.
+        rr.unregister_shutdown()
+        threading.Thread(target=rec.disconnect, name="rerun-close", daemon=True).start()
+        return problem
+
+
 def open_recording(
     sink: Sink | str,
     *,
     recording_id: str | None = None,
     application_id: str = APPLICATION_ID,
     blueprint: bool = True,
-) -> Any:
-    """A Rerun recording stream connected to ``sink``, with the blueprint.
+    on_failure: Any = None,
+) -> tuple[Any, ViewerLink | None]:
+    """A Rerun recording stream to ``sink``, with the blueprint, and its viewer link.
+
+    A ``save`` sink is opened at once (no link); ``spawn`` and ``connect`` through a
+    :class:`ViewerLink`, which connects in the background.
 
     Raises:
-        RerunBridgeError: a bad sink, or the sink cannot be opened.
+        RerunBridgeError: a bad sink, or a file that cannot be opened.
     """
     import rerun as rr
 
     s = parse_sink(sink) if isinstance(sink, str) else sink
     rec = rr.RecordingStream(application_id, recording_id=recording_id or str(uuid.uuid4()))
     bp = default_blueprint() if blueprint else None
+    if s.kind != "save":
+        return rec, ViewerLink(rec, s, bp, on_failure)
+    assert s.target is not None
     try:
-        if s.kind == "save":
-            assert s.target is not None
-            path = Path(s.target)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            rec.save(str(path), default_blueprint=bp)
-        elif s.kind == "connect":
-            rec.connect_grpc(s.target, default_blueprint=bp)
-        else:
-            rec.spawn(default_blueprint=bp)
+        path = Path(s.target)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rec.save(str(path), default_blueprint=bp)
     except Exception as exc:  # rerun raises RuntimeError/OSError subclasses from Rust
-        raise RerunBridgeError(
-            f"cannot open the Rerun sink {s.kind} {s.target or ''}: {exc}"
-        ) from exc
-    return rec
+        raise RerunBridgeError(f"cannot open the Rerun sink save {s.target}: {exc}") from exc
+    return rec, None
+
+
+def close_recording(rec: Any, link: ViewerLink | None) -> str | None:
+    """Flush and close a stream from :func:`open_recording`; why not all was shown, or None."""
+    if link is not None:
+        return link.close()
+    rec.flush()  # a file: the data is written, whatever the time
+    rec.disconnect()
+    return None
 
 
 class RerunBridge(Node):
@@ -402,13 +560,17 @@ class RerunBridge(Node):
                 )
             chosen = [graph.TOPICS_BY_NAME[t] for t in names]
         self.sink = parse_sink(sink) if isinstance(sink, str) else sink
-        self.rec = open_recording(self.sink, recording_id=recording_id)
         super().__init__(node_name, **kwargs)
-        self.logger = RerunLogger(self.rec)
+        self.viewer_problem: str | None = None
+        """Why the viewer did not show everything (None while it did)."""
+        self.rec, self.link = open_recording(
+            self.sink, recording_id=recording_id, on_failure=self._on_viewer_failure
+        )
+        self.logger = RerunLogger(self.rec, link=self.link)
         self._closed = False
         for t in chosen:
             # The contract's (reliable) QoS, not sensor-data QoS: every sample is plotted.
-            self.create_subscription(t.msg_type, t.name, self._callback(t.name), t.qos)
+            self.create_subscription(t.msg_type, t.relative, self._callback(t.name), t.qos)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(flush_period_s, self._flush, clock=steady)
         self.get_logger().info(
@@ -440,14 +602,32 @@ class RerunBridge(Node):
         """Samples logged per entity so far."""
         return dict(self.logger.sample_counts)
 
+    def _on_viewer_failure(self, reason: str) -> None:
+        self.viewer_problem = reason
+        if self.context.ok():
+            self.get_logger().warning(f"{reason}: nothing is shown; the graph runs on")
+
     def close(self) -> None:
-        """Send what is buffered and close the sink (an ``.rrd`` is complete after this)."""
+        """Send what is buffered and close the sink (an ``.rrd`` is complete after this).
+
+        Waits at most about a second for a viewer; says what it could not show.
+        """
         if self._closed:
             return
         self._closed = True
         self.logger.flush()
-        self.rec.flush()
-        self.rec.disconnect()
+        problem = close_recording(self.rec, self.link)
+        # No reference to the stream may outlive this: the SDK's drop of a stream whose
+        # viewer is unreachable waits 5 s (see ViewerLink.close).
+        self.rec = self.logger.rec = None
+        if problem is not None:
+            self.viewer_problem = problem
+            dropped = self.logger.dropped
+            print(
+                f"warning: rerun_bridge: {problem}"
+                + (f"; {dropped} samples were not shown" if dropped else ""),
+                file=sys.stderr,
+            )
 
     def destroy_node(self) -> None:
         """Close the sink, then destroy the node."""
@@ -483,13 +663,18 @@ def bag_to_rerun(
             warn(p)
         selected = list(reader.topics) if topics is None else reader.check_topics(topics)
         classes = {t: import_msg_type(reader.topics[t].msg_type) for t in selected}
-        rec = open_recording(sink)
-        logger = RerunLogger(rec)
+        rec, link = open_recording(sink)
+        if link is not None:
+            link.resolved.wait(timeout=15.0)
+            if not link.connected.is_set():
+                raise RerunBridgeError(link.close(0.0) or "the Rerun viewer did not answer")
+        logger = RerunLogger(rec, link=link)
         for m in reader.messages(selected, on_problem=warn):
             logger.log_message(m.topic, deserialize_message(m.data, classes[m.topic]))
         logger.flush()
-        rec.flush()
-        rec.disconnect()
+        closed = close_recording(rec, link)
+        if closed is not None:
+            raise RerunBridgeError(closed)
         if (loss := reader.loss_summary()) is not None:
             print(f"warning: {loss}", file=sys.stderr)
     return dict(logger.sample_counts)
@@ -553,7 +738,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     def finish(node: RerunBridge) -> None:
         node.close()
         n = sum(node.sample_counts.values())
-        print(f"logged {n} samples on {len(node.sample_counts)} entities")
+        shown = "" if node.viewer_problem is None else " (not shown: see the warning)"
+        print(f"logged {n} samples on {len(node.sample_counts)} entities{shown}")
 
     return run_node(
         lambda: RerunBridge(sink, topics), full, errors={RerunBridgeError: 1}, finish=finish
