@@ -5,18 +5,22 @@
         params_file:=/path/to/my_scenario.yaml record:=/tmp/run_bag rerun:=true
 
 The nodes' own defaults are the default scenario; ``params_file`` holds the overrides
-(e.g. the installed ``config/road_b_d_b.yaml``). The launch ends when the road node has
-computed the whole duration, or when it ends the run on a refused block. Needs a full
-ROS 2 install (launch and launch_ros are not on PyPI); the
-``simulate`` executable runs the same graph on any machine.
+(e.g. the installed ``config/road_b_d_b.yaml``); ``namespace`` moves the whole graph. The
+``summary`` prints the run's summary at the end and ends the launch (exit code 0, or 1
+when the run ended on an error); a process that exits non-zero ends it with that code.
+What is decided here (the checks, the node list, the exit policy) lives in
+:mod:`regen_suspension.launch_support`. Needs a full ROS 2 install (launch and launch_ros
+are not on PyPI); the ``simulate`` executable runs the same graph on any machine.
 """
 
+import atexit
 import os
 
 from launch import LaunchDescription
 from launch.actions import (
     DeclareLaunchArgument,
     EmitEvent,
+    LogInfo,
     OpaqueFunction,
     RegisterEventHandler,
     SetEnvironmentVariable,
@@ -26,60 +30,49 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from regen_graph.stop import DISCOVERY_RANGE, keep_local_discovery
+from regen_suspension import launch_support as ls
+
+POLICY = ls.ExitPolicy()
+
 
 def _graph(context, *args, **kwargs):
-    extra = LaunchConfiguration("params_file").perform(context)
-    files = [extra] if extra else []
-    road = Node(
-        package="road_profile_node",
-        executable="road_profile_node",
-        name="road_profile_node",
-        parameters=[*files, {"shutdown_when_done": True}],
-        output="screen",
-    )
-    actions = [
-        Node(package=pkg, executable=pkg, name=pkg, parameters=files, output="screen")
-        for pkg in ("boost_converter_node", "harvest_controller", "quarter_car_node")
-    ]
-    record = LaunchConfiguration("record").perform(context)
-    if record:
-        actions.insert(
-            0,
-            Node(
-                package="regen_suspension",
-                executable="record",
-                arguments=["--out", record],
-                output="screen",
-            ),
+    def arg(name):
+        return LaunchConfiguration(name).perform(context)
+
+    # Checked before anything starts: a bad argument ends the launch with its reason.
+    params_file = ls.check_params_file(arg("params_file"))
+    record = ls.check_record_dir(arg("record"))
+    bridge = ls.bridge_arguments(arg("rerun"))
+    actions = []
+    for p in ls.processes(params_file, record, bridge):
+        node = Node(
+            package=p.package,
+            executable=p.executable,
+            name=p.node_name,
+            namespace=arg("namespace"),
+            parameters=list(p.parameters),
+            arguments=list(p.arguments),
+            output="screen",
         )
-    if LaunchConfiguration("rerun").perform(context).lower() in ("1", "true", "yes"):
-        actions.insert(
-            0,
-            Node(
-                package="regen_suspension",
-                executable="rerun_bridge",
-                arguments=["--spawn"],
-                output="screen",
-            ),
-        )
-    actions.append(road)
-    actions.append(
-        RegisterEventHandler(
-            OnProcessExit(
-                target_action=road, on_exit=[EmitEvent(event=Shutdown(reason="run complete"))]
-            )
-        )
-    )
+
+        def on_exit(event, _context, p=p):
+            reason = POLICY.on_exit(p.name, p.role, event.returncode)
+            if reason is None:
+                return None
+            return [LogInfo(msg=f"[launch] {reason}"), EmitEvent(event=Shutdown(reason=reason))]
+
+        actions += [node, RegisterEventHandler(OnProcessExit(target_action=node, on_exit=on_exit))]
     return actions
 
 
 def generate_launch_description():
+    atexit.register(POLICY.exit_hook)
     return LaunchDescription(
         [
-            # DDS stays on this host unless the user chose a discovery range.
+            # DDS stays on this host unless the user set a (non-empty) discovery range.
             SetEnvironmentVariable(
-                "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+                DISCOVERY_RANGE, keep_local_discovery(dict(os.environ))[DISCOVERY_RANGE]
             ),
             DeclareLaunchArgument(
                 "params_file",
@@ -89,10 +82,16 @@ def generate_launch_description():
             DeclareLaunchArgument(
                 "record",
                 default_value="",
-                description="record every topic into this bag directory",
+                description="record every topic into this bag directory (new or empty)",
             ),
             DeclareLaunchArgument(
-                "rerun", default_value="false", description="stream to a spawned Rerun viewer"
+                "rerun",
+                default_value="false",
+                description="stream to Rerun: true (spawn a viewer), connect[:ADDR] or "
+                "save:PATH.rrd",
+            ),
+            DeclareLaunchArgument(
+                "namespace", default_value="", description="the graph's namespace"
             ),
             OpaqueFunction(function=_graph),
         ]
