@@ -109,15 +109,25 @@ def _declare_array(node: Node, spec: ParamSpec, use_rcl: bool) -> Parameter:
 
 
 def _start_value(node: Node, spec: ParamSpec, overrides: Overrides | None) -> Any:
-    """The value to declare ``spec`` with: the override (strictly typed) or the default."""
+    """The value to declare ``spec`` with: the override (strictly typed, checked) or the default.
+
+    The check comes before rclpy's own range check in ``declare_parameter``, whose message
+    (``Invalid parameter value (inf) for parameter. Reason: ...``) names no rule.
+    """
     if overrides is None or spec.name not in overrides.values:
         return spec.default
+    reason: str | None
     try:
-        return spec.coerce(overrides.values[spec.name])
+        value = spec.coerce(overrides.values[spec.name])
     except ParameterError as exc:
-        raise StartupParameterError(
-            f"{node.get_name()}: {exc} (from {overrides.sources[spec.name]})"
-        ) from exc
+        reason = str(exc)
+    else:
+        reason = spec.check(_plain(value))
+        if reason is None:
+            return value
+    raise StartupParameterError(
+        f"{node.get_name()}: {reason} (from {overrides.sources[spec.name]})"
+    )
 
 
 def declare_parameters(
