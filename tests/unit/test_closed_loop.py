@@ -84,7 +84,7 @@ def test_deterministic_and_parallel_runs_agree() -> None:
 
 @pytest.mark.parametrize("strategy", ["passive", "regen", "active"])
 def test_energy_balance_and_the_oracle(strategy: str) -> None:
-    """Damper power against (π/2)·k2·Φ0·v (SPEC 2) and the chain's balance."""
+    """Damper power against (π/2)·k2·Φ0·v (docs/model.md §3.2) and the chain's balance."""
     sc = ClosedLoopScenario(
         road_class="C", speed_kmh=60.0, duration_s=40.0, seed=7, strategy=strategy
     )
@@ -203,3 +203,41 @@ def test_bad_scenarios(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         ClosedLoopScenario(**kwargs)
     assert issubclass(ClosedLoopError, ValueError)
+
+
+def test_the_loop_decodes_blocks_and_the_soc_as_the_codec_does() -> None:
+    """The reference loop skips the bytes; what it builds is what a subscriber decodes."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+    from hypothesis.extra.numpy import arrays
+
+    from regen_graph import cdr
+    from regen_graph.contract import STATE_CHANNELS, Block
+    from regen_suspension.closed_loop import _wire_block, _wire_soc
+
+    c = len(STATE_CHANNELS)
+    finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+    @settings(max_examples=60, deadline=None)
+    @given(
+        samples=st.integers(1, 60).flatmap(lambda n: arrays(np.float64, (n, c), elements=finite)),
+        start_k=st.integers(0, 10**6),
+        dt_ns=st.sampled_from([100_000, 1_000_000, 2_000_000]),
+        soc=st.floats(0.0, 1.0),
+    )
+    def check(samples: np.ndarray, start_k: int, dt_ns: int, soc: float) -> None:
+        start = start_k * dt_ns * samples.shape[0]
+        raw = cdr.write_block(start, dt_ns, STATE_CHANNELS, samples)
+        decoded = cdr.read_block(raw, STATE_CHANNELS)
+        assert decoded is not None
+        via_bytes = Block.from_table(decoded[0], STATE_CHANNELS, decoded[1])
+        direct = _wire_block(start, dt_ns, STATE_CHANNELS, samples)
+        assert direct.start_ns == via_bytes.start_ns
+        assert np.array_equal(direct.times_ns, via_bytes.times_ns)
+        assert np.array_equal(direct.data, via_bytes.data)
+        battery = cdr.BatteryReading(12.6, 0.0, 30.0, 50.0, soc, 0, 0)
+        read = cdr.read_battery_percentage(cdr.write_battery(start, battery))
+        assert read is not None
+        assert _wire_soc(battery) == read[1]
+
+    check()

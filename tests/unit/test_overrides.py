@@ -10,14 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from regen_graph.overrides import (
-    CommandLine,
-    OverrideError,
-    load_yaml,
-    matches,
-    node_overrides,
-    sections,
-)
+from regen_graph.overrides import CommandLine, OverrideError, matches, node_overrides
+from regen_graph.params_file import ParamsFileError, params_sections
 
 ROAD = "/road_profile_node"
 
@@ -110,8 +104,14 @@ def test_a_node_prefixed_p_is_for_that_node_only() -> None:
     assert node_overrides("/road_profile_node", (), line.params).values == {"m1": 1.0}
 
 
-def test_values_are_typed_as_rcl_types_them() -> None:
-    data = load_yaml("a: 1e3\nb: 1.5e-3\nc: 2\nd: .inf\ne: '1e3'\nf: true\ng: [1, 2.5]\n")
+def test_values_are_typed_as_rcl_types_them(tmp_path: Path) -> None:
+    f = write(
+        tmp_path,
+        "t.yaml",
+        "n:\n  ros__parameters:\n    a: 1e3\n    b: 1.5e-3\n    c: 2\n    d: .inf\n"
+        "    e: '1e3'\n    f: true\n    g: [1.0, 2.5]\n",
+    )
+    data = node_overrides("/n", [f]).values
     assert data == {
         "a": 1000.0,
         "b": 0.0015,
@@ -119,18 +119,21 @@ def test_values_are_typed_as_rcl_types_them() -> None:
         "d": float("inf"),
         "e": "1e3",
         "f": True,
-        "g": [1, 2.5],
+        "g": [1.0, 2.5],
     }
     assert isinstance(data["a"], float) and isinstance(data["c"], int)
+    line = CommandLine.parse(["x", "--ros-args", "-p", "a:=1e3", "-p", "w:=[recorder]"])
+    assert node_overrides("/n", (), line.params).values == {"a": 1000.0, "w": ["recorder"]}
     # launch_ros writes a launch file's lists as Python tuples
-    assert load_yaml("w: !!python/tuple\n- recorder\n") == {"w": ["recorder"]}
+    text = "n:\n  ros__parameters:\n    w: !!python/tuple\n    - recorder\n"
+    assert params_sections(text) == [("n", {"w": ["recorder"]})]
 
 
 def test_unreadable_files_and_arguments_are_one_clear_error(tmp_path: Path) -> None:
-    with pytest.raises(OverrideError, match="does not exist"):
+    with pytest.raises(ParamsFileError, match="does not exist"):
         node_overrides(ROAD, [str(tmp_path / "missing.yaml")])
     bad = write(tmp_path, "bad.yaml", "road_profile_node: 3\n")
-    with pytest.raises(OverrideError, match="no ros__parameters"):
+    with pytest.raises(ParamsFileError, match="no ros__parameters"):
         node_overrides(ROAD, [bad])
     with pytest.raises(OverrideError, match="name:=value"):
         CommandLine.parse(["x", "--ros-args", "-p", "duration"])
@@ -139,8 +142,10 @@ def test_unreadable_files_and_arguments_are_one_clear_error(tmp_path: Path) -> N
 
 
 def test_nested_parameters_flatten_with_dots() -> None:
-    out = sections(load_yaml("n:\n  ros__parameters:\n    a: {b: 1}\n"), "x")
+    out = params_sections("n:\n  ros__parameters:\n    a: {b: 1}\n")
     assert out == [("n", {"a.b": 1})]
+    nested = params_sections("car2:\n  road:\n    ros__parameters:\n      a: 1\n")
+    assert nested == [("/car2/road", {"a": 1})]
 
 
 def test_arguments_outside_ros_args_are_not_parameters() -> None:

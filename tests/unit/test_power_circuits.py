@@ -8,10 +8,12 @@ from pathlib import Path
 
 import pytest
 
+from boost_converter_node.reference import value_set
 from regen_suspension.study.circuits import (
     CIRCUIT_COLUMNS,
     add_circuit_arguments,
     main_circuits,
+    study_chain,
 )
 
 
@@ -51,10 +53,18 @@ def test_circuits_csv_has_the_four_circuits_and_exactly_the_columns(study_dir: P
 
 
 def test_dead_zone_sweep_shows_harvesting_only_with_the_converter(study_dir: Path) -> None:
+    # The study's chain takes the calibrated diode knee: nothing flows without the
+    # converter below (OCV + 2·V_f)/K, the converter harvests above 2·V_f/K.
+    chain = study_chain(value_set("calibrated"))
+    knee = chain.rectifier.diode.forward_voltage_v
+    k = chain.machine.machine_constant_n_per_a
+    upper = (chain.battery.open_circuit_voltage_v + 2.0 * knee) / k
+    lower = 2.0 * knee / k
+    assert 0.3 < upper < 0.34 and lower < 0.04
     _, rows = read(study_dir / "dead_zone.csv")
     for r in rows:
         v = float(r["velocity_mps"])
-        if 0.05 < v < 0.33:  # EMF below 12 V + 2·0.7 V, above the diode drops
+        if lower + 0.01 < v < upper - 1e-9:  # EMF below 12 V + 2·V_f, above the diode drops
             assert float(r["without_harvested_w"]) == 0.0
             assert float(r["without_force_n"]) == 0.0
             assert float(r["with_harvested_w"]) > 0.0
@@ -96,3 +106,82 @@ def test_sensitivity_and_energy_tables_and_figures_are_written(study_dir: Path) 
         "Energy over a quarter-car run",
     ):
         assert needle in md
+
+
+@pytest.fixture(scope="module")
+def calibrated_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    # The calibration's plumbing in short: one start (the stored fit), no profiles.
+    out = tmp_path_factory.mktemp("calibrate")
+    parser = argparse.ArgumentParser()
+    add_circuit_arguments(parser)
+    args = parser.parse_args(
+        [
+            "--out",
+            str(out),
+            "--quick",
+            "--no-figures",
+            "--calibrate",
+            "--calibrate-from",
+            "calibrated",
+            "--starts",
+            "0",
+            "--profile-points",
+            "0",
+        ]
+    )
+    assert main_circuits(args) == 0
+    return out
+
+
+def test_calibrate_writes_the_fit_its_checks_and_the_comparison(calibrated_dir: Path) -> None:
+    header, rows = read(calibrated_dir / "calibration.csv")
+    assert header[:5] == ["unknown", "symbol", "unit", "role", "best_fit"]
+    roles = {r["unknown"]: r["role"] for r in rows}
+    assert [k for k, v in roles.items() if v == "fitted"] == [
+        "source_resistance_ohm",
+        "diode_forward_voltage_v",
+        "boost_inductance_h",
+        "filter_capacitance_f",
+    ]
+    for r in rows:  # the refit from the stored values stays on them
+        assert float(r["best_fit"]) == pytest.approx(float(r["stored_default"]), rel=0.02)
+    _, starts = read(calibrated_dir / "calibration_starts.csv")
+    assert len(starts) == 1 and float(starts[0]["max_abs_residual"]) < 0.01
+    _, el = read(calibrated_dir / "elasticities.csv")
+    assert [r["figure"] for r in el] == [
+        "A v_out_v",
+        "A load_power_w",
+        "B v_out_v",
+        "B load_power_w",
+        "B-battery charging_power_w",
+    ]
+    md = (calibrated_dir / "circuits.md").read_text()
+    for needle in (
+        "Calibration to the thesis's figures",
+        "The figures at the best fit",
+        "Conduction at the best fit",
+        "Reading the 8.1 W",
+        "What the calibrated values change (against uncalibrated)",
+    ):
+        assert needle in md
+    _, thesis = read(calibrated_dir / "thesis.csv")
+    for r in thesis[:-1]:
+        assert abs(float(r["calibrated_error"].rstrip(" %"))) < 1.0
+    assert thesis[-1]["calibrated_error"] == "met"
+    _, changes = read(calibrated_dir / "changes.csv")
+    by = {r["quantity"]: r for r in changes}
+    assert float(by["B v_out_v"]["other"]) > 28.0 > float(by["B v_out_v"]["this"])
+    assert by["with converter: dead band"]["change"].endswith("%")
+
+
+def test_bad_study_options_give_one_line_and_exit_code_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    parser = argparse.ArgumentParser()
+    add_circuit_arguments(parser)
+    for bad in (["--values", "measured"], ["--reading", "peak"], ["--starts", "-1"]):
+        with pytest.raises(SystemExit) as exc:
+            parser.parse_args(["--out", str(tmp_path), *bad])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert "error:" in err[-1] and "Traceback" not in "".join(err)

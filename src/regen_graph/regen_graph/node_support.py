@@ -45,8 +45,9 @@ from rclpy.qos import QoSCompatibility, qos_check_compatible
 
 from regen_graph import cdr, graph, stop
 from regen_graph.lockstep import BlockGrid, BlockRefused
-from regen_graph.overrides import CommandLine, OverrideError, Overrides, node_overrides
+from regen_graph.overrides import CommandLine, Overrides, node_overrides
 from regen_graph.parameters import GRAPH_PARAMS, WAIT_FOR, ParameterError, ParamSpec
+from regen_graph.params_file import ParamsFileError
 
 C = TypeVar("C")
 
@@ -86,7 +87,7 @@ def command_line_overrides(node: Node, cli_args: Sequence[str] | None = None) ->
     try:
         line = CommandLine.parse(argv)
         return node_overrides(node.get_fully_qualified_name(), line.params_files, line.params)
-    except OverrideError as exc:
+    except ParamsFileError as exc:  # and the overrides' OverrideError
         raise StartupParameterError(f"{node.get_name()}: {exc}") from exc
 
 

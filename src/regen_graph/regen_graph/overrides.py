@@ -19,7 +19,7 @@ name does (rcl reads it as ``/road_profile_node``, so ``-r __ns:=/car2`` would l
 node without its section). A key with a ``/`` is absolute (``/car2/road_profile_node``),
 nested keys are namespaces (``car2: {road_profile_node: ...}`` is
 ``/car2/road_profile_node``), ``*`` is one name and ``**`` any number of them. Values are
-typed as rcl types them (:func:`load_yaml`).
+read and typed as rcl reads and types them (:mod:`regen_graph.params_file`).
 
 A name set in a section aimed at the node (any but ``/**``) or by ``-p`` is the node's own:
 the node refuses it when it has no such parameter (a typo). A ``/**`` entry may be meant for
@@ -29,118 +29,16 @@ another node, so only ``simulate``, which knows every node, can refuse an unknow
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-WILDCARD = "/**"
-ROS_PARAMETERS = "ros__parameters"
+from regen_graph.params_file import WILDCARD, ParamsFileError, parse_value, read_sections
 
 
-class OverrideError(ValueError):
-    """A params file or ``-p`` argument that cannot be read (names the file or argument)."""
-
-
-class _RosLoader(yaml.SafeLoader):
-    """YAML with rcl's numbers: ``1e3`` and ``1.5e-3`` are doubles (PyYAML reads strings)."""
-
-
-def _sequence(loader: _RosLoader, node: yaml.SequenceNode) -> list[Any]:
-    return loader.construct_sequence(node, deep=True)
-
-
-# launch_ros writes the lists of a launch file's parameters as tuples.
-_RosLoader.add_constructor("tag:yaml.org,2002:python/tuple", _sequence)
-_RosLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
-)
-
-
-def load_yaml(text: str) -> Any:
-    """Parse YAML with scalars typed as rcl types them (see :class:`_RosLoader`).
-
-    Raises:
-        yaml.YAMLError: not valid YAML.
-    """
-    return yaml.load(text, Loader=_RosLoader)  # a SafeLoader subclass
-
-
-def _flatten(prefix: str, params: Mapping[str, Any], out: dict[str, Any]) -> None:
-    for key, value in params.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            _flatten(f"{name}.", value, out)
-        else:
-            out[name] = value
-
-
-def sections(data: Any, where: str) -> list[tuple[str, dict[str, Any]]]:
-    """The sections of a parsed params file: (absolute node key, {parameter: value}).
-
-    Args:
-        data: The parsed file.
-        where: The file, for the errors.
-
-    Raises:
-        OverrideError: not the layout ``node: {ros__parameters: {...}}`` (namespaces may
-            nest the node keys).
-    """
-    if not isinstance(data, Mapping):
-        raise OverrideError(f"params file {where} must map node names to {ROS_PARAMETERS}")
-    out: list[tuple[str, dict[str, Any]]] = []
-
-    def walk(prefix: str, node: Mapping[Any, Any]) -> None:
-        for key, value in node.items():
-            text = str(key)
-            name = text.strip("/")
-            if not prefix and "/" not in text:
-                path = name  # a bare node name: relative (see the module's docstring)
-            else:
-                path = f"{prefix}/{name}" if name else prefix
-            if not isinstance(value, Mapping):
-                raise OverrideError(
-                    f"params file {where}: section {path or '/'} has no {ROS_PARAMETERS} mapping"
-                )
-            if ROS_PARAMETERS in value:
-                path = path or "/"
-                params = value[ROS_PARAMETERS] or {}
-                if not isinstance(params, Mapping):
-                    raise OverrideError(
-                        f"params file {where}: {path}.{ROS_PARAMETERS} must be a mapping"
-                    )
-                flat: dict[str, Any] = {}
-                _flatten("", params, flat)
-                out.append((path, flat))
-            else:
-                walk(path if path.startswith("/") else "/" + path, value)
-
-    walk("", data)
-    return out
-
-
-def read_sections(path: str | Path) -> list[tuple[str, dict[str, Any]]]:
-    """Read one params file's sections (see :func:`sections`).
-
-    Raises:
-        OverrideError: a file that cannot be read, is not YAML or not a params file.
-    """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise OverrideError(f"params file {p} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise OverrideError(f"params file {p} cannot be read: {exc}") from None
-    try:
-        data = load_yaml(text)
-    except yaml.YAMLError as exc:
-        raise OverrideError(f"params file {p} is not valid YAML: {exc}") from None
-    return sections(data, str(p))
+class OverrideError(ParamsFileError):
+    """A ``-p`` or ``--params-file`` argument that cannot be read (names the argument)."""
 
 
 def _pattern(key: str) -> re.Pattern[str]:
@@ -240,9 +138,9 @@ class CommandLine:
             raise OverrideError(f"-p {rule!r}: expected name:=value (or node:name:=value)")
         node, _, param = name.rpartition(":")
         try:
-            value = load_yaml(text) if text.strip() else text
-        except yaml.YAMLError:
-            value = text  # rcl takes what is not YAML as a string
+            value = parse_value(text, f"-p {rule!r}") if text.strip() else text
+        except ParamsFileError:
+            value = text  # rcl takes what is not a value of a ROS type as a string
         return node, param, value
 
 

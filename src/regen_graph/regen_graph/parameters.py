@@ -239,3 +239,17 @@ GRAPH_PARAMS: tuple[ParamSpec, ...] = (WAIT_FOR,)
 
 RCLPY_PARAMETERS: tuple[str, ...] = ("use_sim_time", "start_type_description_service")
 """Parameters rclpy declares on every node itself."""
+
+
+def refusal(values: Mapping[str, Any], exc: ValueError) -> ValueError:
+    """A core's refusal of a parameter set, naming the parameters given where it does not.
+
+    The cores name their own fields (``speed must be > 0 m/s``, ``current_limit_a``);
+    the user set node parameters (``speed_kmh``, ``machine_current_limit_a``): when the
+    message names none of those given, they are put in front with their values.
+    """
+    message = str(exc)
+    if any(name in message for name in values):
+        return exc
+    given = ", ".join(f"{name} = {value!r}" for name, value in values.items())
+    return ParameterError(f"{given}: {message}" if given else message)

@@ -72,6 +72,8 @@ def _closed_loop(duration_s: float) -> float:
     from regen_suspension.closed_loop import run_closed_loop, scenario_from_params
 
     scenario = dataclasses.replace(scenario_from_params({}), duration_s=duration_s)
+    # (warm first: this process loads the compiled kernels and designs the laws once)
+    run_closed_loop(dataclasses.replace(scenario, duration_s=min(duration_s, 2.0)))
     t0 = time.perf_counter()
     scenario.road_source()  # what the road node does before the first block
     build_s = time.perf_counter() - t0

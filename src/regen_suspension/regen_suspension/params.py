@@ -1,76 +1,54 @@
-"""ROS 2 params files: load, merge and write them (the runner's view of the configuration).
+"""ROS 2 params files for the tools: the one reader, the merge for a node, the installed ones.
 
-A params file maps a node name (or the wildcard ``/**``) to ``ros__parameters``. Later
-files override earlier ones, and within a file a node's own section overrides the
-wildcard (:mod:`regen_graph.overrides`, the one precedence; rcl puts every wildcard entry
-under every node section whatever the order).
+The reader and the writer live in :mod:`regen_graph.params_file` (the nodes read their
+overrides with it too; re-exported here); the precedence is :mod:`regen_graph.overrides`
+(later files over earlier ones, within a file a node's own section over the wildcard: the
+one precedence every executable applies; rcl puts every wildcard entry under every node
+section whatever the order).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-import yaml
+from regen_graph.params_file import (
+    MAX_PARAMS_FILE_BYTES,
+    WILDCARD,
+    ParamsFileError,
+    parse_params_text,
+    parse_value,
+    read_params_file,
+    write_params_file,
+)
 
-WILDCARD = "/**"
-
-
-class ParamsFileError(ValueError):
-    """A params file that cannot be read or does not have the ROS 2 layout."""
-
-
-def read_params_file(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
-    """Read one params file into {node or wildcard: {param: value}}."""
-    p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ParamsFileError(f"params file {p} does not exist") from None
-    except yaml.YAMLError as exc:
-        raise ParamsFileError(f"params file {p} is not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise ParamsFileError(f"params file {p} must map node names to ros__parameters")
-    out: dict[str, dict[str, Any]] = {}
-    for node, section in data.items():
-        if not isinstance(section, dict) or "ros__parameters" not in section:
-            raise ParamsFileError(
-                f"params file {p}: section {node!r} has no ros__parameters mapping"
-            )
-        params = section["ros__parameters"] or {}
-        if not isinstance(params, dict):
-            raise ParamsFileError(f"params file {p}: {node}.ros__parameters must be a mapping")
-        out[str(node).lstrip("/") if node != WILDCARD else WILDCARD] = dict(params)
-    return out
+__all__ = [
+    "MAX_PARAMS_FILE_BYTES",
+    "WILDCARD",
+    "ParamsFileError",
+    "effective_params",
+    "installed_config",
+    "parameters_markdown",
+    "parse_params_text",
+    "parse_value",
+    "read_params_file",
+    "write_params_file",
+]
 
 
 def effective_params(files: Iterable[str | os.PathLike[str]], node: str) -> dict[str, Any]:
     """The parameters ``node`` (in the root namespace) gets from ``files``.
 
     In the one precedence every executable applies (:mod:`regen_graph.overrides`).
+
+    Raises:
+        ParamsFileError: a file that cannot be read or is not a params file.
     """
-    from regen_graph.overrides import OverrideError, node_overrides
+    from regen_graph.overrides import node_overrides
 
-    paths = [str(f) for f in files]
-    for f in paths:
-        read_params_file(f)  # the clear messages for a file that cannot be read
-    try:
-        return node_overrides(f"/{node}", paths).values
-    except OverrideError as exc:
-        raise ParamsFileError(str(exc)) from exc
-
-
-def write_params_file(
-    path: str | os.PathLike[str], sections: Mapping[str, Mapping[str, Any]]
-) -> Path:
-    """Write {node: {param: value}} as a ROS 2 params file."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    doc = {node: {"ros__parameters": dict(values)} for node, values in sections.items() if values}
-    p.write_text(yaml.safe_dump(doc, sort_keys=True), encoding="utf-8")
-    return p
+    return node_overrides(f"/{node}", [str(f) for f in files]).values
 
 
 def installed_config(name: str) -> Path:

@@ -45,7 +45,6 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
-from rclpy.utilities import remove_ros_args
 
 from regen_graph import graph, stop
 from regen_suspension.bag import (
@@ -62,6 +61,7 @@ from regen_suspension.bag import (
     qos_profile_dict,
     recover_bag,
 )
+from regen_suspension.cli import init_ros, user_args
 
 NODE_NAME = "recorder"
 IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events"})
@@ -490,7 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Record until Ctrl-C (or repair a bag with ``--recover``); returns the exit code."""
     full = list(sys.argv) if argv is None else ["record", *argv]
-    args = build_parser().parse_args(remove_ros_args(full)[1:])
+    args = build_parser().parse_args(user_args(full, "record"))
     if args.recover is not None:
         try:
             report = recover_bag(args.recover)
@@ -512,7 +512,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = args.out if args.out is not None else Path(default_bag_name())
-    stop.init(full)
+    init_ros(full)
     node: Recorder | None = None
     code = 0
     try:

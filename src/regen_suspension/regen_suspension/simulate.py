@@ -34,10 +34,12 @@ import rclpy
 from rclpy.node import Node
 
 from regen_graph import graph, stop
-from regen_graph.overrides import OverrideError, load_yaml, node_overrides
+from regen_graph.overrides import matches, node_overrides
 from regen_graph.parameters import GRAPH_PARAMS, RCLPY_PARAMETERS, WAIT_FOR, ParameterError
+from regen_graph.params_file import read_sections
 from regen_suspension.bag import BagError
-from regen_suspension.params import ParamsFileError, read_params_file, write_params_file
+from regen_suspension.cli import RCLError, check_ros_environment, rcl_error_text, wall_seconds
+from regen_suspension.params import ParamsFileError, parse_value, write_params_file
 from regen_suspension.summary import Summary, SummaryCollector
 
 
@@ -140,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--timeout",
-        type=float,
+        type=wall_seconds,
         default=0.0,
         help="give up after this many wall seconds (0: 60 s + 10× sim time)",
     )
@@ -190,11 +192,22 @@ def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
                 f"error: --set {item!r}: {node} has no parameter {param!r}; it has "
                 f"{', '.join(sorted(_node_specs(node)))}"
             )
+        parsed = parse_value(value, f"--set {item!r}")  # as rcl reads it from the file
         try:
-            o[node][param] = spec.coerce(load_yaml(value) if value.strip() else value)
-        except (ParameterError, ValueError) as exc:  # the YAML parser's errors are ValueErrors
+            o[node][param] = spec.coerce(parsed)  # strict types; 50 for a double is 50.0
+        except ParameterError as exc:
             raise SystemExit(f"error: --set {item!r}: {exc}") from None
     return o
+
+
+def _write_overrides(out: Path | None, overrides: dict[str, dict[str, Any]]) -> Path:
+    """The command line's overrides as a params file in ``out`` (default: a new temp dir)."""
+    out_dir = out if out is not None else Path(tempfile.mkdtemp(prefix="regen_simulate_"))
+    target = out_dir / "params_overrides.yaml"
+    try:
+        return write_params_file(target, overrides)
+    except OSError as exc:
+        raise SimulationError(f"cannot write {target} (--out): {exc.strerror or exc}") from None
 
 
 def _node_specs(node: str) -> dict[str, Any]:
@@ -226,18 +239,26 @@ def plan(files: Sequence[Path], namespace: str) -> dict[str, dict[str, Any]]:
         namespace: The graph's namespace.
 
     Raises:
-        SimulationError: a name a node does not have (in its section, or in ``/**`` for no
-            node of the graph), a value of another type or out of range; each names the
-            node, the parameter and where it was set.
+        ParamsFileError: a file that cannot be read or is not a params file.
+        SimulationError: a section that names no node of the graph (a typo in a node name,
+            an absolute name outside the graph's namespace); a name a node does not have
+            (in its section, or in ``/**`` for no node of the graph), a value of another
+            type or out of range; each names the node, the parameter and where it was set.
     """
     specs = {n: _node_specs(n) for n in graph.NODE_NAMES}
+    fqns = [full_name(namespace, n) for n in graph.NODE_NAMES]
+    for f in files:
+        for key, _ in read_sections(f):
+            if not any(matches(key, fqn) for fqn in fqns):
+                raise SimulationError(
+                    f"params file {f}: section {key} names no node of the graph in namespace "
+                    f"{namespace} (a bare node name, e.g. road_profile_node, names the node "
+                    "in whatever namespace it runs)"
+                )
     out: dict[str, dict[str, Any]] = {}
     everywhere: dict[str, str] = {}
     for node in graph.NODE_NAMES:
-        try:
-            o = node_overrides(full_name(namespace, node), [str(f) for f in files])
-        except OverrideError as exc:
-            raise SimulationError(str(exc)) from exc
+        o = node_overrides(full_name(namespace, node), [str(f) for f in files])
         unknown = sorted(n for n in o.own if n not in specs[node] and n not in RCLPY_PARAMETERS)
         if unknown:
             raise SimulationError(
@@ -271,14 +292,20 @@ def plan(files: Sequence[Path], namespace: str) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _road_timing(road_params: Mapping[str, Any]) -> tuple[int, int]:
-    """(number of blocks, block duration ns) of the run the road's parameters describe."""
-    from road_profile_node import config
+def _road_timing(planned: Mapping[str, Mapping[str, Any]]) -> tuple[int, int]:
+    """(number of blocks, block duration ns) of the run the planned parameters describe.
 
+    Every node's parameters are checked first, alone and together, as the nodes and the
+    reference loop check them (:func:`~regen_suspension.closed_loop.node_configs`): a
+    set the graph cannot run is refused before any node starts.
+    """
+    from regen_suspension.closed_loop import node_configs
+
+    params = {n: {k: v for k, v in p.items() if k != WAIT_FOR.name} for n, p in planned.items()}
     try:
-        road = config.from_params({k: v for k, v in road_params.items() if k != WAIT_FOR.name})
+        road = node_configs(params).road
     except ValueError as exc:
-        raise SimulationError(f"road_profile_node: {exc}") from exc
+        raise SimulationError(str(exc)) from exc
     if road.n_blocks is None:
         raise SimulationError("simulate needs a finite duration (road_profile_node.duration > 0)")
     return road.n_blocks, road.timing.block_ns
@@ -308,6 +335,26 @@ def _ended_child(children: Sequence[subprocess.Popen[bytes]]) -> SimulationError
     return None
 
 
+def _stalled(
+    collector: SummaryCollector, children: Sequence[subprocess.Popen[bytes]]
+) -> SimulationError | None:
+    """A node process that is stopped (SIGSTOP, a debugger), or a node gone silent or stuck."""
+    for child in children:
+        try:  # Linux: the state is the field after the command name's parenthesis
+            state = Path(f"/proc/{child.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            continue
+        if state in ("T", "t"):
+            cmd = child.args
+            name = Path(str(cmd[0] if isinstance(cmd, (list, tuple)) else cmd)).name
+            return SimulationError(
+                f"node process {name} (pid {child.pid}) is stopped "
+                "(SIGSTOP or a debugger): the run waits for it"
+            )
+    reason = collector.stall()
+    return None if reason is None else SimulationError(reason)
+
+
 def _spin_until_done(
     executor: rclpy.executors.Executor,
     collector: SummaryCollector,
@@ -326,7 +373,7 @@ def _spin_until_done(
         if not quiet and now - last_print > 2.0:
             print(f"\r[simulate] {100 * collector.progress:5.1f} %", end="", file=sys.stderr)
             last_print = now
-        if (ended := _ended_child(children)) is not None:
+        if (ended := _ended_child(children) or _stalled(collector, children)) is not None:
             return ended
         if now - t0 > timeout_s:
             return SimulationError(
@@ -367,17 +414,23 @@ NodeFactory = Callable[[], Node]
 Children = list[subprocess.Popen[bytes]]
 
 
-def _ros_args(files: Sequence[Path], namespace: str | None = None) -> list[str]:
+def _ros_args(
+    files: Sequence[Path], params: Sequence[str], namespace: str | None = None
+) -> list[str]:
     args = ["--ros-args"]
     if namespace is not None:
         args += ["-r", f"__ns:={namespace}"]
     for f in files:
         args += ["--params-file", str(f)]
-    return args
+    return [*args, *params]
 
 
 def _start_composed(
-    args: argparse.Namespace, files: Sequence[Path], executor: Any, nodes: list[Node]
+    args: argparse.Namespace,
+    files: Sequence[Path],
+    params: Sequence[str],
+    executor: Any,
+    nodes: list[Node],
 ) -> None:
     """The four nodes in this process, on its executor (the namespace is the context's)."""
     from boost_converter_node.node import BoostConverterNode
@@ -385,7 +438,7 @@ def _start_composed(
     from quarter_car_node.node import QuarterCarNode
     from road_profile_node.node import RoadProfileNode
 
-    own = {"cli_args": _ros_args(files)}
+    own = {"cli_args": _ros_args(files, params)}
     makers: list[Callable[[], Node]] = [
         lambda: BoostConverterNode(**own),
         lambda: HarvestControllerNode(**own),
@@ -417,11 +470,13 @@ def executable(package: str, name: str) -> Path:
     return path
 
 
-def _start_processes(files: Sequence[Path], namespace: str, children: Children) -> None:
+def _start_processes(
+    files: Sequence[Path], params: Sequence[str], namespace: str, children: Children
+) -> None:
     """One process per node, from the installed executables (as ``ros2 run`` starts them)."""
     env = stop.keep_local_discovery(dict(os.environ))
     for pkg in graph.NODE_NAMES:
-        cmd = [str(executable(pkg, pkg)), *_ros_args(files, namespace)]
+        cmd = [str(executable(pkg, pkg)), *_ros_args(files, params, namespace)]
         # A process group of their own: a Ctrl-C in the terminal reaches only this
         # process, which then signals each node once (a second SIGINT would force a node
         # out in the middle of its shutdown).
@@ -521,19 +576,25 @@ def check_alone(probe: Node, namespace: str, started: Sequence[str] = graph.NODE
 
 
 def run_graph(
+    files: Sequence[Path],
+    n_blocks: int,
+    block_ns: int,
     args: argparse.Namespace,
-    user_files: Sequence[Path],
-    overrides: Mapping[str, Mapping[str, Any]],
-    out_dir: Path,
-    namespace: str,
     extra: Sequence[NodeFactory] = (),
 ) -> Summary:
     """Run the graph composed or one process per node (``args.processes``), and tear down.
 
     This process holds the summary, a recorder or bridge when asked, the ``extra`` nodes
     and, composed, the four nodes too. The recorder, the bridge and the ``extra`` nodes
-    start first; the nodes wait for them and for the summary (``wait_for``), which starts
-    once every node holds the planned parameters.
+    start first; the nodes wait for them and for the summary (``wait_for``, given as
+    ``-p``, over every file), which starts once every node holds the planned parameters.
+
+    Args:
+        files: The params files, as :func:`prepare` returns them.
+        n_blocks: The run's number of blocks.
+        block_ns: The block duration (ns).
+        args: The parsed command line (``args.namespace`` set by :func:`prepare`).
+        extra: Further nodes of this process.
     """
     from regen_graph.node_support import make_executor
 
@@ -542,6 +603,7 @@ def run_graph(
     # diagnostics period, so that the nodes' counters arrive.
     linger_s = 0.3 if composed else 1.5
 
+    namespace = args.namespace
     stop.init(["simulate", "--ros-args", "-r", f"__ns:={namespace}"])
     nodes: list[Node] = []
     children: Children = []
@@ -551,17 +613,11 @@ def run_graph(
         nodes.extend(_listeners(args))
         nodes.extend(f() for f in extra)
         wait_for = [graph.SUMMARY, *(n.get_name() for n in nodes)]
-        sections = {  # a list each: one shared object would be a YAML alias, which rcl refuses
-            node: {**values, WAIT_FOR.name: list(wait_for)} for node, values in overrides.items()
-        }
-        files = [*user_files, write_params_file(out_dir / "params_overrides.yaml", sections)]
         planned = plan(files, namespace)
-        if args.replay_road is not None:
-            from regen_suspension.replay import road_timing
-
-            n_blocks, block_ns = road_timing(args.replay_road)
-        else:
-            n_blocks, block_ns = _road_timing(planned["road_profile_node"])
+        for values in planned.values():
+            values[WAIT_FOR.name] = list(wait_for)
+        # Quoted: rcl would read a bare y or true as a bool.
+        params = ["-p", f"{WAIT_FOR.name}:=[{', '.join(repr(w) for w in wait_for)}]"]
         probe = Node("simulate")
         nodes.append(probe)
         for n in nodes:
@@ -570,9 +626,9 @@ def run_graph(
         if not args.quiet:
             print(f"[simulate] the graph runs in namespace {namespace}", file=sys.stderr)
         if composed:
-            _start_composed(args, files, executor, nodes)
+            _start_composed(args, files, params, executor, nodes)
         else:
-            _start_processes(files, namespace, children)
+            _start_processes(files, params, namespace, children)
         asked = {
             n: v
             for n, v in planned.items()
@@ -644,6 +700,50 @@ def _stop_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
             child.wait()
 
 
+def prepare(argv: Sequence[str]) -> tuple[argparse.Namespace, list[Path], int, int]:
+    """Parse and check a command line, before anything starts.
+
+    Chooses the run's namespace (``args.namespace``: the one given, else one of its own),
+    writes the command line's overrides as the last params file and plans every node's
+    parameters from the files in the one precedence (:func:`plan`), checked as the nodes
+    check them, alone and together.
+
+    Returns:
+        The parsed arguments, the params files the nodes get (the command line's
+        overrides last), the number of blocks and the block duration (ns).
+
+    Raises:
+        SystemExit: a bad argument (argparse), a bad ``ROS_DOMAIN_ID`` or ``--set``.
+        ParamsFileError: a params file is missing or malformed.
+        SimulationError: parameters the graph cannot run, a bad namespace, an --out it
+            cannot write.
+        BagError: a --replay-road bag that cannot be read.
+    """
+    from rclpy.validate_namespace import validate_namespace
+
+    args = build_parser().parse_args(list(argv))
+    check_ros_environment()
+    stop.keep_local_discovery()
+    namespace = args.namespace or fresh_namespace()
+    try:
+        validate_namespace(namespace)
+    except Exception as exc:  # rclpy's InvalidNamespaceException
+        raise SimulationError(f"--namespace {namespace!r}: {exc}") from None
+    args.namespace = namespace
+    files = [Path(f) for f in args.params_file or []]
+    if args.replay_road is not None and args.processes != "composed":
+        raise SimulationError("--replay-road runs composed (the replayer lives in this process)")
+    files.append(_write_overrides(args.out, _overrides(args)))
+    planned = plan(files, namespace)
+    if args.replay_road is not None:
+        from regen_suspension.replay import road_timing
+
+        n_blocks, block_ns = road_timing(args.replay_road)
+    else:
+        n_blocks, block_ns = _road_timing(planned)
+    return args, files, n_blocks, block_ns
+
+
 def simulate(
     argv: Sequence[str], extra: Sequence[NodeFactory] = ()
 ) -> tuple[Summary, argparse.Namespace]:
@@ -659,37 +759,31 @@ def simulate(
         RecordingFailed: the run completed, its ``--record`` bag not (it carries the
             summary).
     """
-    from rclpy.validate_namespace import validate_namespace
-
-    args = build_parser().parse_args(list(argv))
-    stop.keep_local_discovery()
-    namespace = args.namespace or fresh_namespace()
-    try:
-        validate_namespace(namespace)
-    except Exception as exc:  # rclpy's InvalidNamespaceException
-        raise SimulationError(f"--namespace {namespace!r}: {exc}") from None
-    files = [Path(f) for f in args.params_file or []]
-    for f in files:
-        read_params_file(f)  # reads and checks the layout
-    out_dir = args.out or Path(tempfile.mkdtemp(prefix="regen_simulate_"))
-    if args.replay_road is not None and args.processes != "composed":
-        raise SimulationError("--replay-road runs composed (the replayer lives in this process)")
-    summary = run_graph(args, files, _overrides(args), out_dir, namespace, extra)
-    args.namespace = namespace
-    return summary, args
+    args, files, n_blocks, block_ns = prepare(argv)
+    return run_graph(files, n_blocks, block_ns, args, extra), args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one scenario; returns the exit code."""
     from regen_graph.node_support import StartupParameterError
+    from regen_suspension.rerun_bridge import RerunBridgeError
 
     recording_error: str | None = None
     try:
         summary, args = simulate(sys.argv[1:] if argv is None else argv)
     except RecordingFailed as exc:
         summary, args, recording_error = exc.summary, exc.run_args, str(exc)
-    except (ParamsFileError, SimulationError, StartupParameterError, BagError) as exc:
+    except (
+        ParamsFileError,
+        SimulationError,
+        StartupParameterError,
+        BagError,
+        RerunBridgeError,
+    ) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except RCLError as exc:  # rcl could not start (e.g. its log directory)
+        print(f"error: rcl cannot start: {rcl_error_text(exc)}", file=sys.stderr)
         return 1
     except SimulationInterrupted as exc:
         if exc.summary is None:

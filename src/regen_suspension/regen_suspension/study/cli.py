@@ -6,6 +6,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from regen_suspension.cli import os_error_text
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The study command line: one subcommand per study."""
@@ -29,8 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_circuit_arguments(
         sub.add_parser(
             "circuits",
-            help="the four reference circuits, the dead zone and component sensitivity",
-            description="Power chain: reference circuits A, B, A-battery, B-battery.",
+            help="the four reference circuits (calibrated to the thesis with --calibrate), "
+            "the dead zone and component sensitivity",
+            description="Power chain: reference circuits A, B, A-battery, B-battery, their "
+            "calibration to the thesis's PSpice results, the dead zone and the sensitivity.",
         )
     )
     add_control_arguments(
@@ -46,17 +50,21 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one study; returns the process exit code."""
     args = build_parser().parse_args(argv)
-    if args.study == "harvest":
-        from regen_suspension.study.harvest import main_harvest
+    try:
+        if args.study == "harvest":
+            from regen_suspension.study.harvest import main_harvest
 
-        return main_harvest(args)
-    if args.study == "circuits":
-        from regen_suspension.study.circuits import main_circuits
+            return main_harvest(args)
+        if args.study == "circuits":
+            from regen_suspension.study.circuits import main_circuits
 
-        return main_circuits(args)
-    from regen_suspension.study.control import main_control
+            return main_circuits(args)
+        from regen_suspension.study.control import main_control
 
-    return main_control(args)
+        return main_control(args)
+    except OSError as exc:  # an --out that cannot be made or written, a full disk
+        print(f"study {args.study}: error: {os_error_text(exc)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":
