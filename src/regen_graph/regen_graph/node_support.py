@@ -574,6 +574,10 @@ class GraphNode(Node, Generic[C, S]):
         return sub
 
 
+ASK_AGAIN_S = 2.0
+"""Wall seconds :func:`read_parameters` waits for an answer before it asks again."""
+
+
 def read_parameters(
     node: Node,
     wanted: Mapping[str, Sequence[str]],
@@ -602,13 +606,27 @@ def read_parameters(
             + " did not appear"
         ),
     )
-    futures = {n: clients[n].get_parameters(list(wanted[n])) for n in wanted}
-    spin_until(
-        lambda: all(f.done() for f in futures.values()),
-        lambda: "the nodes did not answer over their parameter services",
-    )
+    # A service answers only a client whose response reader it has matched; a request
+    # sent before that match (under load, a second or more after the service appeared)
+    # is dropped on the server's side ("failed to send response"): ask again until the
+    # answer comes, the first one taken.
+    futures: dict[str, list[Any]] = {n: [] for n in wanted}
+    asked: dict[str, float] = {}
+
+    def answered() -> bool:
+        now = time.monotonic()
+        for n, sent in futures.items():
+            if any(f.done() for f in sent):
+                continue
+            if n not in asked or now - asked[n] > ASK_AGAIN_S:
+                sent.append(clients[n].get_parameters(list(wanted[n])))
+                asked[n] = now
+        return all(any(f.done() for f in sent) for sent in futures.values())
+
+    spin_until(answered, lambda: "the nodes did not answer over their parameter services")
     out: dict[str, dict[str, Any]] = {}
-    for n, future in futures.items():
+    for n, sent in futures.items():
+        future = next(f for f in sent if f.done())
         values = [parameter_value_to_python(v) for v in future.result().values]
         out[n] = {
             name: (v.tolist() if hasattr(v, "tolist") else list(v) if isinstance(v, tuple) else v)
