@@ -143,7 +143,10 @@ def test_lockstep_without_a_car_stalls_with_a_reason(recorded_run: Path) -> None
     res = replayer.result
     replayer.destroy_node()
     assert not res.complete and res.error is not None and "has not answered" in res.error
-    assert res.published == {graph.ROAD_PROFILE.name: 2}  # blocks 0..W-1 only
+    # The road topic is volatile: nothing goes out before the car has subscribed (blocks
+    # 0..W-1 sent to nobody were lost), and the wait for it is the stall timeout.
+    assert "quarter_car_node has not subscribed to /road/profile" in res.error
+    assert res.published == {}
 
 
 def test_bad_options_and_filters(recorded_run: Path, tmp_path: Path) -> None:

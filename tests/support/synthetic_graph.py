@@ -3,7 +3,8 @@
 For testing what sits beside the graph (recorder, replay, Rerun bridge) without depending
 on the physics. Every topic of :mod:`regen_graph.graph` is published with its type and
 QoS and realistic sizes (20-sample blocks at 50 blocks per sim second), and the loop runs
-the graph's lockstep (:mod:`regen_graph.lockstep`):
+the graph's lockstep (:mod:`regen_graph.lockstep`). The nodes have the contract's names, so
+that what waits for the loop's consumers by name (the replayer in lockstep) finds them:
 
     road k and law k → car: state k, IMUs → controller: command k+1 (mode, roughness)
     → converter: law k+1, converter state k, battery at t_k+1 → car ... and the road's ack
@@ -28,6 +29,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -85,7 +87,7 @@ class SyntheticRoad(Node):
     """
 
     def __init__(self, n_blocks: int, lookahead: int = LOOKAHEAD, **kwargs: object) -> None:
-        super().__init__("synthetic_road", **kwargs)  # type: ignore[arg-type]
+        super().__init__("road_profile_node", **kwargs)  # type: ignore[arg-type]
         self.n_blocks = n_blocks
         self.window = SendWindow(lookahead, n_blocks)
         self.done: Future = Future()
@@ -128,7 +130,7 @@ class SyntheticCar(Node):
     """The car: state k from road k and law k; body and wheel IMUs; its vehicle."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("synthetic_car", **kwargs)  # type: ignore[arg-type]
+        super().__init__("quarter_car_node", **kwargs)  # type: ignore[arg-type]
         self._state = publisher(self, graph.SUSPENSION_STATE)
         self._body = publisher(self, graph.BODY_IMU)
         self._wheel = publisher(self, graph.WHEEL_IMU)
@@ -187,7 +189,7 @@ class SyntheticController(Node):
     """
 
     def __init__(self, gain: float = 1.0, **kwargs: object) -> None:
-        super().__init__("synthetic_controller", **kwargs)  # type: ignore[arg-type]
+        super().__init__("harvest_controller", **kwargs)  # type: ignore[arg-type]
         self.gain = gain
         self._cmd = publisher(self, graph.HARVEST_COMMAND)
         self._mode = publisher(self, graph.HARVEST_MODE)
@@ -195,6 +197,9 @@ class SyntheticController(Node):
         subscription(self, graph.SUSPENSION_STATE, self._on_state, raw=True)
         self._join = Join({"state": 0}, grid=GRID)
         self._last_mode = ""
+
+    def begin(self) -> None:
+        """The command for block 0 (once its readers are matched: the topic is volatile)."""
         self._command(0, 0.0)
 
     def _command(self, stamp_ns: int, travel: float) -> None:
@@ -224,7 +229,7 @@ class SyntheticConverter(Node):
     """The converter: law j from command j; converter state j−1 and the battery at t_j."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("synthetic_converter", **kwargs)  # type: ignore[arg-type]
+        super().__init__("boost_converter_node", **kwargs)  # type: ignore[arg-type]
         self._law = publisher(self, graph.ACTUATOR_LAW)
         self._conv = publisher(self, graph.CONVERTER_STATE)
         self._batt = publisher(self, graph.BATTERY_STATE)
@@ -239,6 +244,9 @@ class SyntheticConverter(Node):
         self._last_damping = 0.0
         self._last_mode = 0.0
         self.harvested_j = 0.0
+
+    def begin(self) -> None:
+        """The battery at t = 0 (once its readers are matched: the topic is volatile)."""
         self._battery(0)
 
     def _battery(self, stamp_ns: int) -> None:
@@ -280,6 +288,36 @@ def graph_nodes(gain: float = 1.0, **kwargs: object) -> list[Node]:
         SyntheticController(gain, **kwargs),
         SyntheticConverter(**kwargs),
     ]
+
+
+def wait_matched(
+    executor: Any, nodes: Sequence[Node], outside: Sequence[str] = (), timeout_s: float = 30.0
+) -> None:
+    """Spin until every publisher of ``nodes`` has matched the subscriptions on its topic.
+
+    The loop's topics are volatile (a message reaches only the readers matched when it is
+    written): each publisher waits for the subscriptions of ``nodes`` on its topic, and for
+    one more (another process) on the topics ``outside`` names. Matched in DDS (the
+    publishers' own counts), not only listed in the ROS graph.
+    """
+    readers: dict[str, int] = {}
+    for n in nodes:
+        for sub in n.subscriptions:
+            readers[sub.topic_name] = readers.get(sub.topic_name, 0) + 1
+    waited = set(outside)
+    deadline = time.monotonic() + timeout_s
+    for pub in (pub for n in nodes for pub in n.publishers):
+        want = readers.get(pub.topic_name, 0) + (pub.topic_name in waited)
+        while pub.get_subscription_count() < want and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+
+
+def begin(nodes: Sequence[Node]) -> None:
+    """The first messages of the nodes that have them (the controller's, the converter's)."""
+    for n in nodes:
+        first = getattr(n, "begin", None)
+        if callable(first):
+            first()
 
 
 @dataclass(frozen=True)
@@ -331,15 +369,8 @@ def run(
         end = time.monotonic() + settle_s
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
-        deadline = time.monotonic() + 30.0
-        # Matched in DDS (the publishers' own counts), not only listed in the ROS graph.
-        waited = set(wait_for_subscribers)
-        pubs = [
-            pub for n in [*extra, *nodes, road] for pub in n.publishers if pub.topic_name in waited
-        ]
-        for pub in pubs:
-            while pub.get_subscription_count() < 2 and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
+        wait_matched(executor, [*extra, *nodes, road], wait_for_subscribers)
+        begin(nodes)
         t0 = time.monotonic()
         c0 = time.process_time()
         road.start()

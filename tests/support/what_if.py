@@ -22,6 +22,7 @@ from regen_graph.totals import RunTotals
 from regen_suspension.bag import NS_PER_S, BagReader
 from regen_suspension.replay import ROAD, Replayer, ReplayResult
 from support.spin import spin_until_done
+from support.synthetic_graph import begin, wait_matched
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,8 @@ def what_if(
         end = time.monotonic() + settle_s
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        wait_matched(executor, [*([recorder] if recorder else []), *nodes])
+        begin(nodes)
         replayer = Replayer(bag, topics, lockstep=True, lookahead=lookahead)
         executor.add_node(replayer)
         spin_until_done(executor, replayer, replayer.done, timeout_s)

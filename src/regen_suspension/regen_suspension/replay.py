@@ -344,14 +344,22 @@ class Replayer(Node):
 
     # ------------------------------------------------------------------ worker
 
-    def _wait_subscribers(self) -> None:
+    def _wait_subscribers(self) -> str | None:
+        """Wait for the readers; returns why the run cannot start (None when it can)."""
         if self.lockstep:
             # The road's consumer must get the first block (the topics are volatile): wait
-            # for the car, as the road node does, however long it takes to come.
+            # for the car, as the road node does, up to the stall timeout.
             road = self._pubs[ROAD]
             needed = graph.required_subscribers(graph.ROAD_PROFILE)
-            logged = time.monotonic()
-            while missing_subscribers(self, road, needed) and not self._stop.wait(0.02):
+            since = logged = time.monotonic()
+            while (missing := missing_subscribers(self, road, needed)) and not self._stop.wait(
+                0.02
+            ):
+                if time.monotonic() - since > self.stall_timeout_s:
+                    return (
+                        f"the car has not answered for {self.stall_timeout_s:g} s: "
+                        f"{', '.join(missing)} has not subscribed to {ROAD} (nothing was sent)"
+                    )
                 if time.monotonic() - logged > 10.0:
                     logged = time.monotonic()
                     self.get_logger().info(f"waiting for {', '.join(needed)} to take {ROAD}")
@@ -368,6 +376,7 @@ class Replayer(Node):
             self.get_logger().warning(
                 f"another node publishes {CLOCK} (the road node?): two clocks will fight"
             )
+        return None
 
     def _wait_for_acks(self, timeout_s: float = 5.0) -> None:
         """Let every reliable subscriber acknowledge what was published before we end.
@@ -390,7 +399,7 @@ class Replayer(Node):
     def _run(self) -> None:
         res = self.result
         try:
-            self._wait_subscribers()
+            res.error = self._wait_subscribers()
             wall0: float | None = None
             t0 = 0
             road_k = 0
@@ -401,6 +410,8 @@ class Replayer(Node):
                 self.get_logger().warning(f"bag {self.reader.path}: {msg}")
 
             for m in self.reader.messages(self.topics, on_problem=lost):
+                if res.error is not None:
+                    break  # the car never came
                 if self._stop.is_set():
                     res.error = res.error or "stopped"
                     break
