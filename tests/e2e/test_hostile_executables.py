@@ -117,6 +117,15 @@ CASES: list[tuple[str, list[str], dict[str, str], str]] = [
         "1e+308",
     ),
     ("road_profile_node", ["--ros-args", "-p", "physics_rate_hz:=0.0"], {}, "physics_rate_hz"),
+    # rclpy.init's RCLError traceback (the nodes printed rcl's frames on two lines).
+    ("road_profile_node", ["--ros-args", "-p", "foo"], {}, "bad ROS arguments: Couldn't parse"),
+    ("quarter_car_node", ["--ros-args", "--log-level", "bogus"], {}, "bad ROS arguments"),
+    ("harvest_controller", ["--ros-args", "--params-file", "{h}/alias.yaml"], {}, "bad ROS"),
+    ("boost_converter_node", [], {"ROS_LOG_DIR": "{h}/file/log"}, "rcl cannot start"),
+    ("rerun_bridge", ["--ros-args", "-p", "foo"], {}, "bad ROS arguments"),
+    ("rerun_bridge", ["--save", "{h}/b.rrd"], {"ROS_LOG_DIR": "{h}/file/log"}, "rcl cannot start"),
+    ("summary", ["--ros-args", "-r"], {}, "bad ROS arguments"),
+    ("summary", [], {"ROS_LOG_DIR": "{h}/file/log"}, "rcl cannot start"),
 ]
 
 

@@ -272,3 +272,24 @@ def test_a_node_says_whom_it_holds_its_first_messages_for(install_dir: Path) -> 
     assert code == 0
     assert "holding the first messages until their subscribers are there" in err
     assert "/road/profile: quarter_car_node, recorder" in err
+
+
+@pytest.mark.parametrize(
+    "name", ["road_profile_node", "boost_converter_node", "rerun_bridge", "summary"]
+)
+def test_bad_ros_arguments_are_one_line_and_exit_2(install_dir: Path, name: str) -> None:
+    """docs/robustness.md's open row: the nodes printed rcl's ``Failed to parse global
+    arguments`` and a line with rcl's source frames; rerun_bridge and summary a traceback."""
+    package = name if name in graph.NODE_NAMES else "regen_suspension"
+    res = subprocess.run(
+        [exe(install_dir, package, name), "--ros-args", "-p", "foo"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert res.returncode == 2, res.stderr
+    assert len(lines) == 1, res.stderr
+    assert "bad ROS arguments: Couldn't parse parameter override rule: '-p foo'" in lines[0]
+    assert ", at /" not in lines[0]  # rcl's source frames

@@ -26,6 +26,7 @@ The physics stays in the pure cores; this module only wires ROS 2 to them:
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -35,7 +36,6 @@ from typing import Any, Generic, Protocol, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -643,8 +643,6 @@ def make_executor(kind: str | None = None) -> rclpy.executors.Executor:
     21× real time (60 s runs, ``simulate --processes multi``, this 2-core machine).
     """
     if kind is None:
-        import os
-
         kind = os.environ.get("REGEN_EXECUTOR", "events")
     if kind == "events":
         from rclpy.experimental import EventsExecutor
@@ -674,16 +672,20 @@ def run_node(
         finish: Given the node, its last words before it is destroyed (also after an
             error); returns an exit code, or None to keep the one there is.
 
-    A :class:`StartupParameterError` ends the node with the reason on stderr and exit
-    code 2, a failed run with its error and exit code 1; SIGINT or SIGTERM ends it
-    cleanly with 0 (see :mod:`regen_graph.stop`).
+    ROS arguments rcl cannot parse end the node with one line and exit code 2, an rcl
+    that cannot start with exit code 1 (:class:`regen_graph.stop.StartError`); a
+    :class:`StartupParameterError` ends it with the reason on stderr and exit code 2, a
+    failed run with its error and exit code 1; SIGINT or SIGTERM ends it cleanly with 0
+    (see :mod:`regen_graph.stop`).
     """
     codes: dict[type[Exception], int] = {StartupParameterError: 2, **(errors or {})}
+    argv = list(args if args is not None else sys.argv)
     try:
-        stop.init(args if args is not None else sys.argv)
-    except RCLError as exc:  # e.g. a params file rcl cannot parse
-        print(f"error: cannot start: {exc}", file=sys.stderr)
-        return 2
+        stop.init(argv)
+    except stop.StartError as exc:  # bad ROS arguments, or rcl cannot start
+        prog = os.path.basename(argv[0]) if argv else "node"
+        print(f"error: {prog}: {exc}", file=sys.stderr)
+        return exc.code
     node: Node | None = None
     executor: rclpy.executors.Executor | None = None
     code = 0

@@ -36,11 +36,15 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.executors import Executor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+RCLError: type[RuntimeError] = _rclpy.RCLError
+"""What rcl raises through rclpy (bad ROS arguments, an environment it cannot start in)."""
 
 DISCOVERY_RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 LOCAL_RANGE = "LOCALHOST"
@@ -94,11 +98,53 @@ def arguments(context: Context | None = None) -> tuple[str, ...] | None:
     return _arguments.get(ctx)
 
 
+class StartError(RuntimeError):
+    """rcl refused the command line or cannot start: one line, and the exit code to end with.
+
+    Attributes:
+        code: 2 for ROS arguments rcl cannot parse (as argparse ends on a bad argument), 1
+            for an environment rcl cannot start in (a log directory it cannot create).
+    """
+
+    def __init__(self, message: str, code: int) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def rcl_error_text(exc: BaseException) -> str:
+    """An rcl error as one line: the reason, without rcl's ``, at <file>:<line>`` frames."""
+    return " ".join(str(exc).split(", at /")[0].split())
+
+
+def check_ros_arguments(argv: Sequence[str]) -> None:
+    """Refuse ROS arguments rcl cannot parse, before rclpy starts.
+
+    ``rclpy.init`` on such a command line logs rcl's ``Failed to parse global arguments``
+    and raises an RCLError whose text carries rcl's source frames; rcl's argument parser
+    alone (``remove_ros_args``) says nothing and raises the reason.
+
+    Raises:
+        StartError: a ``-p`` rule without ``name:=value``, a remap without its rule, a log
+            level rcl does not know, a params file rcl's parser refuses (code 2).
+    """
+    from rclpy.utilities import remove_ros_args
+
+    try:
+        remove_ros_args(list(argv))
+    except RCLError as exc:  # and its RCLInvalidROSArgsError
+        text = rcl_error_text(exc).removeprefix("Failed to parse ROS arguments: ")
+        raise StartError(f"bad ROS arguments: {text}", 2) from None
+
+
 def init(args: Sequence[str] | None = None) -> None:
     """``rclpy.init`` with SIGINT and SIGTERM turned into a stop request, DDS on this host.
 
     Args:
         args: The command line, ROS arguments included (default ``sys.argv``).
+
+    Raises:
+        StartError: ROS arguments rcl cannot parse (:func:`check_ros_arguments`), or rcl
+            cannot start; the handlers are left as they were.
     """
     import sys
 
@@ -106,14 +152,26 @@ def init(args: Sequence[str] | None = None) -> None:
     _requested = False
     keep_local_discovery()
     argv = tuple(args) if args is not None else tuple(sys.argv)
-    if threading.current_thread() is not threading.main_thread():
-        rclpy.init(args=list(argv))
-    else:
-        for sig in SIGNALS:
-            _previous.setdefault(sig, signal.getsignal(sig))
-            signal.signal(sig, _on_signal)
-        rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
+    check_ros_arguments(argv)
+    try:
+        if threading.current_thread() is not threading.main_thread():
+            rclpy.init(args=list(argv))
+        else:
+            for sig in SIGNALS:
+                _previous.setdefault(sig, signal.getsignal(sig))
+                signal.signal(sig, _on_signal)
+            rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:
+        _restore_handlers()
+        raise StartError(f"rcl cannot start: {rcl_error_text(exc)}", 1) from None
     _arguments[rclpy.get_default_context()] = argv
+
+
+def _restore_handlers() -> None:
+    if threading.current_thread() is threading.main_thread():
+        while _previous:
+            sig, handler = _previous.popitem()
+            signal.signal(sig, handler)
 
 
 def shutdown() -> None:
@@ -123,10 +181,7 @@ def shutdown() -> None:
     try:
         rclpy.try_shutdown()
     finally:
-        if threading.current_thread() is threading.main_thread():
-            while _previous:
-                sig, handler = _previous.popitem()
-                signal.signal(sig, handler)
+        _restore_handlers()
 
 
 def spin_until_stopped(

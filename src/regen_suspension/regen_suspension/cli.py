@@ -7,10 +7,7 @@ import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-RCLError: type[RuntimeError] = _rclpy.RCLError
-"""What rcl raises through rclpy (bad ROS arguments, an environment it cannot start in)."""
+from regen_graph.stop import StartError
 
 
 def _number(text: str, what: str, ok: Callable[[float], bool], integer: bool = False) -> float:
@@ -56,12 +53,13 @@ def user_args(full: Sequence[str], prog: str) -> list[str]:
     """
     from rclpy.utilities import remove_ros_args
 
+    from regen_graph.stop import check_ros_arguments
+
     try:
-        return list(remove_ros_args(list(full)))[1:]
-    except RCLError as exc:  # and its RCLInvalidROSArgsError
-        reason = rcl_error_text(exc)
-        argparse.ArgumentParser(prog=prog).exit(2, f"{prog}: error: bad ROS arguments: {reason}\n")
-        raise  # not reached: exit raises SystemExit
+        check_ros_arguments(full)
+    except StartError as exc:
+        argparse.ArgumentParser(prog=prog).exit(2, f"{prog}: error: {exc}\n")
+    return list(remove_ros_args(list(full)))[1:]
 
 
 MAX_DOMAIN_ID = 232
@@ -88,11 +86,6 @@ def check_ros_environment(environ: Mapping[str, str] | None = None) -> None:
         )
 
 
-def rcl_error_text(exc: BaseException) -> str:
-    """An rcl error as one line: the reason, without rcl's ``, at <file>:<line>`` frames."""
-    return " ".join(str(exc).split(", at /")[0].split())
-
-
 def init_ros(args: Sequence[str]) -> None:
     """Start rclpy with the project's stop handling (:func:`regen_graph.stop.init`).
 
@@ -105,5 +98,5 @@ def init_ros(args: Sequence[str]) -> None:
     check_ros_environment()
     try:
         stop.init(list(args))
-    except RCLError as exc:
-        raise SystemExit(f"error: rcl cannot start: {rcl_error_text(exc)}") from None
+    except StartError as exc:
+        raise SystemExit(f"error: {exc}") from None

@@ -46,7 +46,6 @@ import numpy as np
 import numpy.typing as npt
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 
 from regen_graph import graph
 from regen_graph.node_support import run_node
@@ -713,9 +712,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the bridge until Ctrl-C (or convert a bag); returns the exit code."""
     from regen_suspension.bag import BagError, parse_topic_list
+    from regen_suspension.cli import user_args
 
     full = list(sys.argv) if argv is None else ["rerun_bridge", *argv]
-    args = build_parser().parse_args(remove_ros_args(full)[1:])
+    args = build_parser().parse_args(user_args(full, "rerun_bridge"))
     if args.spawn:
         sink = Sink("spawn")
     elif args.save is not None:

@@ -38,7 +38,7 @@ from regen_graph.overrides import matches, node_overrides
 from regen_graph.parameters import GRAPH_PARAMS, RCLPY_PARAMETERS, WAIT_FOR, ParameterError
 from regen_graph.params_file import read_sections
 from regen_suspension.bag import BagError
-from regen_suspension.cli import RCLError, check_ros_environment, rcl_error_text, wall_seconds
+from regen_suspension.cli import StartError, check_ros_environment, wall_seconds
 from regen_suspension.params import ParamsFileError, parse_value, write_params_file
 from regen_suspension.summary import Summary, SummaryCollector
 
@@ -782,9 +782,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    except RCLError as exc:  # rcl could not start (e.g. its log directory)
-        print(f"error: rcl cannot start: {rcl_error_text(exc)}", file=sys.stderr)
-        return 1
+    except StartError as exc:  # rcl could not start (e.g. its log directory)
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.code
     except SimulationInterrupted as exc:
         if exc.summary is None:
             print("interrupted before the run started", file=sys.stderr)

@@ -311,14 +311,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     import json
     import sys
 
-    from rclpy.utilities import remove_ros_args
-
     from regen_graph import stop
     from regen_graph.node_support import make_executor, read_parameters
+    from regen_suspension.cli import init_ros, user_args
 
     full = list(sys.argv) if argv is None else ["summary", *argv]
-    args = build_parser().parse_args(remove_ros_args(full)[1:])
-    stop.init(full)
+    args = build_parser().parse_args(user_args(full, "summary"))
+    init_ros(full)
     executor = make_executor()
     probe = Node("summary_probe")
     executor.add_node(probe)
