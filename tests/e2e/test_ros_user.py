@@ -165,7 +165,7 @@ def test_the_parameter_services_describe_what_is_allowed(install_dir: Path) -> N
             pr.spin_until(future.done)
             inf, seed = future.result().results
             assert not inf.successful and "rate_factor" in inf.reason
-            assert not seed.successful  # another type: rclpy's own refusal
+            assert not seed.successful and "seed" in seed.reason  # read-only: rclpy's own
             assert pr.parameters(ROAD, ["rate_factor", "seed"]) == {"rate_factor": 1.0, "seed": 1}
     finally:
         stop([road])

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import re
+from typing import Any
 
 import numpy as np
 import pytest
@@ -227,3 +228,48 @@ def test_the_reference_loop_refuses_what_the_nodes_refuse() -> None:
         ClosedLoopScenario(vehicle=VehicleParams(m1=1e-4))
     with pytest.raises(ValueError, match="coil_inductance_h"):
         ClosedLoopScenario(chain=chain_config.from_params({"coil_inductance_h": 0.1}))
+
+
+# --------------------------------------------------------------------------- the controller
+
+
+def _controller_stage() -> Any:
+    from harvest_controller.stage import ControllerStage
+
+    return ControllerStage(
+        controller_config.from_params({}),
+        car_config.from_params({}),
+        chain_config.from_params({}),
+    )
+
+
+def test_the_controller_stage_refuses_a_car_it_cannot_design_for_and_keeps_its_own() -> None:
+    stage = _controller_stage()
+    assert stage.start() is not None
+    bad = car_config.from_params({"m2": 1.0, "k2": 4e6})  # wheel hop 319 Hz, coil corner 159
+    with pytest.raises(ValueError, match=r"wheel hop at 319\.1 Hz"):
+        stage.set_car(bad)
+    assert stage.car is not None and stage.car.vehicle.m2 == 40.0
+    assert not stage._rebuild  # the design in force stays
+
+
+def test_a_design_that_diverges_is_a_design_error_not_a_crash(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A failure inside the design (not a ValueError) raised out of the node's callback."""
+    import harvest_controller.stage as stage_module
+    from harvest_controller.stage import DesignError
+
+    stage = _controller_stage()
+    stage.start()
+
+    def diverges(*args: object, **kwargs: object) -> None:
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(stage_module, "HarvestController", diverges)
+    params = controller_config.from_params({"preference": "comfort"})
+    with pytest.raises(DesignError, match=r"cannot be designed .* LinAlgError: Singular matrix"):
+        stage.check(params)
+    with pytest.raises(DesignError):
+        stage.set_chain(chain_config.from_params({"machine_current_limit_a": 5.0}))
+    assert stage.chain == chain_config.from_params({})

@@ -65,14 +65,19 @@ class HarvestControllerNode(GraphNode[ControllerParams, ControllerStage]):
         )
 
     def _configure(self, topic: graph.Topic, msg: ParameterEvent, take: Any) -> None:
+        """Design for a vehicle or a chain; one it cannot design for is refused, with why.
+
+        The stage keeps its last good design and the node keeps running; the refusal is
+        an ERROR status (the run cannot go on with a controller designed for another car).
+        """
         try:
             take(graph.unpack_parameters(msg))
-        except ValueError as exc:
+            self.get_logger().info(f"designing for {topic.name} of {msg.node}")
+            start = self.stage.start()
+        except ValueError as exc:  # the cores' errors, and the stage's DesignError
             stamp = graph.from_time_msg(msg.stamp)
             self.health.refuse(BlockRefused(topic.name, stamp, None, f"from {msg.node}: {exc}"))
             return
-        self.get_logger().info(f"designing for {topic.name} of {msg.node}")
-        start = self.stage.start()
         if start is not None:
             self._publish([start])
 

@@ -5,12 +5,17 @@ The node (:mod:`harvest_controller.node`) and the reference loop
 :class:`ControllerStage`. The controller is designed for the car's vehicle and the
 converter's chain (:meth:`ControllerStage.set_car`, :meth:`ControllerStage.set_chain`);
 the command for block 0 goes out once both are known (:meth:`ControllerStage.start`).
+A car, a chain or a configuration the controller cannot be designed for is refused before
+the stage takes it (:meth:`ControllerStage.check_design`), with the reason: the stage keeps
+its last good design.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+
+import numpy as np
 
 from boost_converter_node.params import PowerChainParams
 from harvest_controller.config import check_plant, for_plant
@@ -21,6 +26,10 @@ from quarter_car_node.config import CarConfig
 from regen_graph.contract import BATTERY_TOPIC, STATE_TOPIC, Block
 from regen_graph.lockstep import BlockGrid, BlockRefused, Join
 from regen_graph.wire import Command
+
+
+class DesignError(ValueError):
+    """The controller cannot be designed for a car, a chain and a configuration."""
 
 
 @dataclass(frozen=True)
@@ -79,16 +88,57 @@ class ControllerStage:
         return self._join.grid
 
     def set_car(self, car: CarConfig) -> None:
-        """Design for this car (from the next block on, the estimator restarting)."""
+        """Design for this car (from the next block on, the estimator restarting).
+
+        Raises:
+            ValueError: the controller cannot be designed for it (the stage keeps its car).
+        """
+        self.check_design(car=car)
         self.car = car
         self._rebuild = True
         self._plant_checked = False
 
     def set_chain(self, chain: PowerChainParams) -> None:
-        """Respect this chain (from the next block on)."""
+        """Respect this chain (from the next block on).
+
+        Raises:
+            ValueError: the controller cannot be designed for it (the stage keeps its chain).
+        """
+        self.check_design(chain=chain)
         self.chain = chain
         self._rebuild = True
         self._plant_checked = False
+
+    def check(self, params: ControllerParams) -> None:
+        """Refuse a configuration the controller cannot be designed with (a run-time change).
+
+        Raises:
+            ValueError: see :meth:`check_design`.
+        """
+        self.check_design(params=params)
+
+    def check_design(
+        self,
+        params: ControllerParams | None = None,
+        car: CarConfig | None = None,
+        chain: PowerChainParams | None = None,
+    ) -> None:
+        """Design a controller for these (default: what the stage has) and drop it.
+
+        Nothing to check until both the car and the chain are known.
+
+        Raises:
+            ValueError: the car and the chain cannot be simulated together, or the design
+                fails (:class:`DesignError`, with the reason); the stage is unchanged.
+        """
+        params = params if params is not None else self.params
+        car = car if car is not None else self.car
+        chain = chain if chain is not None else self.chain
+        if car is None or chain is None:
+            return
+        check_plant(car, chain, params.roughness)
+        speed = self.controller.params.speed_mps if self.controller is not None else None
+        self._design(params, car, chain, self._dt_s, speed or params.speed_mps)
 
     def reconfigure(self, params: ControllerParams) -> None:
         """Take another configuration: a new preference at once, anything else between blocks."""
@@ -145,10 +195,25 @@ class ControllerStage:
 
     def _build(self, dt_s: float, speed_mps: float) -> HarvestController:
         assert self.car is not None and self.chain is not None
-        params = for_plant(self.params, self.car, self.chain)
-        return HarvestController(
-            dataclasses.replace(params, dt_s=dt_s, speed_mps=speed_mps), self.kernel
-        )
+        return self._design(self.params, self.car, self.chain, dt_s, speed_mps)
+
+    def _design(
+        self,
+        params: ControllerParams,
+        car: CarConfig,
+        chain: PowerChainParams,
+        dt_s: float,
+        speed_mps: float,
+    ) -> HarvestController:
+        """The controller for these; every failure of its design is a :class:`DesignError`."""
+        plant = dataclasses.replace(for_plant(params, car, chain), dt_s=dt_s, speed_mps=speed_mps)
+        try:
+            return HarvestController(plant, self.kernel)
+        except (ArithmeticError, np.linalg.LinAlgError) as exc:  # a design that diverged
+            raise DesignError(
+                f"the controller cannot be designed for this car and chain: "
+                f"{type(exc).__name__}: {exc}"
+            ) from None
 
     def _advance(self) -> list[Decision]:
         out: list[Decision] = []

@@ -137,6 +137,7 @@ def declare_parameters(
     build: Callable[[dict[str, Any]], C],
     apply: Callable[[C], None] | None = None,
     overrides: Overrides | None = None,
+    check: Callable[[C], None] | None = None,
 ) -> C:
     """Declare ``specs`` on ``node`` and return the typed configuration of their values.
 
@@ -147,6 +148,9 @@ def declare_parameters(
             ValueError with the reason (every core's own errors are ValueErrors).
         apply: Called with the new configuration after an accepted run-time change.
         overrides: The start values (:func:`command_line_overrides`); None keeps rcl's.
+        check: At run time, after ``build``: refuses (ValueError) a configuration that
+            what the node holds now cannot take (the car's stage at the run's time step,
+            the controller's design for the car and chain it has).
 
     Raises:
         StartupParameterError: a start value (from a params file or the command line)
@@ -184,22 +188,30 @@ def declare_parameters(
         return new
 
     def validate(params: list[Parameter]) -> SetParametersResult:
+        """Refuse a change with the reason, naming the node: the last good set stays."""
+        reason = _refusal(params)
+        if reason is None:
+            return SetParametersResult(successful=True)
+        node.get_logger().warning(f"refused a parameter change: {reason}")
+        return SetParametersResult(successful=False, reason=f"{node.get_name()}: {reason}")
+
+    def _refusal(params: list[Parameter]) -> str | None:
         for p in params:
             spec = by_name.get(p.name)
             if spec is None:
                 continue  # use_sim_time and the other parameters rclpy owns
             if spec.read_only:
-                return SetParametersResult(
-                    successful=False, reason=f"{p.name} cannot change while the node runs"
-                )
+                return f"{p.name} cannot change while the node runs"
             reason = spec.check(_plain(p.value))
             if reason is not None:
-                return SetParametersResult(successful=False, reason=reason)
+                return reason
         try:
-            build(merged(params))
-        except ValueError as exc:  # the core refused the set: the last good one stays
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+            config = build(merged(params))
+            if check is not None:
+                check(config)
+        except ValueError as exc:  # the core refused the set
+            return str(exc)
+        return None
 
     def take(params: list[Parameter]) -> None:
         if not any(p.name in by_name for p in params):
@@ -488,12 +500,15 @@ class GraphNode(Node, Generic[C, S]):
         **kwargs: Any,
     ) -> None:
         super().__init__(name, **kwargs)
+        self._specs = {s.name: s for s in (*GRAPH_PARAMS, *specs)}
         self.progress_ns = 0  # the sim time the node has computed through
         self.health = Health(self, lambda: self.progress_ns)
         overrides = command_line_overrides(self, kwargs.get("cli_args"))
         shared = declare_parameters(self, GRAPH_PARAMS, dict, None, overrides)
         self.wait_for: tuple[str, ...] = tuple(shared[WAIT_FOR.name])
-        self.config: C = declare_parameters(self, specs, build, self._reconfigure, overrides)
+        self.config: C = declare_parameters(
+            self, specs, build, self._reconfigure, overrides, self._check_config
+        )
         refuse_unknown(self, overrides)
         self.stage: S = make_stage(self.config)
         self._outputs: list[HeldPublisher] = []
@@ -533,6 +548,43 @@ class GraphNode(Node, Generic[C, S]):
     def _reconfigure(self, config: C) -> None:
         self.config = config
         self.on_config(config)
+
+    def _check_config(self, config: C) -> None:
+        """Let the stage refuse a run-time configuration it cannot take (its ``check``)."""
+        check = getattr(self.stage, "check", None)
+        if check is not None:
+            check(config)
+
+    def _apply_descriptor(
+        self, parameter: Parameter, descriptor: Any = None, check_read_only: bool = True
+    ) -> SetParametersResult:
+        """The type and range check of rclpy, its refusal worded by the parameter's own rule.
+
+        rclpy refuses a value of another type or outside the descriptor's range before any
+        on-set callback runs, and says ``Wrong parameter type, expected 'Type.DOUBLE' got
+        'Type.INTEGER'`` without naming the node or the parameter (``ros2 param load`` sets
+        many at once): the refusal names both, with the value and what is allowed.
+        """
+        result: SetParametersResult = super()._apply_descriptor(
+            parameter, descriptor, check_read_only
+        )
+        spec = getattr(self, "_specs", {}).get(parameter.name)  # rclpy's own: set later
+        if result.successful or spec is None or result.reason.startswith("Trying to set"):
+            return result
+        value = _plain(parameter.value)
+        try:
+            reason = spec.check(spec.coerce(value))
+        except ParameterError as exc:
+            reason = str(exc)
+        if reason is None:  # a type coerce takes (an integer for a double): rclpy does not
+            written = [float(v) for v in value] if isinstance(value, list) else float(value)
+            given = "a list of integers" if isinstance(value, list) else "an integer"
+            reason = (
+                f"{parameter.name} = {value!r} is {given}; the parameter is {spec.kind} "
+                f"(write {written!r}): allowed {spec.allowed()}"
+            )
+        result.reason = f"{self.get_name()}: {reason}"
+        return result
 
     def on_config(self, config: C) -> None:
         """Take a new configuration accepted at run time (default: the stage takes it)."""
