@@ -247,6 +247,6 @@ def test_a_stopped_node_process_is_named_within_seconds(install_dir: Path, tmp_p
     assert proc.returncode == 1, err
     assert "node process quarter_car_node" in err and "is stopped" in err, err
     assert "Traceback" not in err
-    # Named at the next progress check (1 s); the stopped process then takes the 10 s
-    # its SIGINT waits before SIGKILL.
-    assert time.monotonic() - stopped < 30.0
+    # Named at the next progress check (1 s); the stopped process is continued before its
+    # SIGINT, so it ends at once instead of after the 10 s its SIGINT waited before SIGKILL.
+    assert time.monotonic() - stopped < 15.0

@@ -339,6 +339,15 @@ def _stalled(
     collector: SummaryCollector, children: Sequence[subprocess.Popen[bytes]]
 ) -> SimulationError | None:
     """A node process that is stopped (SIGSTOP, a debugger), or a node gone silent or stuck."""
+    stopped = _stopped_child(children)
+    if stopped is not None:
+        return stopped
+    reason = collector.stall()
+    return None if reason is None else SimulationError(reason)
+
+
+def _stopped_child(children: Sequence[subprocess.Popen[bytes]]) -> SimulationError | None:
+    """A node process that is stopped (SIGSTOP, a debugger): the run would wait for it."""
     for child in children:
         try:  # Linux: the state is the field after the command name's parenthesis
             state = Path(f"/proc/{child.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -351,8 +360,7 @@ def _stalled(
                 f"node process {name} (pid {child.pid}) is stopped "
                 "(SIGSTOP or a debugger): the run waits for it"
             )
-    reason = collector.stall()
-    return None if reason is None else SimulationError(reason)
+    return None
 
 
 def _spin_until_done(
@@ -495,7 +503,7 @@ def _spin_until(
     while not done():
         if stop.requested():
             raise SimulationInterrupted(None)
-        if (ended := _ended_child(children)) is not None:
+        if (ended := _ended_child(children) or _stopped_child(children)) is not None:
             raise ended
         if time.monotonic() > deadline:
             raise SimulationError(f"{what()} within {timeout_s:.0f} s")
@@ -688,9 +696,15 @@ def _teardown(executor: rclpy.executors.Executor, nodes: Sequence[Node]) -> list
 
 
 def _stop_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
-    """End the node processes: one SIGINT each, then SIGKILL after 10 s."""
+    """End the node processes: one SIGINT each, then SIGKILL after 10 s.
+
+    SIGCONT first: a process stopped with SIGSTOP (or by a debugger) keeps a SIGINT
+    pending until it runs again, so it took the whole 10 s and a SIGKILL, ending without
+    its last diagnostics and leaving its DDS state to time out.
+    """
     for child in children:
         if child.poll() is None:
+            child.send_signal(signal.SIGCONT)
             child.send_signal(signal.SIGINT)
     for child in children:
         try:
