@@ -35,6 +35,7 @@ import os
 import socket
 import sys
 import threading
+import time
 import uuid
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -460,24 +461,35 @@ class ViewerLink:
         """
         import rerun as rr
 
+        end = time.monotonic() + timeout_s  # for the connection, the flush and the end
+
+        def left() -> float:
+            return max(0.05, end - time.monotonic())
+
         self._thread.join(timeout=0.0 if self.failed else timeout_s)
         problem = self.failed
         if problem is None and not self.connected.is_set():
             problem = f"the Rerun viewer ({self.where}) did not answer"
         if problem is None:
             try:
-                self.rec.flush(timeout_sec=timeout_s)
+                self.rec.flush(timeout_sec=left())
             except Exception:  # the SDK's "flush timed out"
                 problem = f"the Rerun viewer ({self.where}) went away or did not take everything"
         rec, self.rec = self.rec, None
+        # The SDK's disconnect waits without limit for a viewer that took the connection
+        # and then does not answer (a hung or vanished viewer, seen after a flush that
+        # succeeded), 5 s per unreachable sink when it disconnects, drops the stream or
+        # shuts down at exit: disconnect in a daemon thread, wait for it at most
+        # ``timeout_s``, and when it does not end skip the SDK's shutdown hook, so that
+        # this process ends now.
+        closer = threading.Thread(target=rec.disconnect, name="rerun-close", daemon=True)
+        closer.start()
         if problem is None:
-            rec.disconnect()
-            return None
-        # The SDK waits 5 s per unreachable sink when it disconnects, drops the stream or
-        # shuts down at exit: leave the stream to a daemon thread, and skip the SDK's
-        # shutdown hook, so that this process ends now.
-        rr.unregister_shutdown()
-        threading.Thread(target=rec.disconnect, name="rerun-close", daemon=True).start()
+            closer.join(timeout=left())
+            if closer.is_alive():
+                problem = f"the Rerun viewer ({self.where}) did not answer at the end"
+        if problem is not None:
+            rr.unregister_shutdown()
         return problem
 
 
