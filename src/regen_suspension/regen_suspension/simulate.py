@@ -221,6 +221,13 @@ def _node_specs(node: str) -> dict[str, Any]:
     return {s.name: s for s in (*module.PARAMS, *GRAPH_PARAMS)}
 
 
+DISCOVERY_S = 3.0
+"""Wall seconds ``simulate`` lets DDS discovery run before it looks for another graph in a
+namespace the user chose (a fresh one cannot hold any): a Fast DDS participant announces
+itself every 3 s after its first burst, and a short run completed before it had seen a
+node that was there all along (under load)."""
+
+
 def fresh_namespace() -> str:
     """A namespace of its own for one run: ``/sim_`` and 8 random hex digits."""
     return f"/sim_{secrets.token_hex(4)}"
@@ -630,6 +637,10 @@ def run_graph(
         nodes.append(probe)
         for n in nodes:
             executor.add_node(n)
+        if not args.own_namespace:  # a namespace of the user's: others may be there already
+            end = time.monotonic() + DISCOVERY_S
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
         check_alone(probe, namespace, ())
         if not args.quiet:
             print(f"[simulate] the graph runs in namespace {namespace}", file=sys.stderr)
@@ -642,7 +653,11 @@ def run_graph(
             for n, v in planned.items()
             if args.replay_road is None or n != "road_profile_node"
         }
-        read_back(executor, probe, namespace, asked, children)
+        try:
+            read_back(executor, probe, namespace, asked, children)
+        except SimulationError:
+            check_alone(probe, namespace, list(asked))  # another graph answered, or hid ours
+            raise
         check_alone(probe, namespace, list(asked))
         collector = SummaryCollector(n_blocks, block_ns)
         nodes.append(collector)
@@ -743,7 +758,7 @@ def prepare(argv: Sequence[str]) -> tuple[argparse.Namespace, list[Path], int, i
         validate_namespace(namespace)
     except Exception as exc:  # rclpy's InvalidNamespaceException
         raise SimulationError(f"--namespace {namespace!r}: {exc}") from None
-    args.namespace = namespace
+    args.own_namespace, args.namespace = args.namespace is None, namespace
     files = [Path(f) for f in args.params_file or []]
     if args.replay_road is not None and args.processes != "composed":
         raise SimulationError("--replay-road runs composed (the replayer lives in this process)")
