@@ -7,7 +7,9 @@ does (rclpy clients). The ``ros2`` command line itself is not on PyPI.
 
 from __future__ import annotations
 
+import os
 import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +18,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 
 from regen_graph import graph
-from support.processes import exe, graph_processes, probe, start, stop
+from support.processes import environ, exe, graph_processes, probe, start, stop
 
 pytestmark = [pytest.mark.e2e, pytest.mark.ros]
 
@@ -257,8 +259,6 @@ def test_a_user_node_with_the_default_qos_drives_the_loop_and_readers_see_curren
 
 def test_a_node_says_whom_it_holds_its_first_messages_for(install_dir: Path) -> None:
     """The road alone (``wait_for:=[recorder]``): it sends nothing, and says why."""
-    import time
-
     road = start(
         [exe(install_dir, "road_profile_node"), "--ros-args", "-p", "wait_for:=[recorder]"]
     )
@@ -293,3 +293,56 @@ def test_bad_ros_arguments_are_one_line_and_exit_2(install_dir: Path, name: str)
     assert len(lines) == 1, res.stderr
     assert "bad ROS arguments: Couldn't parse parameter override rule: '-p foo'" in lines[0]
     assert ", at /" not in lines[0]  # rcl's source frames
+
+
+def _udp_ports(pid: int) -> set[int]:
+    """The local UDP ports of a process's sockets (Linux /proc)."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[len("socket:[") : -1])
+    ports = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[9] in inodes:
+                ports.add(int(fields[1].rsplit(":", 1)[1], 16))
+    return ports
+
+
+@pytest.mark.parametrize(
+    ("package", "name", "args"),
+    [
+        ("road_profile_node", "road_profile_node", []),
+        ("regen_suspension", "record", ["-o", "BAG"]),
+        ("regen_suspension", "rerun_bridge", ["--save", "RRD"]),
+    ],
+)
+@pytest.mark.parametrize("empty", ["", "  "])
+def test_dds_stays_on_the_host_when_the_range_is_empty(
+    install_dir: Path, tmp_path: Path, package: str, name: str, args: list[str], empty: str
+) -> None:
+    """Issue 15: with ROS_AUTOMATIC_DISCOVERY_RANGE set but empty, rcl reads the whole
+    subnet: a participant then binds the domain's multicast discovery port (7400 + 250·id),
+    which it does not with LOCALHOST. Started directly, as ``ros2 run`` starts them."""
+    domain = int(os.environ["ROS_DOMAIN_ID"])
+    argv = [{"BAG": str(tmp_path / "bag"), "RRD": str(tmp_path / "x.rrd")}.get(a, a) for a in args]
+    env = environ(ROS_AUTOMATIC_DISCOVERY_RANGE=empty)
+    proc = start([exe(install_dir, package, name), *argv], env=env)
+    try:
+        base = 7400 + 250 * domain
+        ports: set[int] = set()
+        end = time.monotonic() + 60.0
+        while not any(base < p < base + 250 for p in ports) and time.monotonic() < end:
+            assert proc.poll() is None, proc.communicate()[1][-2000:]
+            time.sleep(0.2)
+            ports = _udp_ports(proc.pid)
+        assert any(base < p < base + 250 for p in ports), ports  # its participant is up
+        time.sleep(1.0)
+        assert base not in _udp_ports(proc.pid)  # no multicast discovery on the network
+    finally:
+        stop([proc])
