@@ -126,6 +126,7 @@ CASES: list[tuple[str, list[str], dict[str, str], str]] = [
     ("rerun_bridge", ["--save", "{h}/b.rrd"], {"ROS_LOG_DIR": "{h}/file/log"}, "rcl cannot start"),
     ("summary", ["--ros-args", "-r"], {}, "bad ROS arguments"),
     ("summary", [], {"ROS_LOG_DIR": "{h}/file/log"}, "rcl cannot start"),
+    ("summary", ["--timeout", "nan"], {}, "argument --timeout"),  # waited for ever
 ]
 
 

@@ -274,6 +274,8 @@ def build_parser() -> Any:
     """The ``summary`` command line."""
     import argparse
 
+    from regen_suspension.cli import positive_seconds
+
     p = argparse.ArgumentParser(
         prog="summary",
         description="Print the summary of a run of the graph in this namespace (the one "
@@ -285,7 +287,7 @@ def build_parser() -> Any:
     p.add_argument("--summary-json", type=Path, help="also write the summary as JSON")
     p.add_argument(
         "--timeout",
-        type=float,
+        type=positive_seconds,  # nan waited for ever
         default=60.0,
         help="wall seconds to wait for the road's parameters",
     )
