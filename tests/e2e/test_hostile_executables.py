@@ -117,6 +117,16 @@ CASES: list[tuple[str, list[str], dict[str, str], str]] = [
         "1e+308",
     ),
     ("road_profile_node", ["--ros-args", "-p", "physics_rate_hz:=0.0"], {}, "physics_rate_hz"),
+    # rclpy.init's RCLError traceback (the nodes printed rcl's frames on two lines).
+    ("road_profile_node", ["--ros-args", "-p", "foo"], {}, "bad ROS arguments: Couldn't parse"),
+    ("quarter_car_node", ["--ros-args", "--log-level", "bogus"], {}, "bad ROS arguments"),
+    ("harvest_controller", ["--ros-args", "--params-file", "{h}/alias.yaml"], {}, "bad ROS"),
+    ("boost_converter_node", [], {"ROS_LOG_DIR": "{h}/file/log"}, "rcl cannot start"),
+    ("rerun_bridge", ["--ros-args", "-p", "foo"], {}, "bad ROS arguments"),
+    ("rerun_bridge", ["--save", "{h}/b.rrd"], {"ROS_LOG_DIR": "{h}/file/log"}, "rcl cannot start"),
+    ("summary", ["--ros-args", "-r"], {}, "bad ROS arguments"),
+    ("summary", [], {"ROS_LOG_DIR": "{h}/file/log"}, "rcl cannot start"),
+    ("summary", ["--timeout", "nan"], {}, "argument --timeout"),  # waited for ever
 ]
 
 
@@ -238,6 +248,6 @@ def test_a_stopped_node_process_is_named_within_seconds(install_dir: Path, tmp_p
     assert proc.returncode == 1, err
     assert "node process quarter_car_node" in err and "is stopped" in err, err
     assert "Traceback" not in err
-    # Named at the next progress check (1 s); the stopped process then takes the 10 s
-    # its SIGINT waits before SIGKILL.
-    assert time.monotonic() - stopped < 30.0
+    # Named at the next progress check (1 s); the stopped process is continued before its
+    # SIGINT, so it ends at once instead of after the 10 s its SIGINT waited before SIGKILL.
+    assert time.monotonic() - stopped < 15.0

@@ -69,9 +69,11 @@ class ConverterStage:
         self.kernel = kernel
         self.chain = PowerChain(params, kernel)
         self._pending: PowerChainParams | None = None
+        # Law j from command j and state j-1: state k is joined as k+1 (none for law 0).
         self._join = Join(
             {COMMAND_TOPIC: 0, STATE_TOPIC: 0},
             given={STATE_TOPIC: {0: None}},
+            offsets={STATE_TOPIC: 1},
             grid=timing.grid if timing is not None else None,
         )
 
@@ -114,7 +116,7 @@ class ConverterStage:
             self._join.set_grid(BlockGrid(block.end_ns - block.start_ns))
         assert self._join.grid is not None
         k = self._join.grid.check_block(STATE_TOPIC, block.start_ns, block.end_ns)
-        self._join.put(STATE_TOPIC, block.start_ns, k + 1, (block.data, block.sample_ns))
+        self._join.put(STATE_TOPIC, block.start_ns, k, (block.data, block.sample_ns))
         return self._advance()
 
     def _advance(self, inputs: tuple[Any, ...] | None = None) -> list[ConverterStep]:

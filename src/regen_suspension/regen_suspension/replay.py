@@ -47,7 +47,7 @@ from rosgraph_msgs.msg import Clock
 
 from regen_graph import graph, stop
 from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, BlockRefused, SendWindow
-from regen_graph.node_support import error_of, subscription
+from regen_graph.node_support import error_of, missing_subscribers, subscription
 from regen_suspension.bag import (
     NS_PER_S,
     BagError,
@@ -216,11 +216,14 @@ class Replayer(Node):
         for name in selected:
             info = self.reader.topics[name]
             cls = import_msg_type(info.msg_type)
+            # Relative: a bag replays into the replayer's namespace (see record).
             self._pubs[name] = self.create_publisher(
-                cls, name, qos_for_replay(name, info.offered_qos_profiles)
+                cls, name.lstrip("/"), qos_for_replay(name, info.offered_qos_profiles)
             )
         self._clock_pub = (
-            self.create_publisher(Clock, CLOCK, graph.CLOCK_QOS) if self.own_clock else None
+            self.create_publisher(Clock, graph.CLOCK.relative, graph.CLOCK_QOS)
+            if self.own_clock
+            else None
         )
         self._cond = threading.Condition()
         self._stop = threading.Event()
@@ -341,7 +344,25 @@ class Replayer(Node):
 
     # ------------------------------------------------------------------ worker
 
-    def _wait_subscribers(self) -> None:
+    def _wait_subscribers(self) -> str | None:
+        """Wait for the readers; returns why the run cannot start (None when it can)."""
+        if self.lockstep:
+            # The road's consumer must get the first block (the topics are volatile): wait
+            # for the car, as the road node does, up to the stall timeout.
+            road = self._pubs[ROAD]
+            needed = graph.required_subscribers(graph.ROAD_PROFILE)
+            since = logged = time.monotonic()
+            while (missing := missing_subscribers(self, road, needed)) and not self._stop.wait(
+                0.02
+            ):
+                if time.monotonic() - since > self.stall_timeout_s:
+                    return (
+                        f"the car has not answered for {self.stall_timeout_s:g} s: "
+                        f"{', '.join(missing)} has not subscribed to {ROAD} (nothing was sent)"
+                    )
+                if time.monotonic() - logged > 10.0:
+                    logged = time.monotonic()
+                    self.get_logger().info(f"waiting for {', '.join(needed)} to take {ROAD}")
         end = time.monotonic() + self.wait_for_subscribers_s
         missing = list(self.topics)
         while missing and time.monotonic() < end and not self._stop.is_set():
@@ -351,10 +372,11 @@ class Replayer(Node):
             time.sleep(0.02)
         if missing and self.wait_for_subscribers_s > 0:
             self.get_logger().info(f"nobody subscribes to {', '.join(missing)} yet; starting")
-        if self.own_clock and self.count_publishers(CLOCK) > 1:
+        if self.own_clock and self.count_publishers(graph.CLOCK.relative) > 1:
             self.get_logger().warning(
                 f"another node publishes {CLOCK} (the road node?): two clocks will fight"
             )
+        return None
 
     def _wait_for_acks(self, timeout_s: float = 5.0) -> None:
         """Let every reliable subscriber acknowledge what was published before we end.
@@ -377,7 +399,7 @@ class Replayer(Node):
     def _run(self) -> None:
         res = self.result
         try:
-            self._wait_subscribers()
+            res.error = self._wait_subscribers()
             wall0: float | None = None
             t0 = 0
             road_k = 0
@@ -388,6 +410,8 @@ class Replayer(Node):
                 self.get_logger().warning(f"bag {self.reader.path}: {msg}")
 
             for m in self.reader.messages(self.topics, on_problem=lost):
+                if res.error is not None:
+                    break  # the car never came
                 if self._stop.is_set():
                     res.error = res.error or "stopped"
                     break
