@@ -129,6 +129,10 @@ SUMMARY = "summary_collector"
 """The node that sums a run up (``simulate``'s, or the ``summary`` executable's)."""
 
 
+PER_BLOCK = "one per exchange block (`exchange_rate_hz`, 20/s)"
+"""``Topic.rate`` of the loop's topics: one message per exchange block of sim time."""
+
+
 @dataclass(frozen=True)
 class Topic:
     """One topic of the graph: name, message type, QoS, who publishes and who takes it.
@@ -146,6 +150,7 @@ class Topic:
             its first messages until they have subscribed.
         held: Publications wait for the subscribers (False for the latched configuration
             and the 1 Hz diagnostics, which repeat themselves).
+        rate: How often it is published, in words (the README's topic table).
     """
 
     name: str
@@ -156,6 +161,7 @@ class Topic:
     channels: tuple[str, ...] = ()
     subscribers: tuple[str, ...] = ()
     held: bool = True
+    rate: str = PER_BLOCK
 
     @property
     def relative(self) -> str:
@@ -163,7 +169,14 @@ class Topic:
         return self.name.lstrip("/")
 
 
-CLOCK = Topic("/clock", Clock, CLOCK_QOS, "road_profile_node", "Sim time; one owner.")
+CLOCK = Topic(
+    "/clock",
+    Clock,
+    CLOCK_QOS,
+    "road_profile_node",
+    "Sim time; one owner.",
+    rate="`clock_rate_hz` of sim time (20/s)",
+)
 ROAD_PROFILE = Topic(
     contract.ROAD_TOPIC,
     PointCloud2,
@@ -189,6 +202,7 @@ BODY_IMU = Topic(
     LOOP_QOS,
     "quarter_car_node",
     "Body accelerometer (last sample of each block; specific force, gravity included).",
+    rate="one per block (its last sample)",
 )
 WHEEL_IMU = Topic(
     "/suspension/wheel/imu",
@@ -196,6 +210,7 @@ WHEEL_IMU = Topic(
     LOOP_QOS,
     "quarter_car_node",
     "Wheel accelerometer (last sample of each block; specific force, gravity included).",
+    rate="one per block (its last sample)",
 )
 ACTUATOR_LAW = Topic(
     contract.LAW_TOPIC,
@@ -241,6 +256,7 @@ HARVEST_MODE = Topic(
     "Operating mode, on change.",
     (),
     (SUMMARY,),
+    rate="on a change of mode",
 )
 ROUGHNESS = Topic(
     "/harvest/roughness",
@@ -259,6 +275,7 @@ DIAGNOSTICS = Topic(
     (),
     ("road_profile_node", SUMMARY),
     held=False,
+    rate="1/s of wall time; at once with an ERROR",
 )
 VEHICLE = Topic(
     "/suspension/vehicle",
@@ -270,6 +287,7 @@ VEHICLE = Topic(
     (),
     ("harvest_controller",),
     held=False,
+    rate="at start and on a change",
 )
 CHAIN = Topic(
     "/converter/chain",
@@ -280,6 +298,7 @@ CHAIN = Topic(
     (),
     ("harvest_controller",),
     held=False,
+    rate="at start and on a change",
 )
 
 ALL_TOPICS: tuple[Topic, ...] = (
