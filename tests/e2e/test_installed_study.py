@@ -62,7 +62,7 @@ def run(cmd: list[str], timeout: float = 300.0) -> subprocess.CompletedProcess[s
         (
             "quarter_car_node.k1: [20000.0, -1.0]",
             "study sweep: error: quarter_car_node.k1 = -1.0 is out of range: "
-            "allowed (0, 1e+08] N/m",
+            "allowed a finite number in (0, 1e+08] N/m",
         ),
         (
             "quarter_car_node.spring: [1.0]",
@@ -72,7 +72,7 @@ def run(cmd: list[str], timeout: float = 300.0) -> subprocess.CompletedProcess[s
         (
             "boost_converter_node.machine_constant_n_per_a: []",
             "study sweep: error: parameters: boost_converter_node.machine_constant_n_per_a is "
-            "empty: give at least one value (allowed [0, inf] N/A)",
+            "empty: give at least one value (allowed a finite number >= 0 N/A)",
         ),
     ],
 )

@@ -140,21 +140,23 @@ sample:
         ),
         (
             "parameters:\n  quarter_car_node.k1: [20000.0, -5.0]\n",
-            "quarter_car_node.k1 = -5.0 is out of range: allowed (0, 1e+08] N/m",
+            "quarter_car_node.k1 = -5.0 is out of range: "
+            "allowed a finite number in (0, 1e+08] N/m",
         ),
         (
             "parameters:\n  quarter_car_node.mechanical_damping: {low: 0.0, high: 2e6, num: 3}\n",
             "quarter_car_node.mechanical_damping = 2000000.0 is out of range: "
-            "allowed [0, 1e+06] N·s/m",
+            "allowed a finite number in [0, 1e+06] N·s/m",
         ),
         (
             "parameters:\n  boost_converter_node.max_duty: []\n",
             "parameters: boost_converter_node.max_duty is empty: give at least one value "
-            "(allowed [0, 1])",
+            "(allowed a finite number in [0, 1])",
         ),
         (
             "parameters:\n  quarter_car_node.k1: {low: 1.0, high: 2.0, num: 0}\n",
-            "quarter_car_node.k1 is empty: give at least one value (allowed (0, 1e+08] N/m)",
+            "quarter_car_node.k1 is empty: give at least one value "
+            "(allowed a finite number in (0, 1e+08] N/m)",
         ),
         (
             "sample:\n  n: 0\n  parameters:\n    quarter_car_node.k1: {low: 1.0, high: 2.0}\n",
@@ -182,7 +184,8 @@ sample:
         ),
         (
             "parameters:\n  road_profile_node.lookahead_blocks: [1.5]\n",
-            "road_profile_node.lookahead_blocks = 1.5 is not an integer: allowed [1,",
+            "road_profile_node.lookahead_blocks = 1.5 is not an integer: "
+            "allowed an integer in [1,",
         ),
         ("parameters:\n  quarter_car_node.k1: 20000.0\n", "a single value goes under fixed"),
         ("parameters:\n  quarter_car_node.k1: [1.0, 1.0]\n", "repeats a value"),
@@ -301,7 +304,10 @@ def test_optimise_spec_and_its_errors(tmp_path: Path) -> None:
             good.replace("trials: 5", "trials: 300000"),
             "300000 trials × 2 road(s) × 2 seed(s) = 1200000 cells; at most 1000000",
         ),
-        (good.replace("high: 1000.0", "high: 9e9"), "is out of range: allowed [0, 1e+06] N·s/m"),
+        (
+            good.replace("high: 1000.0", "high: 9e9"),
+            "is out of range: allowed a finite number in [0, 1e+06] N·s/m",
+        ),
         (good.replace("[12, 48]", "[]"), "is empty: give at least one value"),
         (good + "sampler: {method: grid}\n", "sampler: method = 'grid': allowed are nsga2"),
     ]:

@@ -564,8 +564,16 @@ def read_back(
         )
 
 
-def check_alone(probe: Node, namespace: str, started: Sequence[str] = graph.NODE_NAMES) -> None:
+def check_alone(
+    probe: Node,
+    namespace: str,
+    started: Sequence[str] = graph.NODE_NAMES,
+    own: Sequence[str] = (),
+) -> None:
     """Refuse a namespace where another node publishes one of the graph's topics.
+
+    ``own`` are this process's other nodes (a replayer that stands in for the road, a
+    test's extra node): theirs are not strangers.
 
     Raises:
         SimulationError: names each topic and its publishers (a second graph, a leftover
@@ -577,8 +585,9 @@ def check_alone(probe: Node, namespace: str, started: Sequence[str] = graph.NODE
             continue
         name = f"{namespace.rstrip('/')}{t.name}"
         found = sorted(
-            f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            who
             for i in probe.get_publishers_info_by_topic(name)
+            if (who := f"{i.node_namespace.rstrip('/')}/{i.node_name}") not in own
         )
         expected = [full_name(namespace, t.publisher)] if t.publisher in started else []
         if found and found != expected:
@@ -641,7 +650,11 @@ def run_graph(
             end = time.monotonic() + DISCOVERY_S
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
-        check_alone(probe, namespace, ())
+
+        def ours() -> list[str]:
+            return [full_name(namespace, n.get_name()) for n in nodes if n is not probe]
+
+        check_alone(probe, namespace, (), ours())
         if not args.quiet:
             print(f"[simulate] the graph runs in namespace {namespace}", file=sys.stderr)
         if composed:
@@ -656,9 +669,9 @@ def run_graph(
         try:
             read_back(executor, probe, namespace, asked, children)
         except SimulationError:
-            check_alone(probe, namespace, list(asked))  # another graph answered, or hid ours
+            check_alone(probe, namespace, list(asked), ours())  # another graph, or ours hid
             raise
-        check_alone(probe, namespace, list(asked))
+        check_alone(probe, namespace, list(asked), ours())
         collector = SummaryCollector(n_blocks, block_ns)
         nodes.append(collector)
         executor.add_node(collector)
