@@ -188,7 +188,7 @@ def test_ctrl_c_ends_simulate_with_the_summary_so_far_and_a_whole_bag(
         assert proc.stderr is not None
         for line in proc.stderr:
             err.append(line)
-            if "[simulate]" in line:  # progress: the loop runs
+            if "[simulate]" in line and "%" in line:  # progress: the loop runs
                 running.set()
 
     reader = threading.Thread(target=read_stderr, daemon=True)
@@ -223,9 +223,11 @@ def test_a_refused_block_ends_the_road_process_with_its_error(
     install_dir: Path, tmp_path: Path
 ) -> None:
     """The four installed nodes as processes (as ``ros2 run`` starts them), a 600 s run: a
-    NaN state block injected at block 40 is refused by the controller and the converter,
-    which say so on /diagnostics, and the road, which owns the run, ends at once with exit
-    code 1 and that error (not at the end of the run, and not stalled)."""
+    second publisher of state blocks appears after block 20 with a NaN block 40; the
+    lockstep takes one publisher per input, so the controller and the converter refuse it
+    (naming both), say so on /diagnostics, and the road, which owns the run, ends at once
+    with exit code 1 and that error (not at the end of the run, and not stalled). A NaN
+    from the input's own publisher: tests/integration/test_lockstep_live.py."""
     import numpy as np
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -249,9 +251,6 @@ def test_a_refused_block_ends_the_road_process_with_its_error(
     context = rclpy.Context()
     rclpy.init(context=context)
     node = Node("e2e_poison", context=context)
-    pub = node.create_publisher(
-        graph.SUSPENSION_STATE.msg_type, graph.SUSPENSION_STATE.name, graph.SUSPENSION_STATE.qos
-    )
     seen: list[int] = []
     node.create_subscription(
         graph.SUSPENSION_STATE.msg_type,
@@ -268,6 +267,13 @@ def test_a_refused_block_ends_the_road_process_with_its_error(
         while (not seen or max(seen) < 20 * timing.block_ns) and time.monotonic() < deadline:
             assert road.poll() is None, road.communicate()[1]
             executor.spin_once(timeout_sec=0.1)
+        pub = node.create_publisher(
+            graph.SUSPENSION_STATE.msg_type,
+            graph.SUSPENSION_STATE.name,
+            graph.SUSPENSION_STATE.qos,
+        )
+        while pub.get_subscription_count() < 2 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)  # the controller and the converter
         bad = np.full((timing.samples, len(graph.STATE_CHANNELS)), np.nan)
         pub.publish(
             graph.pack_block(40 * timing.block_ns, timing.dt_ns, graph.STATE_CHANNELS, bad)
@@ -285,8 +291,9 @@ def test_a_refused_block_ends_the_road_process_with_its_error(
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     assert road.returncode == 1, err[-3000:]
-    assert "refused /suspension/state block 40 (t = 2.000 s)" in err, err[-3000:]
-    assert "non-finite values" in err and "Traceback" not in err
+    assert "refused /suspension/state" in err, err[-3000:]
+    assert "2 publishers on /suspension/state: /e2e_poison, /quarter_car_node" in err, err[-3000:]
+    assert "Traceback" not in err
     # It ended then, not at the end of the run.
     last_block = 600 * round(RoadConfig().exchange_rate_hz) - 1
     assert "done:" not in err and max(seen) < last_block * timing.block_ns

@@ -8,6 +8,7 @@ message, so streams can be compared byte for byte.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -376,7 +377,10 @@ def test_a_refused_block_ends_the_run_with_its_node_topic_and_block(tmp_path: Pa
     message = str(err.value)
     assert poisons[0].sent
     assert "did not complete" not in message
-    assert "quarter_car_node refused /road/profile block 60 (t = 3.000 s)" in message, message
+    # The first road message after the poison's publisher appeared: its block 60 or the
+    # road's own next block, whichever arrives first (both are refused: two publishers).
+    refused = re.search(r"quarter_car_node refused /road/profile block (\d+) ", message)
+    assert refused is not None and 20 <= int(refused.group(1)) <= 60, message
     assert "2 publishers on /sim_" in message and "/poison, /sim_" in message, message
     assert "/road_profile_node (a second graph or a stray publisher" in message
 

@@ -463,8 +463,12 @@ def _start_composed(
         from regen_suspension.replay import Replayer
 
         makers.append(
-            lambda: Replayer(
-                args.replay_road, [graph.ROAD_PROFILE.name], lockstep=True, start=False
+            lambda: Replayer(  # the road's stand-in, under the road's name (its acks, its topics)
+                args.replay_road,
+                [graph.ROAD_PROFILE.name],
+                lockstep=True,
+                start=False,
+                node_name=graph.ROAD_PROFILE.publisher,
             )
         )
     else:
@@ -635,8 +639,11 @@ def run_graph(
     summary: Summary | None = None
     try:
         nodes.extend(_listeners(args))
-        nodes.extend(f() for f in extra)
+        # The recorder and the bridge take every topic: the nodes hold their first messages
+        # for them. A caller's extra nodes take what they take (a node waited for on a
+        # topic it never subscribes to would hold the loop for ever).
         wait_for = [graph.SUMMARY, *(n.get_name() for n in nodes)]
+        nodes.extend(f() for f in extra)
         planned = plan(files, namespace)
         for values in planned.values():
             values[WAIT_FOR.name] = list(wait_for)
@@ -676,10 +683,12 @@ def run_graph(
         nodes.append(collector)
         executor.add_node(collector)
         collector.start_clock()
-        for n in nodes:
-            begin = getattr(n, "start", None)  # a replayed road starts now
-            if callable(begin) and n.get_name() == "replayer":
-                begin()
+        if args.replay_road is not None:  # a replayed road starts now
+            from regen_suspension.replay import Replayer
+
+            for n in nodes:
+                if isinstance(n, Replayer):
+                    n.start()
         timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
         _spin_until_done(executor, collector, timeout, args.quiet, children)
         for n in nodes:
