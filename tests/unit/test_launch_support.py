@@ -91,6 +91,9 @@ def test_the_exit_policy() -> None:
     p = ls.ExitPolicy()
     p.on_exit("quarter_car_node", "node", -9)
     assert p.code == 1  # killed by a signal: still a failure
+    p = ls.ExitPolicy()  # Ctrl-C: the summary of what was simulated, exit 130
+    assert "interrupted" in (p.on_exit("summary_collector", "summary", 130) or "")
+    assert p.code == 130
 
 
 def test_the_exit_hook_ends_the_process_with_the_policys_code() -> None:

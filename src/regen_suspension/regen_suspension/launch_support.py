@@ -32,6 +32,10 @@ RECORDER = "recorder"
 BRIDGE = "rerun_bridge"
 
 
+INTERRUPTED = 130
+"""The exit code of the summary (and simulate) stopped by SIGINT or SIGTERM."""
+
+
 class LaunchError(ValueError):
     """A launch argument that cannot be used: the launch does not start."""
 
@@ -179,11 +183,12 @@ class ExitPolicy:
             return None
         reason: str | None = None
         if role == "summary":
-            reason = (
-                "the run is complete"
-                if returncode == 0
-                else f"the run ended with an error (summary exit code {returncode})"
-            )
+            if returncode == 0:
+                reason = "the run is complete"
+            elif returncode == INTERRUPTED:
+                reason = "the run was interrupted (Ctrl-C): the summary of what was simulated"
+            else:
+                reason = f"the run ended with an error (summary exit code {returncode})"
         elif returncode != 0:
             reason = f"{name} exited with code {returncode}: the launch ends"
         elif role != "road":
