@@ -568,6 +568,12 @@ def read_back(
         )
 
 
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+"""The name rmw gives a publisher whose node discovery has not told yet (seen with a node
+process just started): it cannot be judged here, and a real second publisher is still
+refused by the lockstep at its first message (one publisher per input)."""
+
+
 def check_alone(
     probe: Node,
     namespace: str,
@@ -591,7 +597,8 @@ def check_alone(
         found = sorted(
             who
             for i in probe.get_publishers_info_by_topic(name)
-            if (who := f"{i.node_namespace.rstrip('/')}/{i.node_name}") not in own
+            if i.node_name != UNKNOWN_NODE
+            and (who := f"{i.node_namespace.rstrip('/')}/{i.node_name}") not in own
         )
         expected = [full_name(namespace, t.publisher)] if t.publisher in started else []
         if found and found != expected:
