@@ -175,6 +175,10 @@ def test_a_node_holds_its_first_messages_for_the_topics_consumers() -> None:
         "recorder",
     )
     assert graph.required_subscribers(graph.BODY_IMU, listeners) == ("recorder",)
+    # a node that takes one topic only is waited for there only (it stalled every other)
+    one = ["poison:suspension/state"]
+    assert graph.required_subscribers(graph.ROAD_PROFILE, one) == ("quarter_car_node",)
+    assert graph.required_subscribers(graph.SUSPENSION_STATE, one)[-1] == "poison"
     assert graph.required_subscribers(graph.ACTUATOR_LAW) == (
         "quarter_car_node",
         "road_profile_node",

@@ -309,14 +309,20 @@ def required_subscribers(topic: Topic, wait_for: Sequence[str] = ()) -> tuple[st
 
     The loop's consumers of the topic always; of the ``wait_for`` nodes, those the contract
     names (the summary) where it says they subscribe, any other (a recorder, a bridge) on
-    every topic.
+    every topic, and one given as ``node:topic`` (``poison:suspension/state``: a node
+    that takes only some topics) on that topic only.
     """
     loop = [s for s in topic.subscribers if s in NODE_NAMES]
-    extra = [
-        w
-        for w in wait_for
-        if w not in loop and (w in topic.subscribers or w not in DECLARED_SUBSCRIBERS)
-    ]
+    extra: list[str] = []
+    for w in wait_for:
+        name, one, only = w.partition(":")
+        if name in loop or name in extra:
+            continue
+        if one:
+            if only.strip("/") == topic.relative:
+                extra.append(name)
+        elif name in topic.subscribers or name not in DECLARED_SUBSCRIBERS:
+            extra.append(name)
     return tuple(loop + extra)
 
 

@@ -332,6 +332,18 @@ def _listeners(args: argparse.Namespace) -> list[Node]:
     return nodes
 
 
+def _waited_on(node: Node, namespace: str) -> list[str]:
+    """The ``wait_for`` entries of a node of this process: ``name:topic`` per topic it takes.
+
+    A node that takes only some of the graph's topics, waited for on every topic, held the
+    others' first messages for ever.
+    """
+    prefix = namespace.rstrip("/")
+    taken = {s.topic_name.removeprefix(prefix) for s in node.subscriptions}
+    name = node.get_name()
+    return [f"{name}:{t.relative}" for t in graph.ALL_TOPICS if t.name in taken]
+
+
 def _ended_child(children: Sequence[subprocess.Popen[bytes]]) -> SimulationError | None:
     """The error to report if a node process has ended (they run until we stop them)."""
     for child in children:
@@ -626,8 +638,11 @@ def run_graph(
     summary: Summary | None = None
     try:
         nodes.extend(_listeners(args))
-        nodes.extend(f() for f in extra)
-        wait_for = [graph.SUMMARY, *(n.get_name() for n in nodes)]
+        wait_for = [graph.SUMMARY, *(n.get_name() for n in nodes)]  # they take every topic
+        for make in extra:
+            n = make()
+            nodes.append(n)
+            wait_for += _waited_on(n, namespace)
         planned = plan(files, namespace)
         for values in planned.values():
             values[WAIT_FOR.name] = list(wait_for)
