@@ -152,7 +152,9 @@ class Replayer(Node):
             replayed topic has a subscriber.
         stall_timeout_s: Lockstep: give up when the car has not answered for this long.
         start: Start at once (else call :meth:`start`).
-        node_name: Node name.
+        node_name: Node name (default ``replayer``; in lockstep the road's,
+            ``road_profile_node``: it takes the road's place, and the graph's nodes wait for
+            the road by name before their first message on the road's ack).
         **kwargs: Passed to :class:`rclpy.node.Node`.
 
     Raises:
@@ -172,7 +174,7 @@ class Replayer(Node):
         wait_for_subscribers_s: float = 1.0,
         stall_timeout_s: float = 30.0,
         start: bool = True,
-        node_name: str = NODE_NAME,
+        node_name: str | None = None,
         **kwargs: Any,
     ) -> None:
         if rate is not None and not (rate > 0.0 and math.isfinite(rate)):
@@ -202,6 +204,8 @@ class Replayer(Node):
         except BagError:
             self.reader.close()
             raise
+        if node_name is None:
+            node_name = graph.ROAD_PROFILE.publisher if lockstep else NODE_NAME
         super().__init__(node_name, **kwargs)
         self.topics = selected
         self.rate = rate

@@ -579,6 +579,8 @@ def read_back(
 def check_alone(probe: Node, namespace: str, started: Sequence[str] = graph.NODE_NAMES) -> None:
     """Refuse a namespace where another node publishes one of the graph's topics.
 
+    A replayed road (``--replay-road``) is published by the replayer under the road's name.
+
     Raises:
         SimulationError: names each topic and its publishers (a second graph, a leftover
             node, a stray publisher).
@@ -624,6 +626,7 @@ def run_graph(
         extra: Further nodes of this process.
     """
     from regen_graph.node_support import make_executor
+    from regen_suspension.replay import Replayer
 
     composed = args.processes == "composed"
     # After the end: the last diagnostics and battery messages; across processes a
@@ -663,25 +666,22 @@ def run_graph(
             _start_composed(args, files, params, executor, nodes)
         else:
             _start_processes(files, params, namespace, children)
-        asked = {
-            n: v
-            for n, v in planned.items()
-            if args.replay_road is None or n != "road_profile_node"
-        }
+        # A replayed road has no parameters to read back.
+        road = graph.ROAD_PROFILE.publisher
+        asked = {n: v for n, v in planned.items() if n != road or args.replay_road is None}
         try:
             read_back(executor, probe, namespace, asked, children)
-        except SimulationError:
-            check_alone(probe, namespace, list(asked))  # another graph answered, or hid ours
+        except SimulationError:  # another graph answered, or hid ours: name it
+            check_alone(probe, namespace)
             raise
-        check_alone(probe, namespace, list(asked))
+        check_alone(probe, namespace)
         collector = SummaryCollector(n_blocks, block_ns)
         nodes.append(collector)
         executor.add_node(collector)
         collector.start_clock()
         for n in nodes:
-            begin = getattr(n, "start", None)  # a replayed road starts now
-            if callable(begin) and n.get_name() == "replayer":
-                begin()
+            if isinstance(n, Replayer):  # a replayed road starts now
+                n.start()
         timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
         _spin_until_done(executor, collector, timeout, args.quiet, children)
         for n in nodes:
