@@ -440,12 +440,23 @@ class HeldPublisher:
         self.try_open()
 
 
+UNNAMED = "(a node discovery has not named yet)"
+"""How :func:`publishers_on` shows a publisher whose node DDS has not named yet (rmw gives
+``_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_`` for an endpoint seen before its node)."""
+
+
 def publishers_on(node: Node, topic_name: str) -> list[str]:
-    """The nodes that publish ``topic_name`` (resolved), by fully qualified name."""
-    return sorted(
-        f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+    """The nodes that publish ``topic_name`` (resolved), by fully qualified name.
+
+    A publisher whose node is not known yet is :data:`UNNAMED` (listed last).
+    """
+    names = [
+        UNNAMED
+        if i.node_name == "_NODE_NAME_UNKNOWN_"
+        else f"{i.node_namespace.rstrip('/')}/{i.node_name}"
         for i in node.get_publishers_info_by_topic(topic_name)
-    )
+    ]
+    return sorted(names, key=lambda n: (n == UNNAMED, n))
 
 
 def second_publisher(node: Node, sub: Any) -> str | None:

@@ -34,6 +34,7 @@ import rclpy
 from rclpy.node import Node
 
 from regen_graph import graph, stop
+from regen_graph.node_support import UNNAMED, publishers_on
 from regen_graph.overrides import matches, node_overrides
 from regen_graph.parameters import GRAPH_PARAMS, RCLPY_PARAMETERS, WAIT_FOR, ParameterError
 from regen_graph.params_file import read_sections
@@ -590,12 +591,12 @@ def check_alone(probe: Node, namespace: str, started: Sequence[str] = graph.NODE
         if t.publisher == graph.EVERY_NODE:
             continue
         name = f"{namespace.rstrip('/')}{t.name}"
-        found = sorted(
-            f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-            for i in probe.get_publishers_info_by_topic(name)
-        )
+        found = publishers_on(probe, name)
         expected = [full_name(namespace, t.publisher)] if t.publisher in started else []
-        if found and found != expected:
+        named = [n for n in found if n != UNNAMED]
+        # An endpoint seen before discovery named its node is one of ours when the count
+        # is ours; anyone named that is not ours, or one publisher too many, is a stranger.
+        if len(found) > len(expected) or any(n not in expected for n in named):
             strays.append(f"{name}: {', '.join(found)}")
     if strays:
         raise SimulationError(
