@@ -182,7 +182,7 @@ def test_ctrl_c_ends_simulate_with_the_summary_so_far_and_a_whole_bag(
         assert proc.stderr is not None
         for line in proc.stderr:
             err.append(line)
-            if "[simulate]" in line:  # progress: the loop runs
+            if "[simulate]" in line and "%" in line:  # progress: the loop runs
                 running.set()
 
     reader = threading.Thread(target=read_stderr, daemon=True)

@@ -727,16 +727,19 @@ def _teardown(executor: rclpy.executors.Executor, nodes: Sequence[Node]) -> list
 
 
 def _stop_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
-    """End the node processes: one SIGINT each, then SIGKILL after 10 s.
+    """End the node processes: one SIGTERM each, then SIGKILL after 10 s.
 
-    SIGCONT first: a process stopped with SIGSTOP (or by a debugger) keeps a SIGINT
-    pending until it runs again, so it took the whole 10 s and a SIGKILL, ending without
-    its last diagnostics and leaving its DDS state to time out.
+    SIGTERM, which a node takes as it takes SIGINT (:mod:`regen_graph.stop`), and which
+    ends a process still starting Python quietly: a SIGINT then (a Ctrl-C in the first
+    seconds of a multi-process run) gave a ``KeyboardInterrupt`` traceback from inside
+    ``site``. SIGCONT first: a process stopped with SIGSTOP (or by a debugger) keeps a
+    signal pending until it runs again, so it took the whole 10 s and a SIGKILL, ending
+    without its last diagnostics and leaving its DDS state to time out.
     """
     for child in children:
         if child.poll() is None:
             child.send_signal(signal.SIGCONT)
-            child.send_signal(signal.SIGINT)
+            child.send_signal(signal.SIGTERM)
     for child in children:
         try:
             child.wait(timeout=10)
