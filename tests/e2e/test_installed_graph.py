@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import re
 import signal
 import subprocess
 import time
@@ -217,15 +218,17 @@ def test_a_refused_block_ends_the_road_process_with_its_error(
     install_dir: Path, tmp_path: Path
 ) -> None:
     """The four installed nodes as processes (as ``ros2 run`` starts them), a 600 s run: a
-    NaN state block injected at block 40 is refused by the controller and the converter,
-    which say so on /diagnostics, and the road, which owns the run, ends at once with exit
-    code 1 and that error (not at the end of the run, and not stalled)."""
+    second publisher on the car's state from block 20 on (it injects a NaN block 40) is
+    refused by the controller and the converter, which say so on /diagnostics, and the
+    road, which owns the run, ends at once with exit code 1 and that error (not at the end
+    of the run, and not stalled)."""
     import numpy as np
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
     from regen_graph.cdr import read_stamp
+    from regen_graph.node_support import UNNAMED, missing_subscribers
     from road_profile_node.config import RoadConfig
 
     timing = RoadConfig().timing
@@ -243,9 +246,6 @@ def test_a_refused_block_ends_the_road_process_with_its_error(
     context = rclpy.Context()
     rclpy.init(context=context)
     node = Node("e2e_poison", context=context)
-    pub = node.create_publisher(
-        graph.SUSPENSION_STATE.msg_type, graph.SUSPENSION_STATE.name, graph.SUSPENSION_STATE.qos
-    )
     seen: list[int] = []
     node.create_subscription(
         graph.SUSPENSION_STATE.msg_type,
@@ -261,6 +261,16 @@ def test_a_refused_block_ends_the_road_process_with_its_error(
         deadline = time.monotonic() + 120.0
         while (not seen or max(seen) < 20 * timing.block_ns) and time.monotonic() < deadline:
             assert road.poll() is None, road.communicate()[1]
+            executor.spin_once(timeout_sec=0.1)
+        # A second publisher on the car's topic, from block 20 on (one there from the start
+        # is refused at the first block): matched, it sends one NaN block.
+        pub = node.create_publisher(
+            graph.SUSPENSION_STATE.msg_type,
+            graph.SUSPENSION_STATE.name,
+            graph.SUSPENSION_STATE.qos,
+        )
+        readers = ["harvest_controller", "boost_converter_node"]
+        while missing_subscribers(node, pub, readers) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
         bad = np.full((timing.samples, len(graph.STATE_CHANNELS)), np.nan)
         pub.publish(
@@ -279,8 +289,15 @@ def test_a_refused_block_ends_the_road_process_with_its_error(
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     assert road.returncode == 1, err[-3000:]
-    assert "refused /suspension/state block 40 (t = 2.000 s)" in err, err[-3000:]
-    assert "non-finite values" in err and "Traceback" not in err
+    # Refused at the first state block after the second publisher appeared (block 20 on),
+    # named with the first (one publisher per input); a NaN block from the car's own
+    # publisher: tests/integration/test_lockstep_live.py.
+    found = re.search(r"refused /suspension/state block (\d+) ", err)
+    assert found is not None and 20 <= int(found.group(1)) <= 40, err[-3000:]
+    assert "2 publishers on /suspension/state: " in err, err[-3000:]
+    # the stranger by name, or as not named yet when it is refused at its first block
+    assert "/e2e_poison, /quarter_car_node" in err or f"/quarter_car_node, {UNNAMED}" in err
+    assert "Traceback" not in err
     # It ended then, not at the end of the run.
     last_block = 600 * round(RoadConfig().exchange_rate_hz) - 1
     assert "done:" not in err and max(seen) < last_block * timing.block_ns

@@ -8,6 +8,7 @@ message, so streams can be compared byte for byte.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -327,12 +328,14 @@ def test_graph_composed_and_multiprocess_match_the_reference_loop(
 class Poison(Node):
     """Publishes a road block full of NaN for block 60 once the car has computed block 20.
 
-    Its publisher appears only then (in the run's namespace): a second road publisher.
+    Its publisher appears only then (in the run's namespace): a second road publisher, which
+    the car refuses at its next road block, before the NaN block is sent.
     """
 
     def __init__(self) -> None:
         super().__init__("poison")
         self._pub = None
+        self.created = False
         self.create_subscription(
             graph.SUSPENSION_STATE.msg_type,
             graph.SUSPENSION_STATE.relative,
@@ -350,6 +353,7 @@ class Poison(Node):
             self._pub = self.create_publisher(
                 graph.ROAD_PROFILE.msg_type, graph.ROAD_PROFILE.relative, graph.ROAD_PROFILE.qos
             )
+            self.created = True
         if self._pub.get_subscription_count() == 0:
             return  # not matched yet: a volatile message would go nowhere
         bad = np.full((SAMPLES_PER_BLOCK, len(graph.ROAD_CHANNELS)), np.nan)
@@ -378,11 +382,14 @@ def test_a_refused_block_ends_the_run_with_its_node_topic_and_block(tmp_path: Pa
             extra=[make],
         )
     message = str(err.value)
-    assert poisons[0].sent
     assert "did not complete" not in message
-    assert "quarter_car_node refused /road/profile block 60 (t = 3.000 s)" in message, message
+    # Refused at the first road block after the second publisher appeared (block 20 on),
+    # before its NaN block 60: one publisher per input.
+    found = re.search(r"quarter_car_node refused /road/profile block (\d+) ", message)
+    assert found is not None and 20 <= int(found.group(1)) <= 60, message
     assert "2 publishers on /sim_" in message and "/poison, /sim_" in message, message
     assert "/road_profile_node (a second graph or a stray publisher" in message
+    assert poisons[0].created
 
 
 def test_what_if_replays_the_recorded_road_into_the_live_graph(tmp_path: Path) -> None:
