@@ -34,6 +34,7 @@ import rclpy
 from rclpy.node import Node
 
 from regen_graph import graph, stop
+from regen_graph.node_support import UNNAMED, publishers_on
 from regen_graph.overrides import matches, node_overrides
 from regen_graph.parameters import GRAPH_PARAMS, RCLPY_PARAMETERS, WAIT_FOR, ParameterError
 from regen_graph.params_file import read_sections
@@ -332,6 +333,18 @@ def _listeners(args: argparse.Namespace) -> list[Node]:
     return nodes
 
 
+def _waited_on(node: Node, namespace: str) -> list[str]:
+    """The ``wait_for`` entries of a node of this process: ``name:topic`` per topic it takes.
+
+    A node that takes only some of the graph's topics, waited for on every topic, held the
+    others' first messages for ever.
+    """
+    prefix = namespace.rstrip("/")
+    taken = {s.topic_name.removeprefix(prefix) for s in node.subscriptions}
+    name = node.get_name()
+    return [f"{name}:{t.relative}" for t in graph.ALL_TOPICS if t.name in taken]
+
+
 def _ended_child(children: Sequence[subprocess.Popen[bytes]]) -> SimulationError | None:
     """The error to report if a node process has ended (they run until we stop them)."""
     for child in children:
@@ -463,12 +476,8 @@ def _start_composed(
         from regen_suspension.replay import Replayer
 
         makers.append(
-            lambda: Replayer(  # the road's stand-in, under the road's name (its acks, its topics)
-                args.replay_road,
-                [graph.ROAD_PROFILE.name],
-                lockstep=True,
-                start=False,
-                node_name=graph.ROAD_PROFILE.publisher,
+            lambda: Replayer(
+                args.replay_road, [graph.ROAD_PROFILE.name], lockstep=True, start=False
             )
         )
     else:
@@ -568,22 +577,10 @@ def read_back(
         )
 
 
-UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
-"""The name rmw gives a publisher whose node discovery has not told yet (seen with a node
-process just started): it cannot be judged here, and a real second publisher is still
-refused by the lockstep at its first message (one publisher per input)."""
-
-
-def check_alone(
-    probe: Node,
-    namespace: str,
-    started: Sequence[str] = graph.NODE_NAMES,
-    own: Sequence[str] = (),
-) -> None:
+def check_alone(probe: Node, namespace: str, started: Sequence[str] = graph.NODE_NAMES) -> None:
     """Refuse a namespace where another node publishes one of the graph's topics.
 
-    ``own`` are this process's other nodes (a replayer that stands in for the road, a
-    test's extra node): theirs are not strangers.
+    A replayed road (``--replay-road``) is published by the replayer under the road's name.
 
     Raises:
         SimulationError: names each topic and its publishers (a second graph, a leftover
@@ -594,14 +591,12 @@ def check_alone(
         if t.publisher == graph.EVERY_NODE:
             continue
         name = f"{namespace.rstrip('/')}{t.name}"
-        found = sorted(
-            who
-            for i in probe.get_publishers_info_by_topic(name)
-            if i.node_name != UNKNOWN_NODE
-            and (who := f"{i.node_namespace.rstrip('/')}/{i.node_name}") not in own
-        )
+        found = publishers_on(probe, name)
         expected = [full_name(namespace, t.publisher)] if t.publisher in started else []
-        if found and found != expected:
+        named = [n for n in found if n != UNNAMED]
+        # An endpoint seen before discovery named its node is one of ours when the count
+        # is ours; anyone named that is not ours, or one publisher too many, is a stranger.
+        if len(found) > len(expected) or any(n not in expected for n in named):
             strays.append(f"{name}: {', '.join(found)}")
     if strays:
         raise SimulationError(
@@ -632,6 +627,7 @@ def run_graph(
         extra: Further nodes of this process.
     """
     from regen_graph.node_support import make_executor
+    from regen_suspension.replay import Replayer
 
     composed = args.processes == "composed"
     # After the end: the last diagnostics and battery messages; across processes a
@@ -646,11 +642,11 @@ def run_graph(
     summary: Summary | None = None
     try:
         nodes.extend(_listeners(args))
-        # The recorder and the bridge take every topic: the nodes hold their first messages
-        # for them. A caller's extra nodes take what they take (a node waited for on a
-        # topic it never subscribes to would hold the loop for ever).
-        wait_for = [graph.SUMMARY, *(n.get_name() for n in nodes)]
-        nodes.extend(f() for f in extra)
+        wait_for = [graph.SUMMARY, *(n.get_name() for n in nodes)]  # they take every topic
+        for make in extra:
+            n = make()
+            nodes.append(n)
+            wait_for += _waited_on(n, namespace)
         planned = plan(files, namespace)
         for values in planned.values():
             values[WAIT_FOR.name] = list(wait_for)
@@ -664,38 +660,29 @@ def run_graph(
             end = time.monotonic() + DISCOVERY_S
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
-
-        def ours() -> list[str]:
-            return [full_name(namespace, n.get_name()) for n in nodes if n is not probe]
-
-        check_alone(probe, namespace, (), ours())
+        check_alone(probe, namespace, ())
         if not args.quiet:
             print(f"[simulate] the graph runs in namespace {namespace}", file=sys.stderr)
         if composed:
             _start_composed(args, files, params, executor, nodes)
         else:
             _start_processes(files, params, namespace, children)
-        asked = {
-            n: v
-            for n, v in planned.items()
-            if args.replay_road is None or n != "road_profile_node"
-        }
+        # A replayed road has no parameters to read back.
+        road = graph.ROAD_PROFILE.publisher
+        asked = {n: v for n, v in planned.items() if n != road or args.replay_road is None}
         try:
             read_back(executor, probe, namespace, asked, children)
-        except SimulationError:
-            check_alone(probe, namespace, list(asked), ours())  # another graph, or ours hid
+        except SimulationError:  # another graph answered, or hid ours: name it
+            check_alone(probe, namespace)
             raise
-        check_alone(probe, namespace, list(asked), ours())
+        check_alone(probe, namespace)
         collector = SummaryCollector(n_blocks, block_ns)
         nodes.append(collector)
         executor.add_node(collector)
         collector.start_clock()
-        if args.replay_road is not None:  # a replayed road starts now
-            from regen_suspension.replay import Replayer
-
-            for n in nodes:
-                if isinstance(n, Replayer):
-                    n.start()
+        for n in nodes:
+            if isinstance(n, Replayer):  # a replayed road starts now
+                n.start()
         timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
         _spin_until_done(executor, collector, timeout, args.quiet, children)
         for n in nodes:
@@ -740,16 +727,19 @@ def _teardown(executor: rclpy.executors.Executor, nodes: Sequence[Node]) -> list
 
 
 def _stop_children(children: Sequence[subprocess.Popen[bytes]]) -> None:
-    """End the node processes: one SIGINT each, then SIGKILL after 10 s.
+    """End the node processes: one SIGTERM each, then SIGKILL after 10 s.
 
-    SIGCONT first: a process stopped with SIGSTOP (or by a debugger) keeps a SIGINT
-    pending until it runs again, so it took the whole 10 s and a SIGKILL, ending without
-    its last diagnostics and leaving its DDS state to time out.
+    SIGTERM, which a node takes as it takes SIGINT (:mod:`regen_graph.stop`), and which
+    ends a process still starting Python quietly: a SIGINT then (a Ctrl-C in the first
+    seconds of a multi-process run) gave a ``KeyboardInterrupt`` traceback from inside
+    ``site``. SIGCONT first: a process stopped with SIGSTOP (or by a debugger) keeps a
+    signal pending until it runs again, so it took the whole 10 s and a SIGKILL, ending
+    without its last diagnostics and leaving its DDS state to time out.
     """
     for child in children:
         if child.poll() is None:
             child.send_signal(signal.SIGCONT)
-            child.send_signal(signal.SIGINT)
+            child.send_signal(signal.SIGTERM)
     for child in children:
         try:
             child.wait(timeout=10)
