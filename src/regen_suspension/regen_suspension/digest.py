@@ -228,53 +228,46 @@ def _bench_graph(rows: list[dict[str, str]]) -> list[str]:
     ]
 
 
-def _bench_bag(rows: list[dict[str, str]]) -> list[str]:
-    r = rows[0]
-    return [
+ONE_ROW_BENCHMARKS: Mapping[str, tuple[str, str, str, str]] = {
+    "bag": (
         "writing the recorded stream",
-        f"{r['floor (us/msg)']} µs/msg (records packed by hand)",
-        f"{r['recorder (us/msg)']} µs/msg (the recorder on mcap's Writer)",
-        f"{r['recorder / floor']}× the floor",
-    ]
-
-
-def _bench_sweep(rows: list[dict[str, str]]) -> list[str]:
-    r = rows[0]
-    return [
-        f"design study engine, {r['cells x duration']} cells",
-        f"{r['1 worker (cells/s)']} cells/s on 1 worker",
-        f"{r['2 workers (cells/s)']} cells/s on 2 (overhead {r['overhead per cell']} a cell)",
-        f"{r['2 / 1']}×; 10⁴ cells on 64 cores ≈ {r['64-core projection (min)']} min",
-    ]
-
-
-def _bench_road(rows: list[dict[str, str]]) -> list[str]:
-    r = rows[0]
-    return [
+        "{floor (us/msg)} µs/msg (records packed by hand)",
+        "{recorder (us/msg)} µs/msg (the recorder on mcap's Writer)",
+        "{recorder / floor}× the floor",
+    ),
+    "sweep": (
+        "design study engine, {cells x duration} cells",
+        "{1 worker (cells/s)} cells/s on 1 worker",
+        "{2 workers (cells/s)} cells/s on 2 (overhead {overhead per cell} a cell)",
+        "{2 / 1}×; 10⁴ cells on 64 cores ≈ {64-core projection (min)} min",
+    ),
+    "road": (
         "road generation, 10⁶ samples",
-        f"{r['direct sum (s)']} s (direct sum)",
-        f"{r['chirp-z (s)']} s (chirp-z)",
-        f"{r['speed-up']}×",
-    ]
+        "{direct sum (s)} s (direct sum)",
+        "{chirp-z (s)} s (chirp-z)",
+        "{speed-up}×",
+    ),
+    "integrator": (
+        "harvest-study subset, {samples} samples",
+        "{RK45 (s)} s (solve_ivp RK45)",
+        "{exact (s)} s (exact discretisation)",
+        "{speed-up}×",
+    ),
+}
+"""Benchmarks whose run is one history row: the README's cells, by the row's columns."""
 
 
-def _bench_integrator(rows: list[dict[str, str]]) -> list[str]:
-    r = rows[0]
-    return [
-        f"harvest-study subset, {r['samples']} samples",
-        f"{r['RK45 (s)']} s (solve_ivp RK45)",
-        f"{r['exact (s)']} s (exact discretisation)",
-        f"{r['speed-up']}×",
-    ]
+def _one_row(templates: tuple[str, ...]) -> Callable[[list[dict[str, str]]], list[str]]:
+    def cells(rows: list[dict[str, str]]) -> list[str]:
+        return [t.format_map(rows[0]) for t in templates]
+
+    return cells
 
 
 BENCHMARKS: Mapping[str, Callable[[list[dict[str, str]]], list[str]]] = {
     "core": _bench_core,
     "graph": _bench_graph,
-    "bag": _bench_bag,
-    "sweep": _bench_sweep,
-    "road": _bench_road,
-    "integrator": _bench_integrator,
+    **{name: _one_row(t) for name, t in ONE_ROW_BENCHMARKS.items()},
 }
 """The history's sections the README sums up, in its order."""
 
@@ -310,9 +303,17 @@ def benchmarks(results: Path) -> str:
 KEY_PARAMETERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     (
         "road_profile_node",
-        ("road_class", "phi0", "speed_kmh", "segment_classes", "duration", "seed"),
+        (
+            "road_class",
+            "phi0",
+            "speed_kmh",
+            "segment_classes",
+            "duration",
+            "seed",
+            "exchange_rate_hz",
+            "time_mode",
+        ),
     ),
-    ("road_profile_node", ("exchange_rate_hz", "time_mode")),
     ("quarter_car_node", ("mechanical_damping",)),
     ("harvest_controller", ("strategy", "preference", "rough_on_phi0")),
     (
