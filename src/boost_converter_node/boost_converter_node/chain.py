@@ -72,6 +72,11 @@ Array = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 
+_ACTIVE = Mode.ACTIVE
+"""(As a module constant for the block step: on CPython 3.11 an enum member's lookup on its
+class costs about 0.1 µs, see :mod:`harvest_controller.decision`.)"""
+
+
 @dataclass(frozen=True)
 class EnergyTotals:
     """Running energy totals since the start (J).
@@ -244,6 +249,8 @@ class PowerChain:
             chain_kernel.preload(self._kernel_constants)
         self._ranges: dict[float, EmulationRange] = {}
         self._dt_checked: float | None = None
+        # The dt_s whose checks passed with the current params (the compiled path's).
+        self._ready_dt: float | None = None
         self._work: dict[int, _KernelWork] = {}
         # The last passive or regenerative law: (command, params, law, emulated damping,
         # idle duty), given again for the same command object.
@@ -357,8 +364,6 @@ class PowerChain:
         Returns:
             The law the car applies at the physics rate.
         """
-        if not isinstance(command, Command):
-            raise PowerChainError(f"command must be a Command, got {command!r}")
         p = self.params
         held = self._held_law
         if held is not None and held[0] is command and held[1] is p:
@@ -367,6 +372,8 @@ class PowerChain:
             self._mode = command.mode
             self._law = law
             return law
+        if not isinstance(command, Command):
+            raise PowerChainError(f"command must be a Command, got {command!r}")
         machine_limit = p.machine.force_limit_n
         limit = min(command.force_limit_n, machine_limit)
         self._idle_duty = 0.0
@@ -420,6 +427,7 @@ class PowerChain:
             self._kernel_constants = chain_kernel.chain_constants(c)
             self._ranges = {}
             self._dt_checked = None
+            self._ready_dt = None
         return c
 
     def _emulation_range(self, target_damping_ns_per_m: float) -> EmulationRange:
@@ -478,7 +486,7 @@ class PowerChain:
             self._kernel_constants,
             v,
             f,
-            self._mode is Mode.ACTIVE,
+            self._mode is _ACTIVE,
             self.params.converter_enabled,
             self._idle_duty,
             self.params.battery.current_limit_a,
@@ -567,12 +575,35 @@ class PowerChain:
         """
         v = flat64(damper_velocity_mps)
         f = flat64(actuator_force_n)
+        n = v.size
+        if (
+            dt_s == self._ready_dt
+            and self._constants.params is self.params
+            and n
+            and f.size == n
+            and self.kernel == COMPILED
+        ):
+            # The compiled path with the checks below passed for these params and dt_s
+            # (the kernel checks the samples itself): it computes the flows, their sums
+            # and means, the block's energies, the running totals and the RMS velocity
+            # in the order the reference path takes them, so that this is only the
+            # battery's count and the result.
+            values = self._run_kernel(v, f, dt_s, self._running).sums.tolist()
+            total_current = values[BATTERY_CURRENT]
+            if math.isfinite(total_current):
+                self.battery.update_from_sum(total_current, n, dt_s)
+            else:
+                self.battery.update(self._work[n].rows[BATTERY_CURRENT], dt_s)  # raises
+            self._velocity_rms = values[chain_kernel.VELOCITY_RMS]
+            # The block's fields are built from the kernel's values when first read.
+            block = object.__new__(BlockEnergy)
+            block.__dict__["_kernel"] = (values, self._mode, self._emulated, n, dt_s)
+            return block
         if v.shape != f.shape:
             raise PowerChainError(
                 f"damper_velocity_mps and actuator_force_n must have the same length, "
                 f"got {v.size} and {f.size}"
             )
-        n = v.size
         if n == 0:
             raise PowerChainError("a block needs at least one sample")
         compiled = self.kernel == COMPILED
@@ -593,20 +624,8 @@ class PowerChain:
             )
             self._dt_checked = dt_s
         if compiled:
-            # The kernel computes the flows, their sums and means, the block's energies,
-            # the running totals and the RMS velocity in the order the reference path
-            # takes them (below), so that this is only the battery's count and the result.
-            values = self._run_kernel(v, f, dt_s, self._running).sums.tolist()
-            total_current = values[BATTERY_CURRENT]
-            if math.isfinite(total_current):
-                self.battery.update_from_sum(total_current, n, dt_s)
-            else:
-                self.battery.update(self._work[n].rows[BATTERY_CURRENT], dt_s)  # raises
-            self._velocity_rms = values[chain_kernel.VELOCITY_RMS]
-            # The block's fields are built from the kernel's values when first read.
-            block = object.__new__(BlockEnergy)
-            block.__dict__["_kernel"] = (values, self._mode, self._emulated, n, dt_s)
-            return block
+            self._ready_dt = dt_s  # (until the params change: _chain_constants resets it)
+            return self.process_block(v, f, dt_s)
         rows, synchronous, feasible = self._rows(c, v, f, c.workspace(n))
         # One reduction for all the means (np.mean is the sum over n, as here).
         row_sums = np.add.reduce(rows, axis=1)

@@ -28,6 +28,8 @@ FloatArray = npt.NDArray[np.float64]
 _DAMPER_VELOCITY = STATE_CHANNELS.index("damper_velocity_mps")
 _ACTUATOR_FORCE = STATE_CHANNELS.index("actuator_force_n")
 
+_new = tuple.__new__
+
 _TECHNOLOGY = {"nimh": cdr.TECHNOLOGY_NIMH, "li_ion": cdr.TECHNOLOGY_LION}
 
 
@@ -95,15 +97,17 @@ class ConverterStage:
         """The battery now, as ``/battery/state`` reports it."""
         battery = self.chain.battery
         voltage, current, charge, capacity, soc = battery.reading()
-        status = (
-            cdr.STATUS_CHARGING
-            if current > 0.0
-            else cdr.STATUS_DISCHARGING
-            if current < 0.0
-            else cdr.STATUS_NOT_CHARGING
-        )
+        if current > 0.0:
+            status = cdr.STATUS_CHARGING
+        elif current < 0.0:
+            status = cdr.STATUS_DISCHARGING
+        else:
+            status = cdr.STATUS_NOT_CHARGING
         technology = _TECHNOLOGY.get(battery.params.chemistry, cdr.TECHNOLOGY_UNKNOWN)
-        return cdr.BatteryReading(voltage, current, charge, capacity, soc, status, technology)
+        # (tuple.__new__: the named tuple without its Python-level __new__, once a block)
+        return _new(
+            cdr.BatteryReading, (voltage, current, charge, capacity, soc, status, technology)
+        )
 
     def put_command(self, stamp_ns: int, command: Command) -> list[ConverterStep]:
         """Take the command for the block starting at ``stamp_ns``; returns the steps made."""
@@ -154,4 +158,4 @@ class ConverterStage:
             chain.reconfigure(self._pending)
             self._pending = None
         law = chain.law_for(command)
-        return ConverterStep(j, stamp, law, energy, stamp - grid.block_ns, self.battery())
+        return _new(ConverterStep, (j, stamp, law, energy, stamp - grid.block_ns, self.battery()))

@@ -61,6 +61,10 @@ _sum = np.add.reduce
 FloatArray = npt.NDArray[np.float64]
 Gains = tuple[float, float, float, float]
 
+_ACTIVE = Mode.ACTIVE
+"""(As a module constant for the per-block command: on CPython 3.11 an enum member's lookup
+on its class costs about 0.1 µs, see :mod:`harvest_controller.decision`.)"""
+
 
 class ControllerError(ValueError):
     """An invalid controller parameter or input."""
@@ -288,7 +292,7 @@ class HarvestController:
             else:
                 command = Command(mode, 0.0, *self._active[pref], force_limit_n=limit)
             self._commands[(mode, pref)] = command
-        if mode is Mode.ACTIVE:
+        if mode is _ACTIVE:
             return command.with_force_limit(self._active_force_limit(command.gains)), command
         return command, command
 

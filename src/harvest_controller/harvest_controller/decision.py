@@ -134,6 +134,16 @@ class DecisionParams:
             raise DecisionError(f"min_dwell_s must be >= 0 s, got {self.min_dwell_s!r}")
 
 
+# The members the functions below compare with, as module constants: they run once a
+# block, and on CPython 3.11 a member's lookup on its class (``BatteryBand.FULL``) costs
+# about 0.1 µs, a global's a tenth of that (the enum metaclass's ``__getattr__`` takes
+# every class attribute off the fast path; CPython 3.12 dropped it).
+_FULL, _LOW, _NORMAL = BatteryBand.FULL, BatteryBand.LOW, BatteryBand.NORMAL
+_UNKNOWN, _ROUGH, _SMOOTH = RoadLevel.UNKNOWN, RoadLevel.ROUGH, RoadLevel.SMOOTH
+_BATTERY_SAVING = Preference.BATTERY_SAVING
+_PASSIVE, _REGENERATIVE, _ACTIVE = Mode.PASSIVE, Mode.REGENERATIVE, Mode.ACTIVE
+
+
 def classify_battery(
     soc: float, previous: BatteryBand | None, params: DecisionParams
 ) -> BatteryBand:
@@ -150,14 +160,14 @@ def classify_battery(
     if not (math.isfinite(soc) and 0.0 <= soc <= 1.0):
         raise DecisionError(f"soc must be in [0, 1], got {soc!r}")
     if soc >= params.soc_ceiling:
-        return BatteryBand.FULL
+        return _FULL
     if soc <= params.soc_floor:
-        return BatteryBand.LOW
-    if previous is BatteryBand.FULL and soc >= params.soc_ceiling - params.soc_hysteresis:
-        return BatteryBand.FULL
-    if previous is BatteryBand.LOW and soc <= params.soc_floor + params.soc_hysteresis:
-        return BatteryBand.LOW
-    return BatteryBand.NORMAL
+        return _LOW
+    if previous is _FULL and soc >= params.soc_ceiling - params.soc_hysteresis:
+        return _FULL
+    if previous is _LOW and soc <= params.soc_floor + params.soc_hysteresis:
+        return _LOW
+    return _NORMAL
 
 
 def classify_road(
@@ -173,34 +183,34 @@ def classify_road(
         params: Thresholds.
     """
     if not valid or not math.isfinite(phi0):
-        return RoadLevel.UNKNOWN
+        return _UNKNOWN
     if phi0 >= params.rough_on_phi0:
-        return RoadLevel.ROUGH
+        return _ROUGH
     if phi0 <= params.rough_off_phi0:
-        return RoadLevel.SMOOTH
-    return RoadLevel.ROUGH if previous is RoadLevel.ROUGH else RoadLevel.SMOOTH
+        return _SMOOTH
+    return _ROUGH if previous is _ROUGH else _SMOOTH
 
 
 def table_mode(preference: Preference, battery: BatteryBand, road: RoadLevel) -> Mode:
     """The decision table of the module docstring (stateless)."""
-    if preference is Preference.BATTERY_SAVING:
-        return Mode.PASSIVE if battery is BatteryBand.FULL else Mode.REGENERATIVE  # rows 2, 1
-    if battery is BatteryBand.LOW:
-        return Mode.REGENERATIVE  # row 3
-    if battery is BatteryBand.FULL:
-        return Mode.ACTIVE  # row 6
-    return Mode.ACTIVE if road is RoadLevel.ROUGH else Mode.REGENERATIVE  # rows 5, 4
+    if preference is _BATTERY_SAVING:
+        return _PASSIVE if battery is _FULL else _REGENERATIVE  # rows 2, 1
+    if battery is _LOW:
+        return _REGENERATIVE  # row 3
+    if battery is _FULL:
+        return _ACTIVE  # row 6
+    return _ACTIVE if road is _ROUGH else _REGENERATIVE  # rows 5, 4
 
 
 def table_row(preference: Preference, battery: BatteryBand, road: RoadLevel) -> int:
     """The number of the row of the decision table that applies (1-6)."""
-    if preference is Preference.BATTERY_SAVING:
-        return 2 if battery is BatteryBand.FULL else 1
-    if battery is BatteryBand.LOW:
+    if preference is _BATTERY_SAVING:
+        return 2 if battery is _FULL else 1
+    if battery is _LOW:
         return 3
-    if battery is BatteryBand.FULL:
+    if battery is _FULL:
         return 6
-    return 5 if road is RoadLevel.ROUGH else 4
+    return 5 if road is _ROUGH else 4
 
 
 class ModeDecider:

@@ -326,8 +326,10 @@ class RoughnessEstimator:
             phi0, samples, changed = io.tolist()[roughness_kernel.PHI0 :]
             if changed:
                 total = int(samples)
-                self._estimate = RoughnessEstimate(
-                    phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s
+                # (tuple.__new__: the named tuple without its Python-level __new__)
+                self._estimate = tuple.__new__(
+                    RoughnessEstimate,
+                    (phi0, class_index_of(phi0), total >= self._window_n, total * self.dt_s),
                 )
             return self._estimate
         if not (np.all(np.isfinite(a1)) and np.all(np.isfinite(a2))):

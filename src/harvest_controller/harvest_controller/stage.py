@@ -40,6 +40,8 @@ _BODY = STATE_CHANNELS.index("body_acceleration_mps2")
 _WHEEL = STATE_CHANNELS.index("wheel_acceleration_mps2")
 _SPEED = STATE_CHANNELS.index("speed_mps")
 
+_new = tuple.__new__
+
 
 class DesignError(ValueError):
     """The controller cannot be designed for a car, a chain and a configuration."""
@@ -273,4 +275,5 @@ class ControllerStage:
         command = controller.decide(
             end_ns * 1e-9, samples[:, _BODY], samples[:, _WHEEL], speed, min(max(soc, 0.0), 1.0)
         )
-        return Decision(k, end_ns, command, controller.roughness)
+        # (tuple.__new__: the named tuple without its Python-level __new__, once a block)
+        return _new(Decision, (k, end_ns, command, controller.roughness))

@@ -622,10 +622,11 @@ class QuarterCar:
             columns = _channel_columns(channels)
             self._columns = (channels, columns)
         shape = out.shape
+        n = road.size
         if (
             road.ndim != 1
             or len(shape) != 2
-            or shape[0] != road.size
+            or shape[0] != n
             or shape[1] < len(channels)
             or (sums is not None and sums.shape[0] < len(channels))
         ):
@@ -644,8 +645,8 @@ class QuarterCar:
         if law is not last:
             tables, values, linear = self._law_tables(law)
         rows = self._rows
-        if rows.shape[1] != shape[0]:
-            rows = self._work(shape[0])
+        if rows.shape[1] != n:
+            rows = self._work(n)
         status = car_kernel.step_into(
             self._x,
             self._y0,
@@ -699,7 +700,7 @@ class QuarterCar:
             )
         n = road.size
         if n:
-            self._y0 = float(road[-1])
+            self._y0 = road.item(n - 1)
         self._steps += n
 
     def _step_compiled(self, road: FloatArray, law: ActuatorLaw) -> BlockResult:

@@ -33,6 +33,8 @@ CAR_CHANNELS = STATE_CHANNELS[:-1]
 _CAR_SUMS = len(CAR_CHANNELS)
 _SPEED = STATE_CHANNELS.index("speed_mps")
 
+_new = tuple.__new__
+
 
 class CarBlock(NamedTuple):
     """One computed block (a named tuple: cheap to make, once a block).
@@ -194,7 +196,8 @@ class CarStage:
         sums = np.empty(_CAR_SUMS)
         self._car.step_into(elevation, law, samples, CAR_CHANNELS, sums)
         samples[:, _SPEED] = speed
-        return CarBlock(k, k * t.block_ns, t.dt_ns, samples, sums)
+        # (tuple.__new__: the named tuple without its Python-level __new__, once a block)
+        return _new(CarBlock, (k, k * t.block_ns, t.dt_ns, samples, sums))
 
     def _take_pending(self, k: int) -> None:
         """Make the pending configuration the car's, its state kept (at block k)."""

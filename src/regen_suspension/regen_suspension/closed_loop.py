@@ -511,14 +511,15 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
     limits: list[float] = []  # of the law for block 0, 1, ... (one too many)
 
     def on_decision(d: Decision) -> None:
-        command = d.command
-        modes.append(int(command.mode))
+        mode = d.command.mode
+        if not modes or mode != modes[-1]:  # (RunTotals.add_mode counts changes only)
+            totals.add_mode(mode.label)
+        modes.append(int(mode))
         est = d.estimate
         if est is not None:
             phi0s.append(est.phi0_m3_per_rad)
             classes.append(est.class_index)
             valid.append(est.valid)
-        totals.add_mode(command.mode.label)
 
     # What the nodes publish at start: the command for block 0, law 0 from it and the
     # battery's first report (the SOC the controller decides block 0 with).
@@ -549,9 +550,10 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
         records.extend(values)
         soc = _wire_soc(step.battery)
         socs.append(soc)
-        totals.add_soc(soc)
         law = step.law
         limits.append(law.force_limit_n)
+    if blocks:  # (the last SOC reported: RunTotals keeps no other)
+        totals.add_soc(soc)
     assert len(phi0s) == blocks and len(modes) == len(limits) == blocks + 1
     times_s = _sample_times_ns(timing.dt_ns, 0, blocks * n)
     times_s *= 1e-9

@@ -30,11 +30,13 @@ from road_profile_node.road import (
 
 FloatArray = npt.NDArray[np.float64]
 
-CHUNK_S: float = 20.0
+CHUNK_S: float = 30.0
 """Simulated time whose road samples are computed at once (s): one chirp-z transform per
 chunk. Its FFT has about K + M points (K sinusoids, M samples), so its cost per sample falls
-as the chunk grows: at K = 10⁴ and 1 kHz, 20 s cost about a seventh per sample of what 1 s
-did (the closed loop's largest cost once the cores were compiled)."""
+as the chunk grows, until the transform's arrays outgrow the processor's cache: at
+K = 10⁴ and 1 kHz, 20 s cost about a seventh per sample of what 1 s did, 30 s (a
+4·10⁴-point FFT of two rows, 1.3 MB an array) a sixth less again, and 60 s more than
+30 s did (its 2.2 MB arrays no longer fit a 4 MB L2 cache beside their output)."""
 
 
 class DriveError(ValueError):
@@ -212,12 +214,17 @@ class RoadBlockSource:
         return (k * self.n + np.arange(1, self.n + 1, dtype=np.float64)) * self.dt_s
 
     def block(self, k: int) -> FloatArray:
-        """Samples of block k, shape (N, 5), columns as ``graph.ROAD_CHANNELS``."""
+        """Samples of block k, shape (N, 5), columns as ``graph.ROAD_CHANNELS``.
+
+        A view into the chunk the block lies in (not to be written: the next blocks of the
+        chunk come from it).
+        """
         c, i = divmod(k, self.chunk_blocks)
         if c != self._chunk_index:
             self._chunk = self._samples(c * self.chunk_blocks, self.chunk_blocks)
             self._chunk_index = c
-        return self._chunk[i * self.n : (i + 1) * self.n].copy()
+        # (a view: each chunk is a new array, never written after it is made)
+        return self._chunk[i * self.n : (i + 1) * self.n]
 
     def _samples(self, k0: int, n_blocks: int) -> FloatArray:
         t = (k0 * self.n + np.arange(1, n_blocks * self.n + 1, dtype=np.float64)) * self.dt_s
