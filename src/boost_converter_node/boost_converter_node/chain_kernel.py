@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from boost_converter_node.averaged import DutySolverConstants
-from regen_graph.kernels import inlined, kernel
+from regen_graph.kernels import kernel
 from regen_graph.kernels import maximum as _max
 from regen_graph.kernels import minimum as _min
 from regen_graph.kernels import pairwise_sum as _pairwise
@@ -212,7 +212,7 @@ def chain_constants(c: object) -> FloatArray:
 # ----------------------------------------------------------------------------- scalars
 
 
-@inlined
+@kernel
 def _battery(
     c: FloatArray, side: int, p: float
 ) -> tuple[float, float]:  # pragma: no cover - compiled
@@ -263,7 +263,7 @@ ARRAY_ROWS = 2 * FLOW_ROWS + WORK_ROWS + 1
 """Rows of :func:`process_block`'s ``arrays``."""
 
 
-@inlined
+@kernel
 def _put(
     c: FloatArray,
     rows: FloatArray,
@@ -294,7 +294,7 @@ def _put(
     rows[_UNMET, i] = unmet
 
 
-@inlined
+@kernel
 def _terms(
     c: FloatArray, w: FloatArray, n: int, kept_only: bool, em2_at_0: float
 ) -> None:  # pragma: no cover - compiled
@@ -324,7 +324,7 @@ def _terms(
             w[_W_EM1, i] = np.expm1(x1)
 
 
-@inlined
+@kernel
 def _period(
     c: FloatArray, w: FloatArray, n: int, kept_only: bool
 ) -> None:  # pragma: no cover - compiled
@@ -359,13 +359,13 @@ def _period(
         w[_W_Q2, i] = (w[_W_V2, i] * t_off + l_di) / c[_R2]
 
 
-@inlined
+@kernel
 def v_in_at(w: FloatArray, i: int) -> float:  # pragma: no cover - compiled
     """The input voltage a solve's points have (the rectified voltage, ≥ 0)."""
     return _max(w[_W_V_IN, i], 0.0)
 
 
-@inlined
+@kernel
 def _losses(
     c: FloatArray, w: FloatArray, i: int
 ) -> tuple[float, float, float]:  # pragma: no cover - compiled
@@ -515,7 +515,7 @@ def _boost(
         feasible[i] = w[_W_V_IN, i] > 0.0 and w[_W_NN, i] == 0.0 and duty <= c[_MAX_DUTY]
 
 
-@inlined
+@kernel
 def _direct(
     c: FloatArray, speed: float, current: float, rows: FloatArray, i: int
 ) -> bool:  # pragma: no cover - compiled
@@ -532,7 +532,7 @@ def _direct(
     return abs(current - i_own) <= (i_own + 1.0) * c[_DIRECT_TOL]
 
 
-@inlined
+@kernel
 def _synchronous(
     c: FloatArray, converter: bool, v: float, f: float, rows: FloatArray, i: int
 ) -> bool:  # pragma: no cover - compiled
@@ -563,7 +563,7 @@ def _synchronous(
     return feasible and unmet == 0.0
 
 
-@inlined
+@kernel
 def _idle(
     rows: FloatArray, i: int, duty: float, rectified_voltage: float
 ) -> None:  # pragma: no cover - compiled
@@ -574,7 +574,7 @@ def _idle(
     rows[_RECTIFIED_VOLTAGE, i] = rectified_voltage
 
 
-@inlined
+@kernel
 def _synchronous_or_idle(
     c: FloatArray,
     converter: bool,

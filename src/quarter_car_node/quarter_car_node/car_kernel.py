@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from regen_graph.kernels import inlined, kernel, maximum, minimum, pairwise_sum
+from regen_graph.kernels import kernel, maximum, minimum, pairwise_sum
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -92,7 +92,7 @@ def car_values(
     return np.concatenate((a[2:].reshape(-1), b[2:].reshape(-1), [c_mech, k2, c2, dt]))
 
 
-@inlined
+@kernel
 def _dz_force(
     x0: float, x1: float, x2: float, x3: float, law: FloatArray
 ) -> float:  # pragma: no cover - compiled
@@ -104,7 +104,7 @@ def _dz_force(
     return minimum(maximum(f, -law[6]), law[6])  # np.clip
 
 
-@inlined
+@kernel
 def _row(
     t: FloatArray, o: int, x0: float, x1: float, x2: float, x3: float, u: float, un: float, r: int
 ) -> float:  # pragma: no cover - compiled

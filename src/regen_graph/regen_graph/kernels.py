@@ -82,18 +82,6 @@ def kernel(function: _F) -> _F:
     return numba.njit(**KERNEL_OPTIONS)(function)
 
 
-def inlined(function: _F) -> _F:
-    """:func:`kernel`, inlined into the kernels that call it (numba's ``inline="always"``).
-
-    For the small per-sample helpers that take arrays: a call to a kernel that is not
-    inlined counts a reference to each array argument on the way in and out, with atomic
-    instructions (numba's NRT), and in the power chain's block step those counts took
-    about as long as its arithmetic. Inlined, the helper is the same operations in the
-    same order inside its caller, and numba drops the counts.
-    """
-    return numba.njit(inline="always", **KERNEL_OPTIONS)(function)
-
-
 def flat64(values: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """``np.asarray(values, dtype=np.float64).reshape(-1)``, without the view when 1-D."""
     a = np.asarray(values, dtype=np.float64)
@@ -112,7 +100,7 @@ def minimum(a: float, b: float) -> float:  # pragma: no cover - compiled
     return a if (a <= b or np.isnan(a)) else b
 
 
-@inlined
+@kernel
 def _pairwise_leaf(
     a: npt.NDArray[np.float64], lo: int, n: int
 ) -> float:  # pragma: no cover - compiled
@@ -144,30 +132,20 @@ def _pairwise_leaf(
     return res
 
 
-@inlined
+@kernel
 def pairwise_sum(
     a: npt.NDArray[np.float64], start: int, n: int
 ) -> float:  # pragma: no cover - compiled
     """Sum of a[start:start + n] as ``np.add.reduce`` adds it (``pairwise_sum_DOUBLE``).
 
     Above 128 elements numpy adds the sums of two halves (the first a multiple of 8
-    long), recursively (:func:`_pairwise_tree`). The start lets a kernel sum a row of its
-    work table through one flat view of it: a view made per row costs two atomic
-    reference counts. Inlined, so that a block's sums (at most 128 samples) call nothing.
+    long), recursively; here the same tree is walked with a stack (a recursive kernel
+    crashes when numba loads it from its cache: numba issue 6061). The start lets a kernel
+    sum a row of its work table through one flat view of it: a view made per row costs
+    two atomic reference counts.
     """
     if n <= 128:
         return _pairwise_leaf(a, start, n)
-    return _pairwise_tree(a, start, n)
-
-
-@kernel
-def _pairwise_tree(
-    a: npt.NDArray[np.float64], start: int, n: int
-) -> float:  # pragma: no cover - compiled
-    """:func:`pairwise_sum` above 128 elements: numpy's tree walked with a stack.
-
-    (A recursive kernel crashes when numba loads it from its cache: numba issue 6061.)
-    """
     depth = 64  # halving from 2**63 elements
     los = np.empty(depth, dtype=np.int64)
     ns = np.empty(depth, dtype=np.int64)
