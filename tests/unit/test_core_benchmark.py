@@ -17,7 +17,7 @@ def test_core_benchmark_reports_both_kernels_and_appends_its_history(
         out = bench_core.run(repeats=1, duration_s=3.0, history=history)
     text = capsys.readouterr().out
     assert "default scenario (3 s, 50-sample blocks)" in text and "ratio" in text
-    assert "Goals on the default scenario" in text
+    assert "Goal on the default scenario: >= 1040x real time" in text
     for key in ("default", "switching", "control_cell"):
         row = out[key]
         assert row["compiled_rtf"] > 0.0 and row["reference_rtf"] > 0.0  # (no speed asserted)

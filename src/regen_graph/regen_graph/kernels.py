@@ -84,8 +84,13 @@ def kernel(function: _F) -> _F:
 
 def flat64(values: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """``np.asarray(values, dtype=np.float64).reshape(-1)``, without the view when 1-D."""
+    if type(values) is np.ndarray and values.dtype is _FLOAT64 and values.ndim == 1:
+        return values  # (the cores' blocks, several a block: asarray's keywords cost more)
     a = np.asarray(values, dtype=np.float64)
     return a if a.ndim == 1 else a.reshape(-1)
+
+
+_FLOAT64 = np.dtype(np.float64)
 
 
 @kernel

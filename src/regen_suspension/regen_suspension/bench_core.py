@@ -39,10 +39,14 @@ from regen_suspension.study import control
 from road_profile_node.drive import RoughnessSchedule
 from road_profile_node.iso8608 import phi0_for_class
 
-GOAL_RTF = 1000.0
-"""The compiled default scenario's goal (real-time factor)."""
-GOAL_RATIO = 40.0
-"""Against the reference on the same scenario."""
+BEFORE_RTF = 26.0
+"""The closed loop's real-time factor on the default scenario before its cores were
+compiled (its pure-Python cores of the time, in one run of ``benchmark graph`` on the 2-core
+machine; those cores are gone: the reference kernels here are the oracle they were
+checked against, inside today's faster loop)."""
+GOAL_RTF = max(1000.0, 40.0 * BEFORE_RTF)
+"""The compiled default scenario's goal (real-time factor): 1000×, and 40× the speed
+before the compiled cores."""
 
 
 @dataclass(frozen=True)
@@ -210,15 +214,14 @@ def run(
             f"{r['max_rel_difference']:12.1e}"
         )
     d = rows["default"]
-    fast = d["compiled_rtf"] >= GOAL_RTF
-    ratio = d["ratio"] >= GOAL_RATIO
+    met = d["compiled_rtf"] >= GOAL_RTF
     print(
         f"RTF from CPU time (wall time: reference {d['reference_wall_rtf']:.0f}, compiled "
-        f"{d['compiled_wall_rtf']:.0f} on the default scenario). Goals on the default scenario: "
-        f">= {GOAL_RTF:.0f}x real time: {'met' if fast else 'not met'}; >= {GOAL_RATIO:.0f}x "
-        f"the reference: {'met' if ratio else 'not met'}"
+        f"{d['compiled_wall_rtf']:.0f} on the default scenario). Goal on the default "
+        f"scenario: >= {GOAL_RTF:.0f}x real time (1000x, and 40x the {BEFORE_RTF:.0f}x "
+        f"before the compiled cores): {'met' if met else 'not met'}, "
+        f"{d['compiled_rtf'] / BEFORE_RTF:.0f}x that speed"
     )
-    met = fast and ratio
     if history is not None:
         bench_history.append(
             history, "core", HISTORY_DESCRIPTION, HISTORY_COLUMNS, history_rows(rows, labels), load

@@ -40,6 +40,7 @@ deterministic: a scenario gives the same result to the bit.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -594,7 +595,13 @@ def _wire_soc(battery: cdr.BatteryReading) -> float:
     The records of the loop (commands, laws, converter state) carry float64 values, which
     the codec passes unchanged; only the SOC is rounded on the wire.
     """
-    return float(np.float32(battery.percentage))
+    # (struct rounds to float32 as numpy does, in a third of the time; a SOC never
+    # overflows a float32)
+    soc: float = _FLOAT32.unpack(_FLOAT32.pack(battery.percentage))[0]
+    return soc
+
+
+_FLOAT32 = struct.Struct("<f")
 
 
 _HARVESTED = CONVERTER_CHANNELS.index("harvested_power_w")

@@ -72,8 +72,13 @@ def class_index(phi0: float) -> int:
     For a caller that has checked Φ0 (a positive finite number, m³/rad): a controller
     classifies its estimate every block.
     """
-    index = math.floor(math.log(phi0 / 1e-6, 4.0) + 0.5)
-    return min(max(index, 0), len(CLASS_LETTERS) - 1)
+    # (math.log(x, 4.0) is log(x) / log(4.0), to the bit; the log of 4 is taken once)
+    index = math.floor(math.log(phi0 / 1e-6) / _LOG_4 + 0.5)
+    return 0 if index < 0 else (_LAST_CLASS if index > _LAST_CLASS else index)
+
+
+_LOG_4 = math.log(4.0)
+_LAST_CLASS = len(CLASS_LETTERS) - 1
 
 
 def resolve_phi0(road_class: str | None, phi0: float | None) -> float:
