@@ -157,3 +157,40 @@ def test_a_publisher_with_the_default_qos_matches_every_input(topic: graph.Topic
     # ERROR before (a transient-local reader takes no volatile writer); WARNING only for
     # the system-default liveliness both sides leave to the middleware
     assert compatible != QoSCompatibility.ERROR, reason
+
+
+def test_a_recorder_in_the_flow_control_holds_the_road_until_it_reports(
+    start: Any, ros_context: Any
+) -> None:
+    """A recorder outside the lockstep that falls behind slows the run instead of losing
+    messages: with recorder_lag_blocks = R the road sends no block more than R beyond the
+    progress reported on record/progress; a released recorder (a full disk) holds it no
+    longer."""
+    from rclpy.node import Node
+
+    lag = 5
+    g = start(duration=600.0, recorder_lag_blocks=lag)
+    road, ex = g["road"], g["executor"]
+    reporter = Node(graph.RECORDER, context=ros_context)
+    topic = graph.RECORD_PROGRESS
+    pub = reporter.create_publisher(topic.msg_type, topic.relative, topic.qos)
+    ex.add_node(reporter)
+    window = road.stage.window
+    # Nothing reported: the road sends R blocks, the loop takes them, then it waits.
+    spin_until(ex, lambda: window.acked + 1 == lag)
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    assert window.sent == lag and window.held_by_follower
+    assert road.health.counters.get("waits_for_recorder", 0) >= 1
+    pub.publish(graph.encode_clock(9 * 50_000_000))  # it has recorded through block 9
+    spin_until(ex, lambda: window.acked + 1 == 10 + lag)
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    assert window.sent == 10 + lag and not road.done.done()
+    pub.publish(graph.encode_clock(graph.RECORD_RELEASED_NS))  # it stopped recording
+    spin_until(ex, lambda: window.sent > 100)
+    assert not window.held_by_follower
+    ex.remove_node(reporter)
+    reporter.destroy_node()

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from regen_graph import graph
+from regen_graph.lockstep import MAX_RECORDER_LAG_BLOCKS
 from regen_suspension import launch_support as ls
 
 
@@ -70,10 +71,13 @@ def test_the_nodes_wait_for_the_listeners_and_the_road_ends_the_run(tmp_path: Pa
         else:
             assert p.node_name is None  # a name would rename every node of the process
     assert by_role["road"].parameters[-1]["shutdown_when_done"] is True
-    assert by_role["recorder"].arguments == ("--out", str(tmp_path / "bag"))
+    # The recorder reports its progress and the road waits for it (the flow control).
+    assert by_role["recorder"].arguments == ("--out", str(tmp_path / "bag"), "--progress")
+    assert by_role["road"].parameters[-1]["recorder_lag_blocks"] == MAX_RECORDER_LAG_BLOCKS
     bare = ls.processes(None, None, None)
     assert [p.role for p in bare].count("summary") == 1 and len(bare) == 5
     assert bare[-1].parameters[-1]["wait_for"] == [graph.SUMMARY]
+    assert "recorder_lag_blocks" not in bare[-1].parameters[-1]  # no recorder: not held
 
 
 def test_the_exit_policy() -> None:

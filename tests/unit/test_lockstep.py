@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from regen_graph.lockstep import (
     MAX_EARLY_MESSAGES,
     MAX_LOOKAHEAD_BLOCKS,
+    MAX_RECORDER_LAG_BLOCKS,
     BlockGrid,
     BlockRefused,
     Join,
@@ -95,6 +96,61 @@ def test_window_refuses_repeats_acks_out_of_order_and_for_blocks_not_sent() -> N
     for bad in (0, MAX_LOOKAHEAD_BLOCKS + 1):
         with pytest.raises(TimingError):
             SendWindow(bad)
+
+
+def test_window_with_a_follower_sends_no_block_more_than_its_lag_beyond_it() -> None:
+    """A recorder in the flow control: block k goes out once the loop has taken k - W and
+    the follower has taken k - R; a follower that stops holds the road, one released does
+    not, and an earlier report changes nothing."""
+    w = SendWindow(2, n_blocks=100, follower_lag=3)
+    assert list(w.due()) == [0, 1] and not w.held_by_follower
+    for _ in range(10):  # the loop acks at once: only the follower holds the road
+        for j in w.due():
+            w.mark_sent(j)
+        if w.acked + 1 < w.sent:
+            w.ack("/a", BLOCK_NS, w.acked + 1)
+    assert w.sent == 3 and w.held_by_follower and list(w.due()) == []
+    with pytest.raises(ValueError, match="not the next one due"):
+        w.mark_sent(3)
+    w.follow(1)  # it has taken blocks 0 and 1: up to block 4 may go out
+    assert list(w.due()) == [3, 4]
+    w.follow(0)  # an older report
+    assert list(w.due()) == [3, 4]
+    for j in w.due():
+        w.mark_sent(j)
+    while w.acked + 1 < w.sent:
+        w.ack("/a", BLOCK_NS, w.acked + 1)
+    assert w.sent == 5 and w.held_by_follower
+    w.follow(None)  # it stopped recording: only the loop holds the road now
+    assert list(w.due()) == [5, 6] and not w.held_by_follower
+    for bad in (0, MAX_RECORDER_LAG_BLOCKS + 1):
+        with pytest.raises(TimingError, match="follower lag"):
+            SendWindow(2, follower_lag=bad)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    lag=st.integers(1, 8),
+    lookahead=st.integers(1, 5),
+    steps=st.lists(st.sampled_from(["ack", "follow", "send"]), max_size=200),
+)
+def test_the_road_is_never_more_than_the_lag_ahead_of_its_follower(
+    lag: int, lookahead: int, steps: list[str]
+) -> None:
+    """Whatever the order of acks and reports, sent <= followed + 1 + lag and <= acked + 1 + W."""
+    w = SendWindow(lookahead, n_blocks=50, follower_lag=lag)
+    followed = -1
+    for step in steps:
+        if step == "send":
+            for j in w.due():
+                w.mark_sent(j)
+        elif step == "ack" and w.acked + 1 < w.sent:
+            w.ack("/a", BLOCK_NS, w.acked + 1)
+        elif step == "follow" and followed + 1 < w.sent:
+            followed += 1
+            w.follow(followed)
+        assert w.sent <= followed + 1 + lag
+        assert w.sent <= w.acked + 1 + lookahead
 
 
 # --------------------------------------------------------------------------- the join

@@ -94,6 +94,10 @@ BATTERY_TOPIC = "/battery/state"
 """The names of the loop's topics (:mod:`regen_graph.graph` gives them types and QoS); the
 pure stages name their inputs by them, so a refusal names the topic."""
 
+RECORD_RELEASED_NS = (2**31 - 1) * 1_000_000_000
+"""The progress a recorder reports on ``record/progress`` once it has stopped recording (a
+full disk): the road no longer waits for it."""
+
 # --------------------------------------------------------------------------- channels
 
 TIME_OFFSET_FIELD = "time_offset_ns"

@@ -67,6 +67,7 @@ from regen_graph.contract import COMMAND_CHANNELS as COMMAND_CHANNELS
 from regen_graph.contract import CONVERTER_CHANNELS as CONVERTER_CHANNELS
 from regen_graph.contract import LAW_CHANNELS as LAW_CHANNELS
 from regen_graph.contract import NODE_NAMES as NODE_NAMES
+from regen_graph.contract import RECORD_RELEASED_NS as RECORD_RELEASED_NS
 from regen_graph.contract import ROAD_CHANNELS as ROAD_CHANNELS
 from regen_graph.contract import ROUGHNESS_CHANNELS as ROUGHNESS_CHANNELS
 from regen_graph.contract import STATE_CHANNELS as STATE_CHANNELS
@@ -116,6 +117,14 @@ CONFIG_QOS = QoSProfile(
 """Configuration a node runs with: the last one, latched for whoever starts later (as
 ``/robot_description``; a publisher needs ``--qos-durability transient_local``)."""
 
+PROGRESS_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""``record/progress``: only the latest report counts, latched for a road that starts later."""
+
 VIEW_QOS = qos_profile_sensor_data
 """Only for what only feeds a viewer."""
 
@@ -127,6 +136,9 @@ EVERY_NODE = "every node"
 
 SUMMARY = "summary_collector"
 """The node that sums a run up (``simulate``'s, or the ``summary`` executable's)."""
+
+RECORDER = "recorder"
+"""The recorder's node name (``record``)."""
 
 
 PER_BLOCK = "one per exchange block (`exchange_rate_hz`, 20/s)"
@@ -318,6 +330,33 @@ ALL_TOPICS: tuple[Topic, ...] = (
     CHAIN,
 )
 TOPICS_BY_NAME: dict[str, Topic] = {t.name: t for t in ALL_TOPICS}
+
+PER_BLOCK_TOPICS: tuple[Topic, ...] = (
+    ROAD_PROFILE,
+    SUSPENSION_STATE,
+    BODY_IMU,
+    WHEEL_IMU,
+    ACTUATOR_LAW,
+    CONVERTER_STATE,
+    BATTERY_STATE,
+    HARVEST_COMMAND,
+    ROUGHNESS,
+)
+"""The topics that carry one message for every block of the run, stamped on the block grid
+(the block's start, or its end): a recorder's progress is the least of their last stamps,
+and a whole recording has every block of each."""
+
+RECORD_PROGRESS = Topic(
+    "/record/progress",
+    Clock,
+    PROGRESS_QOS,
+    RECORDER,
+    "How far a recorder in the flow control has got: the sim time through which it holds "
+    "every message of the per-block topics (the road waits for it: recorder_lag_blocks).",
+    held=False,
+    rate="every 64 messages recorded, and 20/s of wall time",
+)
+"""Not one of the graph's own topics (not in ALL_TOPICS): a recorder's, never recorded."""
 
 DECLARED_SUBSCRIBERS = frozenset(s for t in ALL_TOPICS for s in t.subscribers)
 """Every node the contract says subscribes to some topic."""

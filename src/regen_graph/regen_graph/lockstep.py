@@ -8,6 +8,9 @@ t_k = k·N·dt. Who waits for what::
     controller:  command k+1  from state k and the battery reported at t_k
     converter:   law k+1      from command k+1 and state k      (law 0 from command 0)
     road:        acked = k    on law k+1
+    road:        and, with a recorder in the flow control, k <= recorded + R
+                 (R: recorder_lag_blocks; recorded: the block the recorder holds every
+                 per-block message of, on /record/progress)
 
 Law k+1 exists only once the controller and the converter have both accepted state k,
 so the road's ack says that the whole loop has taken block k (an ack from the state
@@ -37,6 +40,14 @@ from typing import Any
 
 MAX_LOOKAHEAD_BLOCKS = 100
 """The most blocks the road may send ahead of the loop's progress (``lookahead_blocks``)."""
+
+MAX_RECORDER_LAG_BLOCKS = 50
+"""The most blocks the road may send ahead of a recorder's progress (``recorder_lag_blocks``).
+
+A recorder in another process is not in the loop: it falls behind when its core is busy,
+and a reader more than a topic's history behind (``/clock``: 100 messages, one a block)
+loses messages at the writer. Held to this many blocks, it is never more than about 50
+messages of any topic behind."""
 
 MAX_PHYSICS_RATE_HZ = 100_000.0
 """The highest physics rate a run may have (``physics_rate_hz``): a step of 10 µs. A car
@@ -194,38 +205,76 @@ class SendWindow:
     """The road's side of the lockstep: which blocks may go out, and their acks.
 
     Blocks ``acked + 1 .. acked + lookahead`` may be out at once (and no more than
-    ``n_blocks``); acks come in order, each for a block already sent.
+    ``n_blocks``); acks come in order, each for a block already sent. With a follower (a
+    recorder in another process, ``follower_lag``), block k goes out only once the
+    follower has taken block ``k - follower_lag`` too (:meth:`follow`): a follower that
+    falls behind slows the run instead of losing messages.
 
     Args:
         lookahead: W, blocks sent ahead of the last acked one (1 to MAX_LOOKAHEAD_BLOCKS).
         n_blocks: Blocks of the run (None: endless).
+        follower_lag: R, blocks sent ahead of the follower's progress (1 to
+            MAX_RECORDER_LAG_BLOCKS), or None: no follower.
     """
 
-    def __init__(self, lookahead: int, n_blocks: int | None = None) -> None:
+    def __init__(
+        self, lookahead: int, n_blocks: int | None = None, follower_lag: int | None = None
+    ) -> None:
         if not 1 <= lookahead <= MAX_LOOKAHEAD_BLOCKS:
             raise TimingError(
                 f"lookahead = {lookahead} must be 1 to {MAX_LOOKAHEAD_BLOCKS} blocks"
             )
         if n_blocks is not None and n_blocks < 1:
             raise TimingError(f"a run needs at least one block, got {n_blocks}")
+        if follower_lag is not None and not 1 <= follower_lag <= MAX_RECORDER_LAG_BLOCKS:
+            raise TimingError(
+                f"follower lag = {follower_lag} must be 1 to {MAX_RECORDER_LAG_BLOCKS} blocks"
+            )
         self.lookahead = lookahead
         self.n_blocks = n_blocks
+        self.follower_lag = follower_lag
         self.acked = -1
+        self.followed = -1
+        """The last block the follower has taken (-1: none yet)."""
         self.sent = 0
+
+    def _limit(self) -> int:
+        """The first block that may not go out now."""
+        limit = self.acked + 1 + self.lookahead
+        if self.follower_lag is not None:
+            limit = min(limit, self.followed + 1 + self.follower_lag)
+        if self.n_blocks is not None:
+            limit = min(limit, self.n_blocks)
+        return limit
 
     def due(self) -> range:
         """The blocks that may go out now (in order)."""
-        limit = self.acked + 1 + self.lookahead
-        if self.n_blocks is not None:
-            limit = min(limit, self.n_blocks)
-        return range(self.sent, max(limit, self.sent))
+        return range(self.sent, max(self._limit(), self.sent))
 
     def mark_sent(self, k: int) -> None:
         """Block k went out (the first one of :meth:`due`)."""
-        limit = self.acked + 1 + self.lookahead
-        if k != self.sent or k >= limit or (self.n_blocks is not None and k >= self.n_blocks):
+        if k != self.sent or k >= self._limit():
             raise ValueError(f"block {k} is not the next one due ({self.due()})")
         self.sent += 1
+
+    def follow(self, k: int | None) -> None:
+        """The follower has taken block k (an earlier report changes nothing).
+
+        None: the follower no longer holds the run (it stopped recording).
+        """
+        if k is None:
+            self.follower_lag = None
+        else:
+            self.followed = max(self.followed, k)
+
+    @property
+    def held_by_follower(self) -> bool:
+        """True when the next block waits for the follower only (the loop has taken enough)."""
+        if self.follower_lag is None or self.followed + 1 + self.follower_lag > self.sent:
+            return False
+        return self.acked + 1 + self.lookahead > self.sent and (
+            self.n_blocks is None or self.sent < self.n_blocks
+        )
 
     def ack(self, input: str, stamp_ns: int, k: int) -> None:
         """Block k is done (the loop has taken it).

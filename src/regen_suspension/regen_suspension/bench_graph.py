@@ -2,7 +2,8 @@
 
 Each configuration runs ``runs`` times (at least five by default) and its row is the
 median: ``simulate`` composed (EventsExecutor, and SingleThreadedExecutor), composed with
-``--record``, and multi-process, in lockstep, each run in a process of its own so that
+``--record`` (the recorder in a process of its own, and ``--recorder inline``), and
+multi-process, unrecorded and recorded, in lockstep, each run in a process of its own so that
 every run starts from a clean middleware; paced with the Rerun bridge attached, once. In
 this process, in the same rounds, the reference closed loop without ROS
 (:func:`~regen_suspension.closed_loop.run_closed_loop`) on the same scenario, the nodes'
@@ -33,9 +34,28 @@ GRAPH_ROWS: dict[str, tuple[str, list[str]]] = {
         ["--processes", "composed", "--executor", "single"],
     ),
     "multi_process": ("multi-process, lockstep", ["--processes", "multi"]),
-    "composed_record": ("composed, lockstep, recording", ["--processes", "composed", "--record"]),
+    "composed_record": (
+        "composed, lockstep, recording (recorder process)",
+        ["--processes", "composed", "--record"],
+    ),
+    "composed_record_inline": (
+        "composed, lockstep, recording in simulate",
+        ["--processes", "composed", "--recorder", "inline", "--record"],
+    ),
+    "multi_process_record": (
+        "multi-process, lockstep, recording",
+        ["--processes", "multi", "--record"],
+    ),
 }
 """Key → (row label, simulate options); ``--record`` gets a directory per run."""
+
+
+RECORD_RATIOS: dict[str, tuple[str, str, str]] = {
+    "record_ratio": ("composed_record", "composed", "composed, recorder process"),
+    "record_inline_ratio": ("composed_record_inline", "composed", "composed, in simulate"),
+    "multi_record_ratio": ("multi_process_record", "multi_process", "multi-process"),
+}
+"""Ratio key → (recorded row, unrecorded row, label): what recording costs (goal >= 0.8)."""
 
 
 def _simulate(extra: list[str], duration_s: float) -> dict[str, Any]:
@@ -122,8 +142,9 @@ def run(duration_s: float = 60.0, runs: int = 5) -> dict[str, float]:
         print(
             f"  {key} runs: " + ", ".join(f"{float(r['real_time_factor']):.1f}" for r in results)
         )
-    out["record_ratio"] = out["composed_record_rtf"] / out["composed_rtf"]
-    print(f"recording: median with / without {out['record_ratio']:.3f}")
+    for key, (recorded, plain, label) in RECORD_RATIOS.items():
+        out[key] = out[f"{recorded}_rtf"] / out[f"{plain}_rtf"]
+        print(f"recording, {label}: median with / without {out[key]:.3f}")
     print(
         "goals: composed ≥ 20×, multi-process ≥ 8×, paced ≈ 1.0× with the bridge, 0 dropped; "
         "recording ≥ 0.8 of the composed speed"
@@ -135,7 +156,8 @@ HISTORY_DESCRIPTION = (
     "The whole graph at 1 kHz physics on the default scenario: real-time factor of each "
     "configuration (median of the runs, each in a process of its own), its fraction of the "
     "reference closed loop without ROS measured in the same rounds, and the recorded run's "
-    "speed against the unrecorded one (goal >= 0.8)."
+    "speed against the unrecorded one (goal >= 0.8), composed with the recorder in its own "
+    "process and in simulate's, and multi-process."
 )
 HISTORY_COLUMNS = ("configuration", "runs", "RTF", "of the reference", "dropped")
 
@@ -161,13 +183,7 @@ def history_rows(result: dict[str, float]) -> list[list[str]]:
                 f"{result[f'{key}_dropped']:.0f}",
             ]
         )
-    rows.append(
-        [
-            "recorded / unrecorded",
-            f"{result['runs']:.0f}",
-            f"{result['record_ratio']:.3f}",
-            "-",
-            "-",
-        ]
-    )
+    for key, (_, _, label) in RECORD_RATIOS.items():
+        runs, ratio = f"{result['runs']:.0f}", f"{result[key]:.3f}"
+        rows.append([f"recorded / unrecorded, {label}", runs, ratio, "-", "-"])
     return rows

@@ -25,10 +25,11 @@ from pathlib import Path
 from typing import Any
 
 from regen_graph import graph
+from regen_graph.lockstep import MAX_RECORDER_LAG_BLOCKS
 from regen_suspension.params import ParamsFileError, read_params_file
 
 PACKAGE = "regen_suspension"
-RECORDER = "recorder"
+RECORDER = graph.RECORDER
 BRIDGE = "rerun_bridge"
 
 
@@ -139,7 +140,9 @@ def processes(
     listeners = [Process(PACKAGE, "summary", graph.SUMMARY, "summary")]
     if record is not None:
         listeners.append(
-            Process(PACKAGE, "record", RECORDER, "recorder", (), ("--out", str(record)))
+            Process(
+                PACKAGE, "record", RECORDER, "recorder", (), ("--out", str(record), "--progress")
+            )
         )
     if bridge is not None:
         listeners.append(Process(PACKAGE, "rerun_bridge", BRIDGE, "bridge", (), tuple(bridge)))
@@ -150,12 +153,14 @@ def processes(
         for pkg in graph.NODE_NAMES
         if pkg != "road_profile_node"
     ]
+    # The recorder is in the flow control: one that falls behind slows the run.
+    lag = {"recorder_lag_blocks": MAX_RECORDER_LAG_BLOCKS} if record is not None else {}
     road = Process(
         "road_profile_node",
         "road_profile_node",
         "road_profile_node",
         "road",
-        (*files, {**wait_for, "shutdown_when_done": True}),
+        (*files, {**wait_for, "shutdown_when_done": True, **lag}),
     )
     return [*listeners, *nodes, road]
 

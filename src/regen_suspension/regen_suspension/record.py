@@ -1,7 +1,8 @@
 """``ros2 run regen_suspension record``: record the graph into a rosbag2-compatible MCAP bag.
 
-:class:`Recorder` is a node: ``simulate --record DIR`` adds it to its executor, the launch
-file and ``ros2 run`` start it as a process. It subscribes with ``raw=True`` (the bytes as
+:class:`Recorder` is a node: ``simulate --record DIR``, the launch file and ``ros2 run``
+start it as a process of its own (``simulate --recorder inline`` adds it to simulate's
+executor instead). It subscribes with ``raw=True`` (the bytes as
 they arrived, never decoded) using the contract's QoS (reliable, volatile: started beside
 the graph under launch, it is in the nodes' ``wait_for``, so they hold their first messages
 until it has subscribed), and stores every message at its own sim stamp (see
@@ -14,6 +15,17 @@ Times: a message is filed at its own sim stamp (``header.stamp``, or ``clock`` f
 ``/clock``), read from the bytes; a stampless one (``std_msgs/String``) at the last
 ``/clock``; a stamp more than 10 s away from the last ``/clock`` (a node stamping with the
 wall clock) is replaced by the last ``/clock`` too, and counted in a warning at the end.
+
+Flow control: ``--progress`` (what ``simulate --record`` and the launch file's ``record:=``
+start it with) publishes on ``record/progress`` how far the recording has got: the least of
+the last stamps of the per-block topics (``graph.PER_BLOCK_TOPICS``), every
+``PROGRESS_EVERY`` messages of those and 20 times a second. A road with
+``recorder_lag_blocks`` = R sends no block more than R beyond it, so a recorder in a process
+of its own (the recording's work on another core) that falls behind slows the run instead
+of losing messages at the writers; after a failed write it reports
+``graph.RECORD_RELEASED_NS`` and holds the road no longer. On SIGINT or SIGTERM it first
+takes what has arrived (until ``DRAIN_QUIET_S`` pass without a message), then closes the
+bag.
 
 Topics: by default every topic of the contract (``graph.ALL_TOPICS``) and every other topic
 that appears on the graph (discovered once a second; ``/rosout``, ``/parameter_events`` and
@@ -29,6 +41,7 @@ import argparse
 import importlib
 import struct
 import sys
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,9 +76,17 @@ from regen_suspension.bag import (
 )
 from regen_suspension.cli import init_ros, user_args
 
-NODE_NAME = "recorder"
-IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events"})
+NODE_NAME = graph.RECORDER
+IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events", graph.RECORD_PROGRESS.name})
 _TIMER_PERIOD_S = 0.25
+_PROGRESS_PERIOD_S = 0.05
+PROGRESS_EVERY = 32
+"""Messages of the per-block topics between two progress reports (about 4 blocks)."""
+DRAIN_QUIET_S = 0.2
+"""After a stop request, the recorder takes messages until this long (wall s) passes
+without one (at most ``DRAIN_MAX_S``), then closes the bag."""
+DRAIN_MAX_S = 10.0
+_PER_BLOCK = frozenset(t.name for t in graph.PER_BLOCK_TOPICS)
 _STAMP_LE = struct.Struct("<iI")
 _FOREIGN_STAMP_NS = 10 * 1_000_000_000
 """A stamp this far from the last ``/clock`` is not sim time (10 s; lockstep runs ahead by
@@ -152,6 +173,7 @@ class _Topic:
     is_clock: bool
     channel: int | None = None
     resolved: str = ""  # on the wire
+    slot: int = -1  # its place in the progress marks (a per-block topic), else -1
 
 
 class Recorder(Node):
@@ -164,6 +186,8 @@ class Recorder(Node):
         discover: Also record topics found on the graph (default: only when ``topics`` is
             None).
         storage: Chunking, compression and flush options.
+        progress: Publish how far the recording has got on ``record/progress`` (see the
+            module doc), for a road that waits for it.
         node_name: Node name.
         **kwargs: Passed to :class:`rclpy.node.Node` (e.g. ``context``).
 
@@ -179,6 +203,7 @@ class Recorder(Node):
         *,
         discover: bool | None = None,
         storage: StorageOptions | None = None,
+        progress: bool = False,
         node_name: str = NODE_NAME,
         **kwargs: Any,
     ) -> None:
@@ -195,11 +220,24 @@ class Recorder(Node):
         self._failure: BagError | None = None
         self._failure_raised = False
         self._closed = False
+        self._marks: list[int | None] = []  # the last stamp of each per-block topic
+        self._unreported = [0]  # per-block messages since the last progress report
+        self._taken = [0]
+        self._reported_ns = -1
+        self._progress_pub = None
+        if progress:
+            self._progress_pub = self.create_publisher(
+                graph.RECORD_PROGRESS.msg_type,
+                graph.RECORD_PROGRESS.relative,
+                graph.RECORD_PROGRESS.qos,
+            )
         for t in graph.ALL_TOPICS:
             if wanted is None or t.name in wanted:
                 self._subscribe(t.relative, msg_type_name(t.msg_type), t.msg_type, _deep(t.qos))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._flush_timer = self.create_timer(_TIMER_PERIOD_S, self._on_timer, clock=steady)
+        if self._progress_pub is not None:
+            self.create_timer(_PROGRESS_PERIOD_S, self._report_progress, clock=steady)
         self._pending = set() if wanted is None else set(wanted) - set(self._topics)
         self._discovery_timer = None
         if self._discover or self._pending:
@@ -238,6 +276,9 @@ class Recorder(Node):
         sub = self.create_subscription(cls, wire, self._callback(st), qos, raw=True)
         st.resolved = sub.topic_name
         st.name = self.bag_name(st.resolved)
+        if self._progress_pub is not None and st.name in _PER_BLOCK:
+            st.slot = len(self._marks)
+            self._marks.append(None)
         self._topics[st.name] = st
 
     def _callback(self, st: _Topic) -> Callable[[bytes], None]:
@@ -249,15 +290,22 @@ class Recorder(Node):
         unpack = _STAMP_LE.unpack_from
         slow_stamp = st.stamp
         is_clock = st.is_clock
+        slot = -1  # (st.slot is set once the subscription exists: read at the first message)
+        marks = self._marks
+        unreported = self._unreported
+        report = self._report_progress
+        taken = self._taken
         cid = -1
 
         def on_message(data: bytes) -> None:
-            nonlocal cid
+            nonlocal cid, slot
+            taken[0] += 1
             if self._closed:
                 return
             try:
                 if cid < 0:
                     cid = self._open_channel(st)
+                    slot = st.slot
                 if slow_stamp is None:  # std_msgs/String and other stampless types
                     t = self.sim_time_ns
                 elif data[1] == 1 and len(data) >= 12:  # little-endian CDR, the usual case
@@ -275,10 +323,35 @@ class Recorder(Node):
                     t = self._sim_now_ns
                     self._foreign_stamps += 1
                 write(cid, t, data)
+                if slot >= 0:  # a per-block topic: the recorder's progress
+                    marks[slot] = t
+                    unreported[0] += 1
+                    if unreported[0] >= PROGRESS_EVERY:
+                        report()
             except (OSError, BagError) as exc:
                 self._fail(exc)
 
         return on_message
+
+    def _report_progress(self) -> None:
+        """Publish how far the recording has got, when it has got further.
+
+        The least of the per-block topics' last stamps (those seen so far): every message
+        of them up to it is in the bag. After a failure, ``RECORD_RELEASED_NS``.
+        """
+        self._unreported[0] = 0
+        if self._progress_pub is None:
+            return
+        if self._closed:
+            progress = graph.RECORD_RELEASED_NS
+        else:
+            seen = [m for m in self._marks if m is not None]
+            if not seen:
+                return
+            progress = min(seen)
+        if progress > self._reported_ns and self.context.ok():
+            self._reported_ns = progress
+            self._progress_pub.publish(graph.encode_clock(progress))
 
     def _discover_topics(self) -> None:
         for resolved, types in self.get_topic_names_and_types():
@@ -335,6 +408,7 @@ class Recorder(Node):
             if self.context.ok():
                 self.get_logger().error(str(self._failure))
         self._closed = True
+        self._report_progress()  # the road no longer waits for this recorder
 
     # ------------------------------------------------------------------ results
 
@@ -342,6 +416,16 @@ class Recorder(Node):
     def error(self) -> str | None:
         """Why recording stopped early, or None."""
         return None if self._failure is None else str(self._failure)
+
+    @property
+    def messages_taken(self) -> int:
+        """Messages that arrived so far (recorded, or dropped after a failure)."""
+        return self._taken[0]
+
+    @property
+    def progress_ns(self) -> int:
+        """The last progress reported on ``record/progress`` (ns; -1: none yet)."""
+        return self._reported_ns
 
     @property
     def message_counts(self) -> dict[str, int]:
@@ -405,11 +489,11 @@ class Recorder(Node):
 
 
 def spin_until_shutdown(node: Node, executor: Executor | None = None) -> None:
-    """Spin ``node`` until SIGINT / SIGTERM (see :mod:`regen_graph.stop`).
+    """Spin ``node`` until SIGINT / SIGTERM (see :mod:`regen_graph.stop`), then drain it.
 
     On the EventsExecutor by default (the fastest here), in steps of 0.2 s: a blocking
     ``spin()`` would not return on a signal, and ``spin_once`` returns to Python after
-    every message.
+    every message. A :class:`Recorder` then takes what has arrived (:func:`drain`).
     """
     if executor is None:
         from rclpy.experimental import EventsExecutor
@@ -418,8 +502,28 @@ def spin_until_shutdown(node: Node, executor: Executor | None = None) -> None:
     executor.add_node(node)
     try:
         stop.spin_until_stopped(executor, node)
+        if isinstance(node, Recorder):
+            drain(node, executor)
     finally:
         executor.remove_node(node)
+
+
+def drain(
+    node: Recorder, executor: Executor, quiet_s: float = DRAIN_QUIET_S, max_s: float = DRAIN_MAX_S
+) -> None:
+    """Take what has arrived: spin until ``quiet_s`` pass without a message (at most ``max_s``).
+
+    A recorder is stopped once the graph has stopped publishing (``simulate`` stops it
+    last): what is still queued for it, or on its way, belongs in the bag.
+    """
+    now = time.monotonic()
+    end, quiet = now + max_s, now + quiet_s
+    seen = node.messages_taken
+    while now < min(end, quiet) and node.context.ok():
+        executor.spin_once(timeout_sec=min(0.05, quiet_s))
+        now = time.monotonic()
+        if node.messages_taken != seen:
+            seen, quiet = node.messages_taken, now + quiet_s
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -478,6 +582,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--fsync", action="store_true", help="fsync after each flush (power loss)")
     p.add_argument(
+        "--progress",
+        action="store_true",
+        help="publish how far the recording has got on record/progress, for a road with "
+        "recorder_lag_blocks > 0 to wait for (simulate --record and record:= use it)",
+    )
+    p.add_argument(
         "--recover",
         type=Path,
         metavar="BAG",
@@ -516,7 +626,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     node: Recorder | None = None
     code = 0
     try:
-        node = Recorder(out, topics, discover=False if args.no_discover else None, storage=storage)
+        node = Recorder(
+            out,
+            topics,
+            discover=False if args.no_discover else None,
+            storage=storage,
+            progress=args.progress,
+        )
         spin_until_shutdown(node)
     except BagError as exc:
         print(f"error: {exc}", file=sys.stderr)

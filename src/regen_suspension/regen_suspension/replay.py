@@ -151,6 +151,9 @@ class Replayer(Node):
         wait_for_subscribers_s: Before starting, wait up to this long (wall s) until every
             replayed topic has a subscriber.
         stall_timeout_s: Lockstep: give up when the car has not answered for this long.
+        recorder_lag: Lockstep: R, road blocks sent ahead of a recorder's progress on
+            ``record/progress``, as the road node's ``recorder_lag_blocks`` (None: no
+            recorder holds the road).
         start: Start at once (else call :meth:`start`).
         node_name: Node name (default ``replayer``; in lockstep the road's,
             ``road_profile_node``: it takes the road's place, and the graph's nodes wait for
@@ -173,6 +176,7 @@ class Replayer(Node):
         clock: bool = True,
         wait_for_subscribers_s: float = 1.0,
         stall_timeout_s: float = 30.0,
+        recorder_lag: int | None = None,
         start: bool = True,
         node_name: str | None = None,
         **kwargs: Any,
@@ -236,8 +240,11 @@ class Replayer(Node):
         self._window = SendWindow(lookahead)
         if lockstep:
             self._road_stamps = self._scan_road_stamps()
-            self._window = SendWindow(lookahead, max(len(self._road_stamps), 1))
+            n_road = max(len(self._road_stamps), 1)
+            self._window = SendWindow(lookahead, n_road, recorder_lag)
             subscription(self, graph.ACTUATOR_LAW, self._on_law, raw=True)
+            if recorder_lag is not None:
+                subscription(self, graph.RECORD_PROGRESS, self._on_record_progress)
             subscription(self, graph.DIAGNOSTICS, self._on_diagnostics)
         for p in self.reader.problems:
             self.get_logger().warning(f"bag {self.reader.path}: {p}; replaying what is readable")
@@ -308,6 +315,16 @@ class Replayer(Node):
         if self._clock_pub is not None:
             self._clock_pub.publish(graph.encode_clock(stamp))
             self.result.clock_published += 1
+
+    def _on_record_progress(self, msg: Any) -> None:
+        """A recorder holds every per-block message through the reported stamp."""
+        stamp = graph.from_time_msg(msg.clock)
+        with self._cond:
+            if stamp >= graph.RECORD_RELEASED_NS:
+                self._window.follow(None)
+            else:
+                self._window.follow(bisect.bisect_right(self._road_stamps, stamp) - 1)
+            self._cond.notify_all()
 
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:

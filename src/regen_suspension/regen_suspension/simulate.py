@@ -13,11 +13,22 @@ refuses to start when one differs from what it planned, and it refuses a namespa
 another node publishes one of the graph's topics. The road's first block waits until the
 summary (and the recorder, the bridge and any extra node of this process) has subscribed
 (the nodes' ``wait_for`` parameter), so they get every message from the first.
+
+``--record DIR`` starts the installed ``record`` as a process of its own in the run's
+namespace (:class:`RecorderProcess`), as ``ros2 bag record`` is: the recording's work runs
+on another core. It is in the flow control (``record --progress``, the road's
+``recorder_lag_blocks``), so a recorder that falls behind slows the run instead of losing
+messages; at the end of the run ``simulate`` waits until it has recorded the last block,
+stops it (it takes what is still on its way, then closes the bag) and checks the bag: a
+per-block topic that lacks a block of the run is a short recording (exit code 1, the
+summary printed). A recorder that ends early, or is stopped, ends the run with an error
+that names it.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import secrets
@@ -25,6 +36,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -34,14 +46,18 @@ import rclpy
 from rclpy.node import Node
 
 from regen_graph import graph, stop
+from regen_graph.lockstep import MAX_RECORDER_LAG_BLOCKS
 from regen_graph.node_support import UNNAMED, publishers_on
 from regen_graph.overrides import matches, node_overrides
 from regen_graph.parameters import GRAPH_PARAMS, RCLPY_PARAMETERS, WAIT_FOR, ParameterError
 from regen_graph.params_file import read_sections
-from regen_suspension.bag import BagError
+from regen_suspension.bag import BagError, BagReader, check_bag_dir
 from regen_suspension.cli import StartError, check_ros_environment, wall_seconds
 from regen_suspension.params import ParamsFileError, parse_value, write_params_file
 from regen_suspension.summary import Summary, SummaryCollector
+
+RECORDER_PLACES = ("process", "inline")
+"""Where ``--record``'s recorder runs (``--recorder``): the first is the default."""
 
 
 class SimulationError(RuntimeError):
@@ -130,6 +146,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-json", type=Path, help="write the summary as JSON")
     p.add_argument("--record", type=Path, metavar="DIR", help="record the run as an MCAP bag")
     p.add_argument(
+        "--recorder",
+        choices=RECORDER_PLACES,
+        default=RECORDER_PLACES[0],
+        help="with --record: the recorder as a process of its own (the installed record, "
+        "as ros2 bag record runs) or in this process's executor",
+    )
+    p.add_argument(
         "--replay-road",
         type=Path,
         metavar="BAG",
@@ -175,6 +198,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         value = getattr(args, attr)
         if value is not None:
             road[key] = value
+    if args.record is not None:  # the recorder process is in the flow control
+        road["recorder_lag_blocks"] = MAX_RECORDER_LAG_BLOCKS
     if args.preference is not None:
         o["harvest_controller"]["preference"] = args.preference
     if args.strategy is not None:
@@ -320,12 +345,15 @@ def _road_timing(planned: Mapping[str, Mapping[str, Any]]) -> tuple[int, int]:
 
 
 def _listeners(args: argparse.Namespace) -> list[Node]:
-    """A recorder and a bridge when asked: they must get every message from the first."""
+    """A recorder in this process (``--recorder inline``) and a bridge, when asked.
+
+    They must get every message from the first.
+    """
     nodes: list[Node] = []
-    if args.record is not None:
+    if args.record is not None and args.recorder == "inline":
         from regen_suspension.record import Recorder
 
-        nodes.append(Recorder(args.record))
+        nodes.append(Recorder(args.record, progress=True))
     if args.rerun is not None:
         from regen_suspension.rerun_bridge import RerunBridge
 
@@ -349,6 +377,8 @@ def _ended_child(children: Sequence[subprocess.Popen[bytes]]) -> SimulationError
     """The error to report if a node process has ended (they run until we stop them)."""
     for child in children:
         if child.poll() is not None:
+            if isinstance(child, RecorderProcess):
+                return SimulationError(child.ended_early())
             return SimulationError(
                 f"node process {child.args!r} ended early with exit code {child.returncode}"
             )
@@ -369,6 +399,8 @@ def _stalled(
 def _stopped_child(children: Sequence[subprocess.Popen[bytes]]) -> SimulationError | None:
     """A node process that is stopped (SIGSTOP, a debugger): the run would wait for it."""
     for child in children:
+        if isinstance(child, RecorderProcess) and not child.holds_run:
+            continue  # not in the flow control: the run does not wait for it
         try:  # Linux: the state is the field after the command name's parenthesis
             state = Path(f"/proc/{child.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
         except (OSError, IndexError):
@@ -376,8 +408,9 @@ def _stopped_child(children: Sequence[subprocess.Popen[bytes]]) -> SimulationErr
         if state in ("T", "t"):
             cmd = child.args
             name = Path(str(cmd[0] if isinstance(cmd, (list, tuple)) else cmd)).name
+            what = "the recorder process" if isinstance(child, RecorderProcess) else "node process"
             return SimulationError(
-                f"node process {name} (pid {child.pid}) is stopped "
+                f"{what} {name} (pid {child.pid}) is stopped "
                 "(SIGSTOP or a debugger): the run waits for it"
             )
     return None
@@ -477,7 +510,11 @@ def _start_composed(
 
         makers.append(
             lambda: Replayer(
-                args.replay_road, [graph.ROAD_PROFILE.name], lockstep=True, start=False
+                args.replay_road,
+                [graph.ROAD_PROFILE.name],
+                lockstep=True,
+                start=False,
+                recorder_lag=MAX_RECORDER_LAG_BLOCKS if args.record is not None else None,
             )
         )
     else:
@@ -509,6 +546,148 @@ def _start_processes(
         # process, which then signals each node once (a second SIGINT would force a node
         # out in the middle of its shutdown).
         children.append(subprocess.Popen(cmd, env=env, process_group=0))
+
+
+class RecorderProcess(subprocess.Popen[bytes]):
+    """The installed ``record`` as a process of its own, in the run's namespace.
+
+    Started with ``--progress`` (the road waits for it, ``recorder_lag_blocks``). Its output
+    is passed on to this process's stderr, but for its ``error:`` lines, which ``simulate``
+    reports itself, in one line that names the bag (:meth:`finish`).
+
+    Args:
+        bag: The bag directory (checked by :func:`prepare`).
+        namespace: The run's namespace.
+        holds_run: The road waits for its progress (a stopped recorder stalls the run).
+    """
+
+    STOP_TIMEOUT_S = 30.0
+    """Wall seconds it may take to drain and close the bag after its SIGTERM (then SIGKILL)."""
+
+    def __init__(self, bag: Path, namespace: str, holds_run: bool = True) -> None:
+        self.bag = bag
+        self.holds_run = holds_run
+        self.progress_ns = -1
+        self.error_lines: list[str] = []
+        cmd = [
+            str(executable("regen_suspension", "record")),
+            "--out",
+            str(bag),
+            "--progress",
+            "--ros-args",
+            "-r",
+            f"__ns:={namespace}",
+        ]
+        env = stop.keep_local_discovery(dict(os.environ))
+        # A process group of its own: a Ctrl-C reaches only simulate, which stops it last.
+        super().__init__(
+            cmd, env=env, process_group=0, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+        )
+        self._relay = threading.Thread(target=self._pass_on, name="recorder output", daemon=True)
+        self._relay.start()
+
+    def _pass_on(self) -> None:
+        assert self.stdout is not None
+        for raw in self.stdout:
+            line = raw.decode(errors="replace")
+            if line.startswith("error: "):
+                self.error_lines.append(line.removeprefix("error: ").strip())
+            else:
+                sys.stderr.write(line)
+                sys.stderr.flush()
+
+    def watch(self, node: Node) -> None:
+        """Follow its progress (``record/progress``) on ``node``."""
+        topic = graph.RECORD_PROGRESS
+
+        def take(msg: Any) -> None:
+            self.progress_ns = max(self.progress_ns, graph.from_time_msg(msg.clock))
+
+        node.create_subscription(topic.msg_type, topic.relative, take, topic.qos)
+
+    def _said(self) -> str:
+        self._relay.join(timeout=5.0)  # what it printed before it ended
+        return f": {'; '.join(self.error_lines)}" if self.error_lines else ""
+
+    def ended_early(self) -> str:
+        """Why the run cannot go on: the recorder ended before it was stopped."""
+        code = self.returncode
+        how = (
+            f"was killed by {signal.Signals(-code).name}"
+            if code is not None and code < 0
+            else f"ended with exit code {code}"
+        )
+        return (
+            f"the recorder process (record --out {self.bag}, pid {self.pid}) {how} before "
+            f"the run ended{self._said()}; the bag holds what reached the disk (`record "
+            f"--recover {self.bag}` closes a cut bag)"
+        )
+
+    def finish(self) -> list[str]:
+        """Stop it (SIGCONT, SIGTERM; SIGKILL after ``STOP_TIMEOUT_S``) and reap it.
+
+        It takes what is still on its way, then closes the bag. Returns what went wrong with
+        the recording (empty when it closed the bag whole).
+        """
+        if self.poll() is None:
+            self.send_signal(signal.SIGCONT)
+            self.send_signal(signal.SIGTERM)
+        try:
+            self.wait(timeout=self.STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            self.wait()
+            return [
+                f"the recorder process did not close {self.bag} within "
+                f"{self.STOP_TIMEOUT_S:.0f} s and was killed (`record --recover {self.bag}`)"
+            ]
+        said = self._said()
+        if self.returncode == 0:
+            return []
+        if self.error_lines:
+            return list(self.error_lines)
+        return [
+            f"the recorder process (record --out {self.bag}) ended with exit code "
+            f"{self.returncode}{said}"
+        ]
+
+
+def short_recording(bag: Path, n_blocks: int | None, block_ns: int) -> list[str]:
+    """What a bag of a run lacks: a block of a per-block topic (``graph.PER_BLOCK_TOPICS``).
+
+    Each of those topics carries one message a block, stamped on the block grid: their
+    stamps must follow each other block by block, and, for a run that completed
+    (``n_blocks``), reach its last block.
+
+    Returns:
+        One line per topic that lacks blocks (empty: every block is there).
+    """
+    problems = []
+    with BagReader(bag) as reader:
+        names = [t.name for t in graph.PER_BLOCK_TOPICS]
+        stamps: dict[str, list[int]] = {n: [] for n in names}
+        for m in reader.messages(names):
+            stamps[m.topic].append(m.log_time_ns)
+    for name, seen in stamps.items():
+        ks = sorted(t // block_ns for t in seen)  # (chunks may overlap in time)
+        gaps = [(a + 1, b - 1) for a, b in itertools.pairwise(ks) if b > a + 1]
+        twice = sorted({b for a, b in itertools.pairwise(ks) if b <= a})
+        if twice:
+            problems.append(f"{name} repeats blocks {', '.join(map(str, twice[:5]))}")
+        if not ks and n_blocks is not None:
+            problems.append(f"{name} has no message")
+            continue
+        if ks and ks[0] > 1:
+            gaps.insert(0, (0, ks[0] - 1))
+        if ks and n_blocks is not None and ks[-1] < n_blocks - 1:
+            gaps.append((ks[-1] + 1, n_blocks - 1))
+        if gaps:
+            where = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in gaps[:5])
+            more = f" and {len(gaps) - 5} more gaps" if len(gaps) > 5 else ""
+            problems.append(f"{name} lacks blocks {where}{more}")
+    if problems:
+        return [f"the recording {bag} is short: " + "; ".join(problems)]
+    return []
 
 
 def _spin_until(
@@ -638,22 +817,32 @@ def run_graph(
     stop.init(["simulate", "--ros-args", "-r", f"__ns:={namespace}"])
     nodes: list[Node] = []
     children: Children = []
+    watched: Children = children  # the node processes, and the recorder's
+    recorder: RecorderProcess | None = None
     executor = make_executor(args.executor)
     summary: Summary | None = None
     try:
+        planned = plan(files, namespace)
+        if args.record is not None and args.recorder == "process":  # first: it takes a moment
+            lag = planned[graph.ROAD_PROFILE.publisher]["recorder_lag_blocks"]
+            recorder = RecorderProcess(args.record, namespace, holds_run=lag > 0)
+            watched = [*children, recorder]
         nodes.extend(_listeners(args))
         wait_for = [graph.SUMMARY, *(n.get_name() for n in nodes)]  # they take every topic
+        if recorder is not None:
+            wait_for.append(graph.RECORDER)
         for make in extra:
             n = make()
             nodes.append(n)
             wait_for += _waited_on(n, namespace)
-        planned = plan(files, namespace)
         for values in planned.values():
             values[WAIT_FOR.name] = list(wait_for)
         # Quoted: rcl would read a bare y or true as a bool.
         params = ["-p", f"{WAIT_FOR.name}:=[{', '.join(repr(w) for w in wait_for)}]"]
         probe = Node("simulate")
         nodes.append(probe)
+        if recorder is not None:
+            recorder.watch(probe)
         for n in nodes:
             executor.add_node(n)
         if not args.own_namespace:  # a namespace of the user's: others may be there already
@@ -667,11 +856,13 @@ def run_graph(
             _start_composed(args, files, params, executor, nodes)
         else:
             _start_processes(files, params, namespace, children)
+            if recorder is not None:
+                watched = [*children, recorder]
         # A replayed road has no parameters to read back.
         road = graph.ROAD_PROFILE.publisher
         asked = {n: v for n, v in planned.items() if n != road or args.replay_road is None}
         try:
-            read_back(executor, probe, namespace, asked, children)
+            read_back(executor, probe, namespace, asked, watched)
         except SimulationError:  # another graph answered, or hid ours: name it
             check_alone(probe, namespace)
             raise
@@ -684,7 +875,7 @@ def run_graph(
             if isinstance(n, Replayer):  # a replayed road starts now
                 n.start()
         timeout = args.timeout or 60.0 + 10.0 * n_blocks * block_ns * 1e-9
-        _spin_until_done(executor, collector, timeout, args.quiet, children)
+        _spin_until_done(executor, collector, timeout, args.quiet, watched)
         for n in nodes:
             health = getattr(n, "health", None)
             if health is not None:
@@ -692,14 +883,57 @@ def run_graph(
         end = time.monotonic() + linger_s
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        recorded = _recorded_through(recorder, nodes)
+        if recorded is not None:  # the recorder has the last block of every per-block topic
+            last_ns = (n_blocks - 1) * block_ns
+            _spin_until(
+                executor,
+                lambda: recorded() >= last_ns,
+                lambda: (
+                    f"the recorder did not record the run's last block ({last_ns / 1e9:.2f} s)"
+                ),
+                watched,
+                RecorderProcess.STOP_TIMEOUT_S,
+            )
         summary = collector.summary()
     finally:
         _stop_children(children)
-        errors = _teardown(executor, nodes)
+        errors = [] if recorder is None else _finish_recorder(recorder, nodes)
+        errors += _teardown(executor, nodes)
     assert summary is not None  # the try block completed
+    if args.record is not None and not errors:
+        errors = short_recording(args.record, n_blocks, block_ns)
     if errors:
         raise RecordingFailed(summary, args, errors)
     return summary
+
+
+def _recorded_through(
+    recorder: RecorderProcess | None, nodes: Sequence[Node]
+) -> Callable[[], int] | None:
+    """How far the run's recorder has recorded (ns), wherever it runs; None: no recorder."""
+    if recorder is not None:
+        return lambda: recorder.progress_ns
+    from regen_suspension.record import Recorder
+
+    for n in nodes:
+        if isinstance(n, Recorder):
+            return lambda: n.progress_ns
+    return None
+
+
+def _finish_recorder(recorder: RecorderProcess, nodes: Sequence[Node]) -> list[str]:
+    """Stop the recorder last: once what the nodes of this process published has reached it.
+
+    Returns:
+        What went wrong with the recording.
+    """
+    from regen_graph.node_support import GraphNode
+
+    for n in nodes:
+        if isinstance(n, GraphNode) and n.context.ok():
+            n.settle(0.5)
+    return recorder.finish()
 
 
 def _teardown(executor: rclpy.executors.Executor, nodes: Sequence[Node]) -> list[str]:
@@ -781,6 +1015,8 @@ def prepare(argv: Sequence[str]) -> tuple[argparse.Namespace, list[Path], int, i
     files = [Path(f) for f in args.params_file or []]
     if args.replay_road is not None and args.processes != "composed":
         raise SimulationError("--replay-road runs composed (the replayer lives in this process)")
+    if args.record is not None:
+        check_bag_dir(args.record)
     files.append(_write_overrides(args.out, _overrides(args)))
     planned = plan(files, namespace)
     if args.replay_road is not None:

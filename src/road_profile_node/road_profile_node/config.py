@@ -13,7 +13,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from regen_graph.lockstep import MAX_LOOKAHEAD_BLOCKS, MAX_PHYSICS_RATE_HZ, Timing
+from regen_graph.lockstep import (
+    MAX_LOOKAHEAD_BLOCKS,
+    MAX_PHYSICS_RATE_HZ,
+    MAX_RECORDER_LAG_BLOCKS,
+    Timing,
+)
 from regen_graph.parameters import ParamSpec, refusal, resolve
 from road_profile_node.drive import (
     DriveError,
@@ -56,6 +61,8 @@ class RoadConfig:
         time_mode: ``lockstep`` (as fast as the loop goes) or ``paced`` (wall clock).
         rate_factor: Paced mode: sim seconds per wall second.
         shutdown_when_done: Exit once the whole duration is computed.
+        recorder_lag_blocks: Blocks the road may send ahead of a recorder's progress on
+            ``record/progress``, R; 0: no recorder holds the road.
     """
 
     road_class: str = "C"
@@ -78,6 +85,7 @@ class RoadConfig:
     time_mode: str = "lockstep"
     rate_factor: float = 1.0
     shutdown_when_done: bool = False
+    recorder_lag_blocks: int = 0
 
     def __post_init__(self) -> None:
         for name in ("speed_profile_times", "speed_profile_kmh", "segment_starts"):
@@ -305,6 +313,17 @@ PARAMS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec(
         "shutdown_when_done", _D.shutdown_when_done, "Exit once the whole duration is computed"
+    ),
+    ParamSpec(
+        "recorder_lag_blocks",
+        _D.recorder_lag_blocks,
+        "Blocks the road may send ahead of a recorder's progress on record/progress, so a "
+        "recorder in another process that falls behind slows the run instead of losing "
+        "messages (0: no recorder holds the road; simulate --record and record:= set it)",
+        "",
+        low=0,
+        high=MAX_RECORDER_LAG_BLOCKS,
+        read_only=True,
     ),
 )
 

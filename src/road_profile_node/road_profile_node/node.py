@@ -3,7 +3,10 @@
 Lockstep (:class:`~road_profile_node.stage.RoadStage`): blocks 0..W−1 go out once the car
 (and the ``wait_for`` nodes) subscribe; block k+W goes out once the loop has taken block
 k, which the converter's law for block k+1 on ``actuator/law`` says (it exists only once
-the controller and the converter have accepted state k). Paced: the same, and no block
+the controller and the converter have accepted state k); with ``recorder_lag_blocks`` = R
+> 0, block j goes out only once a recorder has also reported block j − R on
+``record/progress`` (a recorder in a process of its own, outside the lockstep, then slows
+the run instead of losing messages). Paced: the same, and no block
 before its time on the wall clock at ``rate_factor`` sim seconds per wall second, measured
 from the first block or the last change of ``rate_factor`` or ``time_mode``
 (:class:`~road_profile_node.stage.Pacer`). ``clock`` carries the sim time through which the
@@ -24,6 +27,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.task import Future
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from regen_graph import graph
 from regen_graph.lockstep import BlockRefused
@@ -49,6 +53,8 @@ class RoadProfileNode(GraphNode[config.RoadConfig, RoadStage]):
         self._clock_pub = self.output(graph.CLOCK)
         self.subscribe(graph.ACTUATOR_LAW, self._on_law)
         subscription(self, graph.DIAGNOSTICS, self._on_diagnostics)
+        if c.recorder_lag_blocks:
+            subscription(self, graph.RECORD_PROGRESS, self._on_record_progress)
         self.pacer = Pacer()
         self._paced = c.time_mode == "paced"
         self._rate = c.rate_factor
@@ -95,6 +101,8 @@ class RoadProfileNode(GraphNode[config.RoadConfig, RoadStage]):
             )
             self.health.count("blocks_published")
             self.health.published()
+        if self.stage.window.held_by_follower:
+            self.health.count("waits_for_recorder")  # the recorder is behind: the run waits
 
     def _on_law(self, raw: bytes) -> None:
         stamp, _ = graph.decode_record(raw, graph.LAW_CHANNELS)
@@ -109,6 +117,11 @@ class RoadProfileNode(GraphNode[config.RoadConfig, RoadStage]):
             self.health.publish()
             self._end(None)
         elif not self._paced:
+            self._pump()
+
+    def _on_record_progress(self, msg: ClockMsg) -> None:
+        self.stage.take_progress(graph.from_time_msg(msg.clock))
+        if not self._paced:
             self._pump()
 
     def on_refused(self, exc: BlockRefused) -> None:

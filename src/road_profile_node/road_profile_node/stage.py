@@ -3,7 +3,8 @@
 The road node (:mod:`road_profile_node.node`) and the reference loop
 (:mod:`regen_suspension.closed_loop`) both drive the road through :class:`RoadStage`:
 block k goes out once the loop has taken block k − W, which the converter's law for block
-k − W + 1 says (:class:`~regen_graph.lockstep.SendWindow`).
+k − W + 1 says, and, with a recorder in the flow control, once the recorder has taken
+block k − R (:class:`~regen_graph.lockstep.SendWindow`).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from regen_graph.contract import LAW_TOPIC
+from regen_graph.contract import LAW_TOPIC, RECORD_RELEASED_NS
 from regen_graph.lockstep import BlockGrid, BlockRefused, SendWindow, Timing
 from road_profile_node.config import RoadConfig
 from road_profile_node.drive import RoadBlockSource
@@ -71,20 +72,33 @@ class RoadStage:
         timing: The physics step and the blocks (the source's).
         lookahead: W, blocks sent ahead of the last one the loop has taken.
         n_blocks: Blocks of the run (None: endless).
+        recorder_lag: R, blocks sent ahead of a recorder's progress (None: no recorder
+            holds the road).
     """
 
     def __init__(
-        self, source: RoadBlockSource, timing: Timing, lookahead: int, n_blocks: int | None
+        self,
+        source: RoadBlockSource,
+        timing: Timing,
+        lookahead: int,
+        n_blocks: int | None,
+        recorder_lag: int | None = None,
     ) -> None:
         self.source = source
         self.timing = timing
-        self.window = SendWindow(lookahead, n_blocks)
+        self.window = SendWindow(lookahead, n_blocks, recorder_lag)
         self._started = False
 
     @classmethod
     def of(cls, config: RoadConfig) -> RoadStage:
         """The stage of a road configuration (realises the road: takes a moment)."""
-        return cls(config.source(), config.timing, config.lookahead_blocks, config.n_blocks)
+        return cls(
+            config.source(),
+            config.timing,
+            config.lookahead_blocks,
+            config.n_blocks,
+            config.recorder_lag_blocks or None,
+        )
 
     @property
     def grid(self) -> BlockGrid:
@@ -112,6 +126,16 @@ class RoadStage:
         """The samples of block k (``ROAD_CHANNELS``), the next one due; it counts as sent."""
         self.window.mark_sent(k)
         return self.source.block(k)
+
+    def take_progress(self, stamp_ns: int) -> None:
+        """A recorder holds every per-block message through ``stamp_ns`` (ns).
+
+        :data:`~regen_graph.graph.RECORD_RELEASED_NS` and later: it no longer holds the road.
+        """
+        if stamp_ns >= RECORD_RELEASED_NS:
+            self.window.follow(None)
+        elif stamp_ns >= 0:
+            self.window.follow(stamp_ns // self.grid.block_ns)
 
     def take_law(self, stamp_ns: int) -> int | None:
         """Take the law for the block at ``stamp_ns``: the block it acks (None for block 0).

@@ -51,7 +51,13 @@ from regen_suspension.bag.rosbag2 import (
     qos_profile_dict,
     write_metadata_file,
 )
-from regen_suspension.bag.writer import BagWriteError, BagWriter, McapFileWriter, StorageOptions
+from regen_suspension.bag.writer import (
+    BagWriteError,
+    BagWriter,
+    McapFileWriter,
+    StorageOptions,
+    check_bag_dir,
+)
 
 __all__ = [
     "COMPRESSIONS",
@@ -74,6 +80,7 @@ __all__ = [
     "StorageOptions",
     "TopicInfo",
     "bag_metadata",
+    "check_bag_dir",
     "chunk_size_limit",
     "close_in_place",
     "default_bag_name",

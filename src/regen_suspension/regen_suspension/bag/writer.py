@@ -349,6 +349,22 @@ class StorageOptions:
             raise BagError(f"chunk_size = {self.chunk_size} B: allowed >= 1024 B")
 
 
+def check_bag_dir(path: Path) -> None:
+    """Refuse a bag directory that cannot be recorded into (it must not exist, or be empty).
+
+    Raises:
+        BagError: it is a file, or a directory that holds something.
+    """
+    if path.exists():
+        if not path.is_dir():
+            raise BagError(f"cannot record into {path}: it is a file")
+        if any(path.iterdir()):
+            raise BagError(
+                f"cannot record into {path}: the directory exists and is not empty "
+                "(bags are never overwritten; pick a new name)"
+            )
+
+
 class BagWriter(Closing):
     """Writes a rosbag2 MCAP bag directory: ``<dir>/<dir name>_0.mcap`` and ``metadata.yaml``.
 
@@ -373,14 +389,7 @@ class BagWriter(Closing):
         self.path = Path(bag_dir)
         self.options = options or StorageOptions()
         self.custom_data = dict(custom_data or {})
-        if self.path.exists():
-            if not self.path.is_dir():
-                raise BagError(f"cannot record into {self.path}: it is a file")
-            if any(self.path.iterdir()):
-                raise BagError(
-                    f"cannot record into {self.path}: the directory exists and is not empty "
-                    "(bags are never overwritten; pick a new name)"
-                )
+        check_bag_dir(self.path)
         try:
             self.path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
