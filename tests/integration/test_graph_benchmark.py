@@ -45,6 +45,8 @@ def test_graph_benchmark_reports_every_configuration_and_the_reference(
         "multi_process_rtf",
         "composed_paced_rtf",
         "composed_record_rtf",
+        "composed_record_inline_rtf",
+        "multi_process_record_rtf",
         "closed_loop_rtf",
     ):
         assert g[key] > 0, key
@@ -54,10 +56,16 @@ def test_graph_benchmark_reports_every_configuration_and_the_reference(
         "multi_process_dropped",
         "composed_paced_dropped",
         "composed_record_dropped",
+        "composed_record_inline_dropped",
+        "multi_process_record_dropped",
     ):
         assert g[key] == 0, key
     ratio = g["composed_record_rtf"] / g["composed_rtf"]
     assert g["record_ratio"] == pytest.approx(ratio)
+    ratio = g["composed_record_inline_rtf"] / g["composed_rtf"]
+    assert g["record_inline_ratio"] == pytest.approx(ratio)
+    ratio = g["multi_process_record_rtf"] / g["multi_process_rtf"]
+    assert g["multi_record_ratio"] == pytest.approx(ratio)
     assert abs(g["composed_paced_rtf"] - 1.0) < 0.2
     for key in ("composed", "multi_process"):
         assert g[f"{key}_fraction_of_reference"] == pytest.approx(

@@ -219,12 +219,12 @@ def _bench_graph(rows: list[dict[str, str]]) -> list[str]:
     by = {r["configuration"]: r for r in rows}
     ref = next(r for c, r in by.items() if c.startswith("reference"))
     graph = [f"{r['RTF']}× {c}" for c, r in by.items() if "lockstep" in c]
-    rec = next((r["RTF"] for c, r in by.items() if c.startswith("recorded")), "-")
+    rec = [f"{c} {r['RTF']}" for c, r in by.items() if c.startswith("recorded")]
     return [
         "the whole graph at 1 kHz, default scenario",
         f"{ref['RTF']}× (the same cores without ROS)",
         "; ".join(graph),
-        f"recorded / unrecorded {rec}",
+        "; ".join(rec) or "recorded / unrecorded -",
     ]
 
 
