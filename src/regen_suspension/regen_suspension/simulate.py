@@ -641,14 +641,14 @@ class RecorderProcess(subprocess.Popen[bytes]):
                 f"the recorder process did not close {self.bag} within "
                 f"{self.STOP_TIMEOUT_S:.0f} s and was killed (`record --recover {self.bag}`)"
             ]
-        said = self._said()
+        self._said()  # (its last lines)
         if self.returncode == 0:
             return []
         if self.error_lines:
             return list(self.error_lines)
         return [
             f"the recorder process (record --out {self.bag}) ended with exit code "
-            f"{self.returncode}{said}"
+            f"{self.returncode}"
         ]
 
 
