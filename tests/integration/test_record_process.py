@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -26,8 +27,18 @@ pytestmark = pytest.mark.ros
 BLOCK_NS = 50_000_000  # the default exchange period (20 Hz)
 
 
-def _simulate(install_dir: Path) -> str:
-    return str(install_dir / "regen_suspension" / "lib" / "regen_suspension" / "simulate")
+def _command(install_dir: Path, tmp_path: Path, bag: Path, *args: str) -> list[str]:
+    """The installed simulate recording into ``bag``, quiet, its summary under tmp_path."""
+    exe = install_dir / "regen_suspension" / "lib" / "regen_suspension" / "simulate"
+    return [str(exe), "--quiet", "--record", str(bag), "--out", str(tmp_path / "out"), *args]
+
+
+def _run(cmd: list[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
+
+
+def _start(cmd: list[str]) -> subprocess.Popen[str]:
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def _recorders(bag: Path) -> list[int]:
@@ -41,6 +52,21 @@ def _recorders(bag: Path) -> list[int]:
         if any(p.endswith(b"/record") for p in parts) and str(bag).encode() in parts:
             found.append(int(cmdline.parent.name))
     return found
+
+
+def _run_then(
+    proc: subprocess.Popen[str], bag: Path, act: Callable[[int], None]
+) -> tuple[int, str, str]:
+    """Once the recorder records, ``act`` on its pid; then the run's end: pid, stdout, stderr."""
+    try:
+        pid = _wait_for_recorder(bag, proc)
+        act(pid)
+        out, err = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:  # the test failed: leave nothing behind
+            proc.kill()
+            proc.communicate()
+    return pid, out, err
 
 
 def _wait_for_recorder(bag: Path, proc: subprocess.Popen[str], timeout_s: float = 120.0) -> int:
@@ -61,24 +87,7 @@ def test_a_recorded_run_holds_every_block_and_ends_its_recorder(
     from regen_suspension.simulate import short_recording
 
     bag = tmp_path / "bag"
-    res = subprocess.run(
-        [
-            _simulate(install_dir),
-            "--processes",
-            processes,
-            "--duration",
-            "10",
-            "--quiet",
-            "--record",
-            str(bag),
-            "--out",
-            str(tmp_path / "out"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    res = _run(_command(install_dir, tmp_path, bag, "--processes", processes, "--duration", "10"))
     assert res.returncode == 0, res.stderr[-3000:]
     assert "Traceback" not in res.stderr
     assert f"into {bag}" in res.stderr  # the recorder's own last line, passed on
@@ -102,29 +111,8 @@ def test_a_recorder_killed_mid_run_ends_the_run_naming_it(
     install_dir: Path, tmp_path: Path
 ) -> None:
     bag = tmp_path / "bag"
-    proc = subprocess.Popen(
-        [
-            _simulate(install_dir),
-            "--duration",
-            "600",
-            "--quiet",
-            "--record",
-            str(bag),
-            "--out",
-            str(tmp_path / "out"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        pid = _wait_for_recorder(bag, proc)
-        os.kill(pid, signal.SIGKILL)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+    proc = _start(_command(install_dir, tmp_path, bag, "--duration", "600"))
+    pid, _, err = _run_then(proc, bag, lambda pid: os.kill(pid, signal.SIGKILL))
     assert proc.returncode == 1, err[-3000:]
     assert "Traceback" not in err
     (line,) = [ln for ln in err.splitlines() if ln.startswith("error:")]
@@ -151,22 +139,7 @@ def test_a_recorder_that_cannot_start_ends_the_run_naming_it(
     install_dir: Path, tmp_path: Path
 ) -> None:
     bag = Path("/proc/no_such_dir/bag")  # cannot be created, even by root
-    res = subprocess.run(
-        [
-            _simulate(install_dir),
-            "--duration",
-            "10",
-            "--quiet",
-            "--record",
-            str(bag),
-            "--out",
-            str(tmp_path / "out"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=180,
-        check=False,
-    )
+    res = _run(_command(install_dir, tmp_path, bag, "--duration", "10"))
     assert res.returncode == 1, res.stderr[-3000:]
     assert "Traceback" not in res.stderr
     (line,) = [ln for ln in res.stderr.splitlines() if ln.startswith("error:")]
@@ -181,33 +154,15 @@ def test_without_the_flow_control_a_stalled_recorder_gives_a_short_recording(
     holds 4 s, far more than the writers' 1000 messages a topic: the run completes, and
     its bag is reported short, naming each topic and the blocks it lacks (exit code 1)."""
     bag = tmp_path / "bag"
-    proc = subprocess.Popen(
-        [
-            _simulate(install_dir),
-            "--duration",
-            "300",
-            "--quiet",
-            "--record",
-            str(bag),
-            "--out",
-            str(tmp_path / "out"),
-            "--set",
-            "road_profile_node.recorder_lag_blocks=0",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        pid = _wait_for_recorder(bag, proc)
+    no_flow_control = ("--set", "road_profile_node.recorder_lag_blocks=0")
+    proc = _start(_command(install_dir, tmp_path, bag, "--duration", "300", *no_flow_control))
+
+    def stall(pid: int) -> None:
         os.kill(pid, signal.SIGSTOP)
         time.sleep(4.0)
         os.kill(pid, signal.SIGCONT)
-        out, err = proc.communicate(timeout=240)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+
+    _, out, err = _run_then(proc, bag, stall)
     assert proc.returncode == 1, err[-3000:]
     assert "sim time" in out and "mean damper power" in out  # the summary is printed
     (line,) = [ln for ln in err.splitlines() if ln.startswith("error:")]
@@ -219,7 +174,9 @@ def test_short_recording_names_the_blocks_a_bag_lacks(tmp_path: Path) -> None:
     from regen_suspension.record import msg_type_name
     from regen_suspension.simulate import short_recording
 
-    np.zeros((50, len(graph.ROAD_CHANNELS)))
+    data = graph.encode_block(
+        0, 1_000_000, graph.ROAD_CHANNELS, np.zeros((50, len(graph.ROAD_CHANNELS)))
+    )
 
     def write(bag: Path, skip: set[int], last: int) -> None:
         with BagWriter(bag) as w:
@@ -230,13 +187,7 @@ def test_short_recording_names_the_blocks_a_bag_lacks(tmp_path: Path) -> None:
             for k in range(last + 1):
                 for name, cid in channels.items():
                     if not (name == graph.ROAD_PROFILE.name and k in skip):
-                        data = graph.encode_block(
-                            k * BLOCK_NS,
-                            1_000_000,
-                            graph.ROAD_CHANNELS,
-                            np.zeros((50, len(graph.ROAD_CHANNELS))),
-                        )
-                        w.mcap.write(cid, k * BLOCK_NS, data)
+                        w.mcap.write(cid, k * BLOCK_NS, data)  # (the checker reads stamps)
 
     write(tmp_path / "whole", set(), 19)
     assert short_recording(tmp_path / "whole", 20, BLOCK_NS) == []
