@@ -1,4 +1,5 @@
-"""``simulate --record``: the recorder as a process of its own, in the flow control.
+"""``simulate --recorder process --record``: the recorder as a process of its own, in the flow
+control.
 
 The installed ``simulate`` starts the installed ``record --progress`` in the run's
 namespace; the road waits for its progress (``recorder_lag_blocks``), so the bag holds
@@ -30,7 +31,10 @@ BLOCK_NS = 50_000_000  # the default exchange period (20 Hz)
 def _command(install_dir: Path, tmp_path: Path, bag: Path, *args: str) -> list[str]:
     """The installed simulate recording into ``bag``, quiet, its summary under tmp_path."""
     exe = install_dir / "regen_suspension" / "lib" / "regen_suspension" / "simulate"
-    return [str(exe), "--quiet", "--record", str(bag), "--out", str(tmp_path / "out"), *args]
+    return [
+        *(str(exe), "--quiet", "--recorder", "process", "--record", str(bag)),
+        *("--out", str(tmp_path / "out"), *args),
+    ]
 
 
 def _run(cmd: list[str]) -> subprocess.CompletedProcess[str]:

@@ -2,7 +2,7 @@
 
 Each configuration runs ``runs`` times (at least five by default) and its row is the
 median: ``simulate`` composed (EventsExecutor, and SingleThreadedExecutor), composed with
-``--record`` (the recorder in a process of its own, and ``--recorder inline``), and
+``--record`` (the recorder in simulate, the default, and ``--recorder process``), and
 multi-process, unrecorded and recorded, in lockstep, each run in a process of its own so that
 every run starts from a clean middleware; paced with the Rerun bridge attached, once. In
 this process, in the same rounds, the reference closed loop without ROS
@@ -36,14 +36,14 @@ GRAPH_ROWS: dict[str, tuple[str, list[str]]] = {
     "multi_process": ("multi-process, lockstep", ["--processes", "multi"]),
     "composed_record": (
         "composed, lockstep, recording (recorder process)",
-        ["--processes", "composed", "--record"],
+        ["--processes", "composed", "--recorder", "process", "--record"],
     ),
     "composed_record_inline": (
         "composed, lockstep, recording in simulate",
         ["--processes", "composed", "--recorder", "inline", "--record"],
     ),
     "multi_process_record": (
-        "multi-process, lockstep, recording",
+        "multi-process, lockstep, recording in simulate",
         ["--processes", "multi", "--record"],
     ),
 }

@@ -56,8 +56,10 @@ from regen_suspension.cli import StartError, check_ros_environment, wall_seconds
 from regen_suspension.params import ParamsFileError, parse_value, write_params_file
 from regen_suspension.summary import Summary, SummaryCollector
 
-RECORDER_PLACES = ("process", "inline")
-"""Where ``--record``'s recorder runs (``--recorder``): the first is the default."""
+RECORDER_PLACES = ("inline", "process")
+"""Where ``--record``'s recorder runs (``--recorder``): the first is the default (inline: in
+a composed run every message would otherwise cross to another process, which costs the
+publishing thread about as much as recording it here, see docs/design.md)."""
 
 
 class SimulationError(RuntimeError):
@@ -149,8 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--recorder",
         choices=RECORDER_PLACES,
         default=RECORDER_PLACES[0],
-        help="with --record: the recorder as a process of its own (the installed record, "
-        "as ros2 bag record runs) or in this process's executor",
+        help="with --record: the recorder in this process's executor (default) or as a "
+        "process of its own (the installed record, as ros2 bag record runs)",
     )
     p.add_argument(
         "--replay-road",
