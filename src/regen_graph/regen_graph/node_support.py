@@ -31,6 +31,7 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, Generic, Protocol, TypeVar
 
 import rclpy
@@ -638,7 +639,61 @@ class GraphNode(Node, Generic[C, S]):
 
 
 ASK_AGAIN_S = 2.0
-"""Wall seconds :func:`read_parameters` waits for an answer before it asks again."""
+"""Wall seconds :func:`ask_until_answered` waits for an answer before it asks again."""
+
+K = TypeVar("K")
+
+
+def ask_until_answered(
+    requests: Mapping[K, Callable[[], Any]],
+    spin_until: Callable[[Callable[[], bool], Callable[[], str]], None],
+    again_s: float = ASK_AGAIN_S,
+) -> dict[K, Any]:
+    """Send service requests and send each again until it is answered; the first answers.
+
+    Fast DDS (rmw_fastrtps) answers only a client whose response reader the service has
+    matched: ``wait_for_service`` is true once the *client* has matched the service, and
+    a request that arrives before the *service* has matched the client's reader (under
+    load, a second or more later) has its answer dropped on the service's side after
+    100 ms ("failed to send response (timeout): client will not receive response";
+    ros2/rmw_fastrtps#390, #467, #704), so a client that asks once waits for good. Only
+    for requests that may be repeated (reads, or sets of the same values).
+
+    Args:
+        requests: Key → a callable that sends the request and returns its future
+            (``client.call_async(...)``, ``AsyncParameterClient.get_parameters(...)``).
+        spin_until: Spins the executor until its first argument returns True; raises with
+            the text of its second when it gives up.
+        again_s: Wall seconds to wait for an answer before a request is sent again.
+
+    Returns:
+        Key → the result of the first answer to its request.
+    """
+    sent: dict[K, list[Any]] = {k: [] for k in requests}
+    asked: dict[K, float] = {}
+
+    def answered() -> bool:
+        now = time.monotonic()
+        for k, futures in sent.items():
+            if any(f.done() for f in futures):
+                continue
+            if k not in asked or now - asked[k] > again_s:
+                futures.append(requests[k]())
+                asked[k] = now
+        return all(any(f.done() for f in futures) for futures in sent.values())
+
+    spin_until(
+        answered,
+        lambda: (
+            "no answer to "
+            + ", ".join(
+                f"{k} (requests sent: {len(f)})"
+                for k, f in sent.items()
+                if not any(x.done() for x in f)
+            )
+        ),
+    )
+    return {k: next(f for f in futures if f.done()).result() for k, futures in sent.items()}
 
 
 def read_parameters(
@@ -647,6 +702,8 @@ def read_parameters(
     spin_until: Callable[[Callable[[], bool], Callable[[], str]], None],
 ) -> dict[str, dict[str, Any]]:
     """Read parameters of other nodes over their parameter services (as ``ros2 param get``).
+
+    Each request is sent again until answered (:func:`ask_until_answered`).
 
     Args:
         node: The node that asks.
@@ -669,28 +726,12 @@ def read_parameters(
             + " did not appear"
         ),
     )
-    # A service answers only a client whose response reader it has matched; a request
-    # sent before that match (under load, a second or more after the service appeared)
-    # is dropped on the server's side ("failed to send response"): ask again until the
-    # answer comes, the first one taken.
-    futures: dict[str, list[Any]] = {n: [] for n in wanted}
-    asked: dict[str, float] = {}
-
-    def answered() -> bool:
-        now = time.monotonic()
-        for n, sent in futures.items():
-            if any(f.done() for f in sent):
-                continue
-            if n not in asked or now - asked[n] > ASK_AGAIN_S:
-                sent.append(clients[n].get_parameters(list(wanted[n])))
-                asked[n] = now
-        return all(any(f.done() for f in sent) for sent in futures.values())
-
-    spin_until(answered, lambda: "the nodes did not answer over their parameter services")
+    answers = ask_until_answered(
+        {n: partial(clients[n].get_parameters, list(wanted[n])) for n in wanted}, spin_until
+    )
     out: dict[str, dict[str, Any]] = {}
-    for n, sent in futures.items():
-        future = next(f for f in sent if f.done())
-        values = [parameter_value_to_python(v) for v in future.result().values]
+    for n, answer in answers.items():
+        values = [parameter_value_to_python(v) for v in answer.values]
         out[n] = {
             name: (v.tolist() if hasattr(v, "tolist") else list(v) if isinstance(v, tuple) else v)
             for name, v in zip(wanted[n], values, strict=True)
