@@ -17,7 +17,8 @@ Outside the main thread (where Python cannot install signal handlers) :func:`ini
 rclpy's default handlers in place.
 
 :func:`init` also keeps DDS on this host (:func:`keep_local_discovery`) unless the user set
-a non-empty ``ROS_AUTOMATIC_DISCOVERY_RANGE``, and remembers the command line it started
+a non-empty ``ROS_AUTOMATIC_DISCOVERY_RANGE``, lets its services answer a client they
+have not matched yet (:func:`patient_services`), and remembers the command line it started
 rclpy with (:func:`arguments`): the nodes read their parameter overrides from it in the
 project's precedence (:mod:`regen_graph.overrides`).
 """
@@ -29,6 +30,7 @@ import signal
 import threading
 import weakref
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
@@ -86,6 +88,35 @@ def keep_local_discovery(env: dict[str, str] | None = None) -> dict[str, str]:
     target: Any = os.environ if env is None else env
     if not target.get(DISCOVERY_RANGE, "").strip():
         target[DISCOVERY_RANGE] = LOCAL_RANGE
+    return dict(target)
+
+
+PROFILES_FILE = "FASTRTPS_DEFAULT_PROFILES_FILE"
+"""Where Fast DDS 2 (Jazzy's) reads its XML profiles from (``FASTDDS_`` in Fast DDS 3)."""
+
+SERVICE_PROFILES = Path(__file__).with_name("fastdds_services.xml")
+"""The project's Fast DDS profile: how long a service waits for a late client's reader
+(``max_blocking_time`` of the ``service`` profile, 2 s; :func:`patient_services`)."""
+
+
+def patient_services(env: dict[str, str] | None = None) -> dict[str, str]:
+    """Let this process's services answer a client whose reader they have not matched yet.
+
+    ``wait_for_service`` is true once the *client* has matched the service; a request
+    that arrives before the *service* has matched the client's response reader (under
+    load, a second or more after) has its answer dropped by rmw_fastrtps after 100 ms
+    ("failed to send response (timeout): client will not receive response"), and
+    ``ros2 param get/describe/set``, which ask once and wait without a limit, hang. With
+    the project's profile (:data:`SERVICE_PROFILES`) a service waits up to 2 s for
+    that match instead, and no longer than the match takes. Left alone when the user
+    gives Fast DDS profiles of their own (the variable, ``FASTDDS_DEFAULT_PROFILES_FILE``,
+    or ``DEFAULT_FASTRTPS_PROFILES.xml`` in the working directory). Sets it in ``env``
+    (default: this process's environment, before rclpy starts) and returns a copy.
+    """
+    target: Any = os.environ if env is None else env
+    own = (PROFILES_FILE, "FASTDDS_DEFAULT_PROFILES_FILE")
+    if not any(target.get(v) for v in own) and not Path("DEFAULT_FASTRTPS_PROFILES.xml").exists():
+        target[PROFILES_FILE] = str(SERVICE_PROFILES)
     return dict(target)
 
 
@@ -151,6 +182,7 @@ def init(args: Sequence[str] | None = None) -> None:
     global _requested
     _requested = False
     keep_local_discovery()
+    patient_services()
     argv = tuple(args) if args is not None else tuple(sys.argv)
     check_ros_arguments(argv)
     try:
