@@ -241,9 +241,9 @@ def test_lowering_the_rate_factor_at_run_time_takes_effect_at_once(
             pr.spin_until(lambda: bool(clock) and clock[-1] >= 8_000_000_000, 180.0, [sim])
             client = AsyncParameterClient(pr.node, f"{ns}/road_profile_node")
             pr.spin_until(client.services_are_ready, 60.0, [sim])
-            future = client.set_parameters([Parameter("rate_factor", value=0.5)])
-            pr.spin_until(future.done, 60.0, [sim])
-            assert future.result().results[0].successful
+            slower = [Parameter("rate_factor", value=0.5)]  # asked again until answered
+            set_result = pr.ask(lambda: client.set_parameters(slower), 60.0, [sim])
+            assert set_result.results[0].successful
             at_change = clock[-1]
             end = time.monotonic() + 4.0
             pr.spin_until(lambda: time.monotonic() > end, 30.0, [sim])

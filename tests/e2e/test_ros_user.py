@@ -149,9 +149,10 @@ def test_the_parameter_services_describe_what_is_allowed(install_dir: Path) -> N
             client = AsyncParameterClient(pr.node, ROAD)
             pr.spin_until(client.services_are_ready, alive=[road])
             names = ["time_mode", "duration", "seed", "speed_profile_times", "rate_factor"]
-            future = client.describe_parameters(names)
-            pr.spin_until(future.done)
-            d = {x.name: x for x in future.result().descriptors}
+            # Asked again until answered: services_are_ready is the client's match, and the
+            # service drops the answer to a request it gets before its own (under load).
+            described = pr.ask(lambda: client.describe_parameters(names), alive=[road])
+            d = {x.name: x for x in described.descriptors}
             assert "'lockstep'" in d["time_mode"].additional_constraints
             assert "'paced'" in d["time_mode"].additional_constraints
             (fr,) = d["duration"].floating_point_range
@@ -161,11 +162,8 @@ def test_the_parameter_services_describe_what_is_allowed(install_dir: Path) -> N
             assert all("inf" not in x.description + x.additional_constraints for x in d.values())
             got = pr.parameters(ROAD, names)
             assert got["speed_profile_times"] == [] and got["time_mode"] == "lockstep"
-            future = client.set_parameters(
-                [Parameter("rate_factor", value=float("inf")), Parameter("seed", value=2.5)]
-            )
-            pr.spin_until(future.done)
-            inf, seed = future.result().results
+            refused = [Parameter("rate_factor", value=float("inf")), Parameter("seed", value=2.5)]
+            inf, seed = pr.ask(lambda: client.set_parameters(refused), alive=[road]).results
             assert not inf.successful and "rate_factor" in inf.reason
             assert not seed.successful and "seed" in seed.reason  # read-only: rclpy's own
             assert pr.parameters(ROAD, ["rate_factor", "seed"]) == {"rate_factor": 1.0, "seed": 1}
@@ -175,13 +173,16 @@ def test_the_parameter_services_describe_what_is_allowed(install_dir: Path) -> N
 
 class UserRoad:
     """A user's road node with the default QoS (reliable, volatile, depth 10), named as the
-    contract's road: it drives the car, controller and converter in lockstep."""
+    contract's road: it drives the car, controller and converter in lockstep for
+    ``n_blocks`` blocks (raised while it runs, it goes on; at most the whole road)."""
 
     def __init__(self, node: Any, n_blocks: int) -> None:
         from road_profile_node.config import RoadConfig
 
-        self.timing = RoadConfig().timing
-        self.source = RoadConfig().source()
+        road = RoadConfig()
+        self.timing = road.timing
+        self.source = road.source()
+        self.road_blocks = road.n_blocks or n_blocks
         self.n_blocks = n_blocks
         self.sent = 0
         self.acked = -1
@@ -226,10 +227,11 @@ def test_a_user_node_with_the_default_qos_drives_the_loop_and_readers_see_curren
     """Issue 11: ``ros2 topic pub`` with its default QoS could feed no input (the inputs
     were transient-local), and ``ros2 topic echo --once /battery/state`` printed a sample
     from 40 s before (a 1000-deep transient-local history)."""
-    procs = graph_processes(install_dir)
-    road = procs.pop("road_profile_node")
-    road.kill()  # the user's node is the road here
-    road.communicate()
+    # The user's node takes /suspension/state, which the contract does not give the road:
+    # the car holds its first states for it as for any tap (``wait_for``), or they could
+    # go out before the car has heard of the user's subscription.
+    wait = ["-p", "wait_for:=[road_profile_node:suspension/state]"]
+    procs = graph_processes(install_dir, wait, nodes=graph.NODE_NAMES[1:])  # the user's road
     n = 60
     try:
         with probe(name="road_profile_node") as pr:
@@ -247,7 +249,15 @@ def test_a_user_node_with_the_default_qos_drives_the_loop_and_readers_see_curren
                 raw=True,
             )
             since = (user.acked + 1) * user.timing.block_ns
-            pr.spin_until(lambda: user.acked >= n - 1 and len(late) > 0, alive=alive)
+            # The converter sends to the new subscription once discovery has told it of it
+            # (a second or more under load, while the last 30 blocks take less; a run that
+            # has ended sends nothing more): the road goes on until the echo had a message.
+            user.n_blocks = user.road_blocks
+            pr.spin_until(lambda: len(late) > 0, alive=alive)
+            n = user.n_blocks = max(n, user.sent)
+            user.pump()
+            # The last law may come before the last state (two writers, two processes).
+            pr.spin_until(lambda: user.acked >= n - 1 and len(user.states) >= n, alive=alive)
             offered = pr.node.get_publishers_info_by_topic(graph.BATTERY_STATE.name)
         assert user.states == [k * user.timing.block_ns for k in range(n)]
         assert late[0] >= since  # current data, no history from the start of the run

@@ -34,11 +34,15 @@ def start(
 
 
 def graph_processes(
-    install_dir: Path, ros_args: Sequence[str] = (), road_args: Sequence[str] = ()
+    install_dir: Path,
+    ros_args: Sequence[str] = (),
+    road_args: Sequence[str] = (),
+    nodes: Sequence[str] = graph.NODE_NAMES,
 ) -> dict[str, subprocess.Popen[str]]:
-    """The four nodes as processes (the road last), each with ``ros_args`` after --ros-args."""
+    """The graph's ``nodes`` (default: all four) as processes (the road last), each with
+    ``ros_args`` after --ros-args."""
     procs = {}
-    for node in graph.NODE_NAMES[::-1]:  # the road (first in NODE_NAMES) last
+    for node in [n for n in graph.NODE_NAMES[::-1] if n in nodes]:  # the road (first) last
         args = [*ros_args, *(road_args if node == "road_profile_node" else ())]
         cmd = [exe(install_dir, node), *(["--ros-args", *args] if args else [])]
         procs[node] = start(cmd)
@@ -83,24 +87,47 @@ class Probe:
         alive: Sequence[subprocess.Popen[str]] = (),
     ) -> None:
         """Spin until ``done()``; fail when a process in ``alive`` ended or on timeout."""
-        end = time.monotonic() + timeout_s
-        while not done():
-            for p in alive:
-                assert p.poll() is None, (p.args, p.communicate()[1][-3000:])
-            assert time.monotonic() < end, "timed out"
-            self.executor.spin_once(timeout_sec=0.05)
+        self._spin(timeout_s, alive)(done, lambda: "timed out")
+
+    def _spin(
+        self, timeout_s: float, alive: Sequence[subprocess.Popen[str]] = ()
+    ) -> Callable[[Callable[[], bool], Callable[[], str]], None]:
+        """A ``spin(done, what)``: spins until ``done()``, fails with ``what()`` on timeout
+        (the form :mod:`regen_graph.node_support`'s service calls take)."""
+
+        def spin(done: Callable[[], bool], what: Callable[[], str]) -> None:
+            end = time.monotonic() + timeout_s
+            while not done():
+                for p in alive:
+                    assert p.poll() is None, (p.args, p.communicate()[1][-3000:])
+                assert time.monotonic() < end, what()
+                self.executor.spin_once(timeout_sec=0.05)
+
+        return spin
 
     def parameters(self, node: str, names: Sequence[str], timeout_s: float = 60.0) -> dict:
         """Parameters of ``node`` (fully qualified) over its services, as ``ros2 param get``."""
         from regen_graph.node_support import read_parameters
 
-        def spin(done: Callable[[], bool], what: Callable[[], str]) -> None:
-            end = time.monotonic() + timeout_s
-            while not done():
-                assert time.monotonic() < end, what()
-                self.executor.spin_once(timeout_sec=0.05)
+        return read_parameters(self.node, {node: list(names)}, self._spin(timeout_s))[node]
 
-        return read_parameters(self.node, {node: list(names)}, spin)[node]
+    def ask(
+        self,
+        send: Callable[[], Any],
+        timeout_s: float = 60.0,
+        alive: Sequence[subprocess.Popen[str]] = (),
+    ) -> Any:
+        """The answer to a service request that ``send`` sends (and returns the future of).
+
+        The request is sent again until it is answered: a service drops the answer to a
+        request that came before it matched the client (``wait_for_service`` true is not
+        enough; :func:`regen_graph.node_support.ask_until_answered`). Only for requests that
+        may be repeated. Fails when a process in ``alive`` ended or on timeout.
+        """
+        from regen_graph.node_support import ask_until_answered
+
+        answers = ask_until_answered({"request": send}, self._spin(timeout_s, alive))
+        return answers["request"]
 
     def close(self) -> None:
         import rclpy
