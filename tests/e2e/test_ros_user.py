@@ -230,7 +230,7 @@ def test_a_user_node_with_the_default_qos_drives_the_loop_and_readers_see_curren
     # The user's node takes /suspension/state, which the contract does not give the road:
     # the car holds its first states for it as for any tap (``wait_for``), or they could
     # go out before the car has heard of the user's subscription.
-    wait = ["-p", "wait_for:=[road_profile_node:suspension/state]"]
+    wait = ["-p", "wait_for:=['road_profile_node:suspension/state']"]  # rcl's YAML: quoted
     procs = graph_processes(install_dir, wait, nodes=graph.NODE_NAMES[1:])  # the user's road
     n = 60
     try:

@@ -229,7 +229,8 @@ WAIT_FOR = ParamSpec(
     "Nodes (in this node's namespace) that must subscribe to this node's topics before it "
     "publishes on them, besides the loop's own consumers: a recorder, a bridge or a summary "
     "started beside the graph then gets every message from the first (e.g. [recorder]; "
-    "name:topic waits for that node on that topic only, e.g. tap:suspension/state)",
+    "name:topic waits for that node on that topic only, e.g. tap:suspension/state, quoted "
+    "in YAML: -p \"wait_for:=['tap:suspension/state']\")",
     array_type="string",
     read_only=True,
 )
