@@ -227,11 +227,10 @@ def test_a_user_node_with_the_default_qos_drives_the_loop_and_readers_see_curren
     """Issue 11: ``ros2 topic pub`` with its default QoS could feed no input (the inputs
     were transient-local), and ``ros2 topic echo --once /battery/state`` printed a sample
     from 40 s before (a 1000-deep transient-local history)."""
-    # The user's node takes /suspension/state, which the contract does not give the road:
-    # the car holds its first states for it as for any tap (``wait_for``), or they could
-    # go out before the car has heard of the user's subscription.
-    wait = ["-p", "wait_for:=['road_profile_node:suspension/state']"]  # rcl's YAML: quoted
-    procs = graph_processes(install_dir, wait, nodes=graph.NODE_NAMES[1:])  # the user's road
+    procs = graph_processes(install_dir)
+    road = procs.pop("road_profile_node")
+    road.kill()  # the user's node is the road here
+    road.communicate()
     n = 60
     try:
         with probe(name="road_profile_node") as pr:
