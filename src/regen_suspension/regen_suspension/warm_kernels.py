@@ -4,8 +4,9 @@
 that the first ``simulate``, study or node does not pay the compilation: it prints
 ``[setup] compiling the numerical kernels (once per install)`` when the cache is cold and
 nothing when every kernel loads from it. Each kernel is called the ways the cores call it:
-with contiguous arrays and with strided column views (a block's columns), for the passive,
-regenerative and active paths, with and without the boost converter.
+with contiguous arrays and with strided column views (a block's columns, also read-only as
+the nodes decode them from a message), for the passive, regenerative and active paths,
+with and without the boost converter.
 """
 
 from __future__ import annotations
@@ -30,15 +31,25 @@ def warm() -> None:
     """Call every kernel with each argument layout the cores pass it."""
     rng = np.random.default_rng(0)
     block = rng.normal(0.0, 0.2, (20, 5))
-    for layout in (np.ascontiguousarray(block[:, 0]), block[:, 0]):  # contiguous, strided
+    block[:, 1] *= 0.05  # a road elevation (m)
+    block[:, 2] *= 1500.0  # an actuator force (N)
+    received = block.copy()  # a block decoded from a message: read-only (numba types it apart)
+    received.flags.writeable = False
+    layouts = (
+        [np.ascontiguousarray(block[:, j]) for j in range(3)],  # contiguous
+        [block[:, j] for j in range(3)],  # a block's columns
+        [received[:, j] for j in range(3)],  # a received block's columns
+    )
+    for velocity, road, force in layouts:
         car = QuarterCar(DEFAULT_VEHICLE, 1e-3, 400.0)
         for law in (
             ActuatorLaw(damping_ns_per_m=900.0, dead_band_mps=0.03, force_limit_n=2000.0),
             ActuatorLaw(gains=(100.0, -200.0, -2000.0, 50.0)),
         ):
-            car.step_block(0.01 * layout, law)
+            car.step_block(road, law)
+            car.step_into(road, law, np.empty((road.size, 2)), ("body_acceleration_mps2",))
         estimator = RoughnessEstimator(DEFAULT_VEHICLE, 400.0, 1e-3)
-        estimator.update(layout, layout, 16.0, LinearLaw(damping_ns_per_m=900.0))
+        estimator.update(velocity, road, 16.0, LinearLaw(damping_ns_per_m=900.0))
         for converter in (True, False):
             chain = PowerChain(PowerChainParams().replace(converter_enabled=converter))
             for command in (
@@ -46,7 +57,7 @@ def warm() -> None:
                 Command(Mode.ACTIVE, 0.0, 0.0, 0.0, -2000.0, 0.0, force_limit_n=2000.0),
             ):
                 chain.law_for(command)
-                chain.process_block(layout, 300.0 * layout, 1e-3)
+                chain.process_block(velocity, force, 1e-3)
 
 
 def main(argv: list[str] | None = None) -> int:
