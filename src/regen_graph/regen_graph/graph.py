@@ -143,6 +143,8 @@ RECORDER = "recorder"
 
 PER_BLOCK = "one per exchange block (`exchange_rate_hz`, 20/s)"
 """``Topic.rate`` of the loop's topics: one message per exchange block of sim time."""
+PER_BLOCK_LAST_SAMPLE = "one per block (its last sample)"
+"""``Topic.rate`` of the IMU topics: one message per block, of the block's last sample."""
 
 
 @dataclass(frozen=True)
@@ -214,7 +216,7 @@ BODY_IMU = Topic(
     LOOP_QOS,
     "quarter_car_node",
     "Body accelerometer (last sample of each block; specific force, gravity included).",
-    rate="one per block (its last sample)",
+    rate=PER_BLOCK_LAST_SAMPLE,
 )
 WHEEL_IMU = Topic(
     "/suspension/wheel/imu",
@@ -222,7 +224,7 @@ WHEEL_IMU = Topic(
     LOOP_QOS,
     "quarter_car_node",
     "Wheel accelerometer (last sample of each block; specific force, gravity included).",
-    rate="one per block (its last sample)",
+    rate=PER_BLOCK_LAST_SAMPLE,
 )
 ACTUATOR_LAW = Topic(
     contract.LAW_TOPIC,
@@ -331,20 +333,16 @@ ALL_TOPICS: tuple[Topic, ...] = (
 )
 TOPICS_BY_NAME: dict[str, Topic] = {t.name: t for t in ALL_TOPICS}
 
-PER_BLOCK_TOPICS: tuple[Topic, ...] = (
-    ROAD_PROFILE,
-    SUSPENSION_STATE,
-    BODY_IMU,
-    WHEEL_IMU,
-    ACTUATOR_LAW,
-    CONVERTER_STATE,
-    BATTERY_STATE,
-    HARVEST_COMMAND,
-    ROUGHNESS,
+PER_BLOCK_TOPICS: tuple[Topic, ...] = tuple(
+    t for t in ALL_TOPICS if t.rate in (PER_BLOCK, PER_BLOCK_LAST_SAMPLE)
 )
 """The topics that carry one message for every block of the run, stamped on the block grid
 (the block's start, or its end): a recorder's progress is the least of their last stamps,
 and a whole recording has every block of each."""
+
+RECORD_PROGRESS_EVERY = 32
+"""A recorder in the flow control reports its progress every this many messages of the
+per-block topics (and 20 times a second of wall time)."""
 
 RECORD_PROGRESS = Topic(
     "/record/progress",
@@ -354,7 +352,7 @@ RECORD_PROGRESS = Topic(
     "How far a recorder in the flow control has got: the sim time through which it holds "
     "every message of the per-block topics (the road waits for it: recorder_lag_blocks).",
     held=False,
-    rate="every 64 messages recorded, and 20/s of wall time",
+    rate=f"every {RECORD_PROGRESS_EVERY} per-block messages recorded, and 20/s of wall time",
 )
 """Not one of the graph's own topics (not in ALL_TOPICS): a recorder's, never recorded."""
 

@@ -19,7 +19,7 @@ wall clock) is replaced by the last ``/clock`` too, and counted in a warning at 
 Flow control: ``--progress`` (what ``simulate --record`` and the launch file's ``record:=``
 start it with) publishes on ``record/progress`` how far the recording has got: the least of
 the last stamps of the per-block topics (``graph.PER_BLOCK_TOPICS``), every
-``PROGRESS_EVERY`` messages of those and 20 times a second. A road with
+``graph.RECORD_PROGRESS_EVERY`` messages of those and 20 times a second. A road with
 ``recorder_lag_blocks`` = R sends no block more than R beyond it, so a recorder in a process
 of its own (the recording's work on another core) that falls behind slows the run instead
 of losing messages at the writers; after a failed write it reports
@@ -80,7 +80,7 @@ NODE_NAME = graph.RECORDER
 IGNORED_TOPICS = frozenset({"/rosout", "/parameter_events", graph.RECORD_PROGRESS.name})
 _TIMER_PERIOD_S = 0.25
 _PROGRESS_PERIOD_S = 0.05
-PROGRESS_EVERY = 32
+PROGRESS_EVERY = graph.RECORD_PROGRESS_EVERY
 """Messages of the per-block topics between two progress reports (about 4 blocks)."""
 DRAIN_QUIET_S = 0.2
 """After a stop request, the recorder takes messages until this long (wall s) passes
