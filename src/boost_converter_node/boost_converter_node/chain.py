@@ -64,17 +64,12 @@ from boost_converter_node.flows import (
     synchronous_rows,
 )
 from boost_converter_node.params import PowerChainParams
-from regen_graph.contract import CONVERTER_CHANNELS, Mode
+from regen_graph.contract import ACTIVE, CONVERTER_CHANNELS, Mode
 from regen_graph.kernels import COMPILED, Kernel, check_kernel, flat64
 from regen_graph.wire import ActuatorLaw, Command
 
 Array = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
-
-
-_ACTIVE = Mode.ACTIVE
-"""(As a module constant for the block step: on CPython 3.11 an enum member's lookup on its
-class costs about 0.1 µs, see :mod:`harvest_controller.decision`.)"""
 
 
 @dataclass(frozen=True)
@@ -486,7 +481,7 @@ class PowerChain:
             self._kernel_constants,
             v,
             f,
-            self._mode is _ACTIVE,
+            self._mode is ACTIVE,
             self.params.converter_enabled,
             self._idle_duty,
             self.params.battery.current_limit_a,

@@ -52,7 +52,7 @@ from quarter_car_node.vehicle import (
     DEFAULT_VEHICLE,
     VehicleParams,
 )
-from regen_graph.contract import Mode, parse_label
+from regen_graph.contract import ACTIVE, Mode, parse_label
 from regen_graph.kernels import COMPILED, Kernel, flat64
 from regen_graph.wire import Command
 
@@ -60,10 +60,6 @@ _sum = np.add.reduce
 
 FloatArray = npt.NDArray[np.float64]
 Gains = tuple[float, float, float, float]
-
-_ACTIVE = Mode.ACTIVE
-"""(As a module constant for the per-block command: on CPython 3.11 an enum member's lookup
-on its class costs about 0.1 µs, see :mod:`harvest_controller.decision`.)"""
 
 
 class ControllerError(ValueError):
@@ -292,7 +288,7 @@ class HarvestController:
             else:
                 command = Command(mode, 0.0, *self._active[pref], force_limit_n=limit)
             self._commands[(mode, pref)] = command
-        if mode is _ACTIVE:
+        if mode is ACTIVE:
             return command.with_force_limit(self._active_force_limit(command.gains)), command
         return command, command
 

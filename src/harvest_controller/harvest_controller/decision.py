@@ -43,7 +43,7 @@ import enum
 import math
 from dataclasses import dataclass
 
-from regen_graph.contract import Mode, parse_label
+from regen_graph.contract import ACTIVE, PASSIVE, REGENERATIVE, Mode, parse_label
 
 
 class DecisionError(ValueError):
@@ -135,13 +135,10 @@ class DecisionParams:
 
 
 # The members the functions below compare with, as module constants: they run once a
-# block, and on CPython 3.11 a member's lookup on its class (``BatteryBand.FULL``) costs
-# about 0.1 µs, a global's a tenth of that (the enum metaclass's ``__getattr__`` takes
-# every class attribute off the fast path; CPython 3.12 dropped it).
+# block (see regen_graph.contract.ACTIVE on enum lookups in CPython 3.11).
 _FULL, _LOW, _NORMAL = BatteryBand.FULL, BatteryBand.LOW, BatteryBand.NORMAL
 _UNKNOWN, _ROUGH, _SMOOTH = RoadLevel.UNKNOWN, RoadLevel.ROUGH, RoadLevel.SMOOTH
 _BATTERY_SAVING = Preference.BATTERY_SAVING
-_PASSIVE, _REGENERATIVE, _ACTIVE = Mode.PASSIVE, Mode.REGENERATIVE, Mode.ACTIVE
 
 
 def classify_battery(
@@ -194,12 +191,12 @@ def classify_road(
 def table_mode(preference: Preference, battery: BatteryBand, road: RoadLevel) -> Mode:
     """The decision table of the module docstring (stateless)."""
     if preference is _BATTERY_SAVING:
-        return _PASSIVE if battery is _FULL else _REGENERATIVE  # rows 2, 1
+        return PASSIVE if battery is _FULL else REGENERATIVE  # rows 2, 1
     if battery is _LOW:
-        return _REGENERATIVE  # row 3
+        return REGENERATIVE  # row 3
     if battery is _FULL:
-        return _ACTIVE  # row 6
-    return _ACTIVE if road is _ROUGH else _REGENERATIVE  # rows 5, 4
+        return ACTIVE  # row 6
+    return ACTIVE if road is _ROUGH else REGENERATIVE  # rows 5, 4
 
 
 def table_row(preference: Preference, battery: BatteryBand, road: RoadLevel) -> int:

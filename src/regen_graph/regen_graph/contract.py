@@ -80,6 +80,12 @@ class Mode(enum.IntEnum):
         return parse_label(cls, label, "mode", aliases={"regen": "regenerative"})
 
 
+PASSIVE, REGENERATIVE, ACTIVE = Mode.PASSIVE, Mode.REGENERATIVE, Mode.ACTIVE
+"""The modes as module constants, for code that runs once a block: on CPython 3.11 an enum
+member's lookup on its class (``Mode.ACTIVE``) costs about 0.1 µs, a global's a tenth of
+that (the enum metaclass's ``__getattr__`` takes every class attribute off the fast path;
+CPython 3.12 dropped it)."""
+
 _MODE_LABELS = tuple(m.name.lower() for m in Mode)
 assert all(_MODE_LABELS[m] == m.name.lower() for m in Mode)  # the codes are 0, 1, 2
 
