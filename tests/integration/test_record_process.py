@@ -155,8 +155,11 @@ def test_without_the_flow_control_a_stalled_recorder_gives_a_short_recording(
     install_dir: Path, tmp_path: Path
 ) -> None:
     """recorder_lag_blocks = 0: the road does not wait for the recorder, which SIGSTOP then
-    holds 4 s, far more than the writers' 1000 messages a topic: the run completes, and
-    its bag is reported short, naming each topic and the blocks it lacks (exit code 1)."""
+    holds 4 s, far more than the writers' 1000 messages a topic: the run completes (its
+    summary printed), and its bag is reported short, naming each topic and the blocks it
+    lacks (exit code 1). After the stall the recorder either records what is still on its
+    way or, when Fast DDS has stopped sending to the reader that did not answer, nothing
+    more (simulate then waits 30 s for the last block): the same report either way."""
     bag = tmp_path / "bag"
     no_flow_control = ("--set", "road_profile_node.recorder_lag_blocks=0")
     proc = _start(_command(install_dir, tmp_path, bag, "--duration", "300", *no_flow_control))
@@ -168,7 +171,7 @@ def test_without_the_flow_control_a_stalled_recorder_gives_a_short_recording(
 
     _, out, err = _run_then(proc, bag, stall)
     assert proc.returncode == 1, err[-3000:]
-    assert "sim time" in out and "mean damper power" in out  # the summary is printed
+    assert "sim time" in out and "mean damper power" in out, err[-3000:]  # the summary
     (line,) = [ln for ln in err.splitlines() if ln.startswith("error:")]
     assert line.startswith(f"error: the recording {bag} is short: /road/profile "), line
     assert "/road/profile lacks blocks" in line and "/suspension/state lacks blocks" in line

@@ -823,6 +823,7 @@ def run_graph(
     recorder: RecorderProcess | None = None
     executor = make_executor(args.executor)
     summary: Summary | None = None
+    late = ""  # why the recorder had not recorded the last block in time
     try:
         planned = plan(files, namespace)
         if args.record is not None and args.recorder == "process":  # first: it takes a moment
@@ -888,15 +889,21 @@ def run_graph(
         recorded = _recorded_through(recorder, nodes)
         if recorded is not None:  # the recorder has the last block of every per-block topic
             last_ns = (n_blocks - 1) * block_ns
-            _spin_until(
-                executor,
-                lambda: recorded() >= last_ns,
-                lambda: (
-                    f"the recorder did not record the run's last block ({last_ns / 1e9:.2f} s)"
-                ),
-                watched,
-                RecorderProcess.STOP_TIMEOUT_S,
-            )
+            try:
+                _spin_until(
+                    executor,
+                    lambda: recorded() >= last_ns,
+                    lambda: (
+                        f"the recorder did not record the run's last block ({last_ns / 1e9:.2f} s)"
+                    ),
+                    watched,
+                    RecorderProcess.STOP_TIMEOUT_S,
+                )
+            except SimulationError as exc:
+                # The run completed (its summary stands): what the recording lacks is
+                # reported with it. (A recorder stopped for seconds may get nothing more:
+                # Fast DDS can stop sending to a reader that did not answer.)
+                late = str(exc)
         summary = collector.summary()
     finally:
         _stop_children(children)
@@ -904,7 +911,7 @@ def run_graph(
         errors += _teardown(executor, nodes)
     assert summary is not None  # the try block completed
     if args.record is not None and not errors:
-        errors = short_recording(args.record, n_blocks, block_ns)
+        errors = short_recording(args.record, n_blocks, block_ns) or ([late] if late else [])
     if errors:
         raise RecordingFailed(summary, args, errors)
     return summary
