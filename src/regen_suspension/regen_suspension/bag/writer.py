@@ -17,12 +17,15 @@ from __future__ import annotations
 
 import contextlib
 import os
+import struct
 import time
-from collections.abc import Sequence
+from collections import defaultdict
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from mcap.records import MessageIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from regen_suspension.bag.rosbag2 import (
@@ -60,6 +63,80 @@ class BagWriteError(BagError):
     def __init__(self, message: str, kept_bytes: int = 0) -> None:
         super().__init__(message)
         self.kept_bytes = kept_bytes
+
+
+AddMessage = Callable[[int, int, bytes, int, int], None]
+"""``Writer.add_message``'s signature, positionally: channel, log time, data, publish time,
+sequence."""
+
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, times
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_FIXED = 22  # the record's bytes before the data: channel, sequence, two times
+
+
+def fast_add_message(writer: Writer, chunk_size: int) -> AddMessage | None:
+    """``writer.add_message`` without its per-message objects: the same bytes, a third the time.
+
+    The library's ``add_message`` builds a :class:`mcap.records.Message` and writes it
+    through a record builder field by field (about 4 us a message here, more than the rest
+    of the recorder's path together; ``benchmark bag``). This packs the message record in
+    one ``struct`` call into the library writer's open chunk and keeps the writer's own
+    statistics, chunk times and message index as ``add_message`` does (mcap 1.6.0's
+    ``Writer`` and ``ChunkBuilder``); chunks, indexes, CRCs and the summary stay the
+    library's. The files are byte for byte those of ``add_message``
+    (tests/unit/test_bag_writer_fast.py).
+
+    Returns:
+        The fast ``add_message``, or None when ``writer`` is not the layout this was built
+        on (another mcap version, or a writer without chunks): then use ``add_message``.
+    """
+    try:
+        stats = writer._Writer__statistics  # type: ignore[attr-defined]
+        builder = writer._Writer__chunk_builder  # type: ignore[attr-defined]
+        finalize = writer._Writer__maybe_finalize_chunk  # type: ignore[attr-defined]
+        _ = (builder.record_writer._buffer, builder.num_messages, builder.message_start_time)
+        _ = (builder.message_end_time, stats.message_count, stats.message_start_time)
+        _ = stats.message_end_time
+    except AttributeError:
+        return None
+    counts = stats.channel_message_counts
+    indices = builder.message_indices
+    if not isinstance(counts, defaultdict) or not isinstance(indices, dict):
+        return None
+    head = _MESSAGE_HEAD.pack
+
+    def add(channel_id: int, log_time: int, data: bytes, publish_time: int, seq: int) -> None:
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        if log_time > stats.message_end_time:  # noqa: PLR1730 (cheaper than max)
+            stats.message_end_time = log_time
+        counts[channel_id] += 1
+        stats.message_count += 1
+        if builder.num_messages == 0 or log_time < builder.message_start_time:
+            builder.message_start_time = log_time
+        if log_time > builder.message_end_time:  # noqa: PLR1730
+            builder.message_end_time = log_time
+        index = indices.get(channel_id)
+        if index is None:
+            index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        buf = builder.record_writer._buffer  # (a new one after each chunk)
+        index.records.append((log_time, buf.tell()))
+        builder.num_messages += 1
+        buf.write(
+            head(
+                _MESSAGE_OPCODE,
+                _MESSAGE_FIXED + len(data),
+                channel_id,
+                seq,
+                log_time,
+                publish_time,
+            )
+        )
+        buf.write(data)
+        if buf.tell() > chunk_size:
+            finalize()
+
+    return add
 
 
 class McapFileWriter:
@@ -107,7 +184,9 @@ class McapFileWriter:
         self._writer = Writer(
             self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
         )
-        self._add = self._writer.add_message
+        self._add: AddMessage = (
+            fast_add_message(self._writer, chunk_size) or self._writer.add_message
+        )
         self._flush_period_ns = flush_period_ns
         self._fsync = fsync
         self._schemas: set[int] = set()
