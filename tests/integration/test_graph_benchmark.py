@@ -46,6 +46,7 @@ def test_graph_benchmark_reports_every_configuration_and_the_reference(
         "composed_paced_rtf",
         "composed_record_rtf",
         "composed_record_inline_rtf",
+        "composed_record_subscribed_rtf",
         "multi_process_record_rtf",
         "closed_loop_rtf",
     ):
@@ -57,6 +58,7 @@ def test_graph_benchmark_reports_every_configuration_and_the_reference(
         "composed_paced_dropped",
         "composed_record_dropped",
         "composed_record_inline_dropped",
+        "composed_record_subscribed_dropped",
         "multi_process_record_dropped",
     ):
         assert g[key] == 0, key
@@ -64,6 +66,8 @@ def test_graph_benchmark_reports_every_configuration_and_the_reference(
     assert g["record_ratio"] == pytest.approx(ratio)
     ratio = g["composed_record_inline_rtf"] / g["composed_rtf"]
     assert g["record_inline_ratio"] == pytest.approx(ratio)
+    ratio = g["composed_record_subscribed_rtf"] / g["composed_rtf"]
+    assert g["record_subscribed_ratio"] == pytest.approx(ratio)
     ratio = g["multi_process_record_rtf"] / g["multi_process_rtf"]
     assert g["multi_record_ratio"] == pytest.approx(ratio)
     assert abs(g["composed_paced_rtf"] - 1.0) < 0.2

@@ -31,18 +31,6 @@ def ros() -> Iterator[None]:
     rclpy.try_shutdown()
 
 
-class Tap(Node):
-    """The serialized bytes of every contract topic as they arrived, by topic."""
-
-    def __init__(self) -> None:
-        super().__init__("test_tap")
-        self.raw: dict[str, list[bytes]] = {t.name: [] for t in graph.ALL_TOPICS}
-        for t in graph.ALL_TOPICS:
-            self.create_subscription(
-                t.msg_type, t.relative, self.raw[t.name].append, t.qos, raw=True
-            )
-
-
 def spin_for(executor: Executor, seconds: float) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
@@ -50,7 +38,7 @@ def spin_for(executor: Executor, seconds: float) -> None:
 
 
 def test_records_every_message_as_it_arrived(tmp_path: Path, ros: None) -> None:
-    tap = Tap()
+    tap = sg.Listener()
     rec = Recorder(tmp_path / "bag")
     res = sg.run(150, [tap, rec])
     assert res.blocks == 150

@@ -52,6 +52,18 @@ LOOKAHEAD = 2
 GRID = BlockGrid(BLOCK_NS)
 
 
+class Listener(Node):
+    """The serialized bytes of every contract topic as they arrived, by topic."""
+
+    def __init__(self) -> None:
+        super().__init__("test_listener")
+        self.raw: dict[str, list[bytes]] = {t.name: [] for t in graph.ALL_TOPICS}
+        for t in graph.ALL_TOPICS:
+            self.create_subscription(
+                t.msg_type, t.relative, self.raw[t.name].append, t.qos, raw=True
+            )
+
+
 def road_samples(k: int) -> np.ndarray:
     """Road block k (shape SAMPLES × ROAD_CHANNELS): a deterministic pseudo-random road."""
     i = np.arange(k * SAMPLES + 1, (k + 1) * SAMPLES + 1, dtype=np.float64)

@@ -17,6 +17,8 @@ The physics stays in the pure cores; this module only wires ROS 2 to them:
 * :class:`HeldPublisher` holds a node's first messages on a topic until the topic's
   consumers have subscribed (the topics are volatile: nothing reaches a reader that is
   not matched yet).
+* :class:`PublishTap` hands what this process publishes on some topics straight to a
+  consumer in it (an inline recorder of a composed run), without a DDS take.
 * :class:`GraphNode` is the base of the four loop nodes: it also refuses a message on a
   lockstep input that has a second publisher (a second graph or a stray publisher in the
   namespace), naming every publisher.
@@ -43,6 +45,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSCompatibility, qos_check_compatible
+from rclpy.serialization import serialize_message
 
 from regen_graph import cdr, graph, stop
 from regen_graph.lockstep import BlockGrid, BlockRefused
@@ -351,8 +354,81 @@ def error_of(status: DiagnosticStatus) -> str | None:
 
 
 def publisher(node: Node, topic: graph.Topic) -> Any:
-    """A publisher on one of the contract's topics (relative name), with its type and QoS."""
-    return node.create_publisher(topic.msg_type, topic.relative, topic.qos)
+    """A publisher on one of the contract's topics (relative name), with its type and QoS.
+
+    With a :class:`PublishTap` installed that takes the topic, it is a
+    :class:`TappedPublisher`.
+    """
+    return tapped(node.create_publisher(topic.msg_type, topic.relative, topic.qos))
+
+
+@dataclass(frozen=True)
+class PublishTap:
+    """What this process publishes on some topics, handed at once to a consumer in it.
+
+    A recorder in the process of a composed run (``simulate --recorder inline``) takes the
+    loop's per-block topics this way instead of through DDS, where each message cost it a
+    take and a dispatch of about 20 us, four times what writing it to the bag costs (see
+    docs/design.md). The publishers still publish on DDS for every other reader. For
+    topics whose every publisher is made in this process by :func:`publisher` (a topic has
+    one owner; a second publisher is refused), with the consumer spun by the same
+    single-threaded executor as the publishers (it is called in the publishing thread).
+
+    Attributes:
+        consumer: The consumer's node name: a tapped publisher does not wait for its
+            subscription (:class:`HeldPublisher`).
+        sinks: Per resolved topic name, what takes each message's serialised bytes.
+    """
+
+    consumer: str
+    sinks: Mapping[str, Callable[[bytes], None]]
+
+
+_tap: PublishTap | None = None
+
+
+def install_tap(tap: PublishTap | None) -> None:
+    """Tap the publishers made from now on (None: no tap; those made before keep theirs)."""
+    global _tap
+    _tap = tap
+
+
+class TappedPublisher:
+    """An rclpy publisher that also hands each message's bytes to a :class:`PublishTap`.
+
+    Args:
+        pub: The rclpy publisher (anything else is its attribute).
+        tap: The tap.
+        sink: The tap's consumer of this topic.
+    """
+
+    __slots__ = ("_pub", "_sink", "tap")
+
+    def __init__(self, pub: Any, tap: PublishTap, sink: Callable[[bytes], None]) -> None:
+        self._pub = pub
+        self._sink = sink
+        self.tap = tap
+
+    def publish(self, msg: Any) -> None:
+        """Publish ``msg`` (a message or its serialised bytes), then hand over its bytes.
+
+        A message is serialised here and its bytes published: the consumer gets what the
+        wire carries (rclpy's serialiser leaves CDR padding bytes as it finds them, which
+        the middleware's own serialisation of the message would zero).
+        """
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        self._pub.publish(data)
+        self._sink(data)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._pub, name)
+
+
+def tapped(pub: Any) -> Any:
+    """``pub``, tapped when the installed :class:`PublishTap` takes its topic."""
+    tap = _tap
+    sink = None if tap is None else tap.sinks.get(pub.topic_name)
+    return pub if sink is None or tap is None else TappedPublisher(pub, tap, sink)
 
 
 def subscription(
@@ -408,6 +484,8 @@ class HeldPublisher:
         self.topic = topic
         self.pub = publisher(node, topic)
         self.required = graph.required_subscribers(topic, wait_for) if topic.held else ()
+        if isinstance(self.pub, TappedPublisher):  # its consumer takes it from the tap
+            self.required = tuple(r for r in self.required if r != self.pub.tap.consumer)
         self._held: list[Any] | None = [] if self.required else None
 
     @property

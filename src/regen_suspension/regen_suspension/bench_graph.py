@@ -2,7 +2,9 @@
 
 Each configuration runs ``runs`` times (at least five by default) and its row is the
 median: ``simulate`` composed (EventsExecutor, and SingleThreadedExecutor), composed with
-``--record`` (the recorder in simulate, the default, and ``--recorder process``), and
+``--record`` (the recorder in simulate, the default, which takes the per-block topics from
+their publishers; in simulate taking every topic through DDS, ``--recorder subscribed``;
+and ``--recorder process``), and
 multi-process, unrecorded and recorded, in lockstep, each run in a process of its own so that
 every run starts from a clean middleware; paced with the Rerun bridge attached, once. In
 this process, in the same rounds, the reference closed loop without ROS
@@ -42,6 +44,10 @@ GRAPH_ROWS: dict[str, tuple[str, list[str]]] = {
         "composed, lockstep, recording in simulate",
         ["--processes", "composed", "--recorder", "inline", "--record"],
     ),
+    "composed_record_subscribed": (
+        "composed, lockstep, recording in simulate, every topic via DDS",
+        ["--processes", "composed", "--recorder", "subscribed", "--record"],
+    ),
     "multi_process_record": (
         "multi-process, lockstep, recording in simulate",
         ["--processes", "multi", "--record"],
@@ -53,6 +59,11 @@ GRAPH_ROWS: dict[str, tuple[str, list[str]]] = {
 RECORD_RATIOS: dict[str, tuple[str, str, str]] = {
     "record_ratio": ("composed_record", "composed", "composed, recorder process"),
     "record_inline_ratio": ("composed_record_inline", "composed", "composed, in simulate"),
+    "record_subscribed_ratio": (
+        "composed_record_subscribed",
+        "composed",
+        "composed, in simulate, every topic via DDS",
+    ),
     "multi_record_ratio": ("multi_process_record", "multi_process", "multi-process"),
 }
 """Ratio key → (recorded row, unrecorded row, label): what recording costs (goal >= 0.8)."""
@@ -146,7 +157,7 @@ def run(duration_s: float = 60.0, runs: int = 5) -> dict[str, float]:
         out[key] = out[f"{recorded}_rtf"] / out[f"{plain}_rtf"]
         print(f"recording, {label}: median with / without {out[key]:.3f}")
     print(
-        "goals: composed ≥ 20×, multi-process ≥ 8×, paced ≈ 1.0× with the bridge, 0 dropped; "
+        "goals: composed ≥ 25×, multi-process ≥ 8×, paced ≈ 1.0× with the bridge, 0 dropped; "
         "recording ≥ 0.8 of the composed speed"
     )
     return out

@@ -6,7 +6,9 @@ executor instead). It subscribes with ``raw=True`` (the bytes as
 they arrived, never decoded) using the contract's QoS (reliable, volatile: started beside
 the graph under launch, it is in the nodes' ``wait_for``, so they hold their first messages
 until it has subscribed), and stores every message at its own sim stamp (see
-:mod:`regen_suspension.bag`). Chunks reach the file at least every ``flush_period_s`` of sim
+:mod:`regen_suspension.bag`). In the process of a composed run it takes the per-block
+topics from the publishers instead (``tapped``, :meth:`Recorder.tap`): the same bytes, without
+a DDS take each. Chunks reach the file at least every ``flush_period_s`` of sim
 time (0.5 s by default) and every ``flush_wall_period_s`` of wall time, so a recorder
 killed with SIGKILL loses at most that much; ``record --recover BAG`` then makes the bag
 whole again.
@@ -42,7 +44,7 @@ import importlib
 import struct
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -60,6 +62,7 @@ from rclpy.qos import (
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
 from regen_graph import graph, stop
+from regen_graph.node_support import PublishTap
 from regen_suspension.bag import (
     BagError,
     BagWriteError,
@@ -188,6 +191,9 @@ class Recorder(Node):
         storage: Chunking, compression and flush options.
         progress: Publish how far the recording has got on ``record/progress`` (see the
             module doc), for a road that waits for it.
+        tapped: Contract topics (names) to take from a
+            :class:`~regen_graph.node_support.PublishTap` (:meth:`tap`) instead of
+            subscribing: for a recorder in the process that publishes them.
         node_name: Node name.
         **kwargs: Passed to :class:`rclpy.node.Node` (e.g. ``context``).
 
@@ -204,6 +210,7 @@ class Recorder(Node):
         discover: bool | None = None,
         storage: StorageOptions | None = None,
         progress: bool = False,
+        tapped: Collection[str] = (),
         node_name: str = NODE_NAME,
         **kwargs: Any,
     ) -> None:
@@ -231,9 +238,15 @@ class Recorder(Node):
                 graph.RECORD_PROGRESS.relative,
                 graph.RECORD_PROGRESS.qos,
             )
+        self._sinks: dict[str, Callable[[bytes], None]] = {}
         for t in graph.ALL_TOPICS:
             if wanted is None or t.name in wanted:
-                self._subscribe(t.relative, msg_type_name(t.msg_type), t.msg_type, _deep(t.qos))
+                if t.name in tapped:
+                    self._take_from_tap(t)
+                else:
+                    self._subscribe(
+                        t.relative, msg_type_name(t.msg_type), t.msg_type, _deep(t.qos)
+                    )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._flush_timer = self.create_timer(_TIMER_PERIOD_S, self._on_timer, clock=steady)
         if self._progress_pub is not None:
@@ -276,6 +289,24 @@ class Recorder(Node):
         sub = self.create_subscription(cls, wire, self._callback(st), qos, raw=True)
         st.resolved = sub.topic_name
         st.name = self.bag_name(st.resolved)
+        self._add(st)
+
+    def _take_from_tap(self, topic: graph.Topic) -> None:
+        """Take ``topic`` from the publishers' tap (:meth:`tap`), not from a subscription."""
+        msg_type = msg_type_name(topic.msg_type)
+        message_definition(msg_type)
+        is_clock = msg_type == "rosgraph_msgs/msg/Clock"
+        st = _Topic("", msg_type, topic.qos, leading_stamp_reader(msg_type), is_clock)
+        st.resolved = self.resolve_topic_name(topic.relative)
+        st.name = self.bag_name(st.resolved)
+        self._add(st)
+        self._sinks[st.resolved] = self._callback(st)
+
+    def tap(self) -> PublishTap:
+        """The tap for the publishers of the ``tapped`` topics (to install before they exist)."""
+        return PublishTap(self.get_name(), dict(self._sinks))
+
+    def _add(self, st: _Topic) -> None:
         if self._progress_pub is not None and st.name in _PER_BLOCK:
             st.slot = len(self._marks)
             self._marks.append(None)

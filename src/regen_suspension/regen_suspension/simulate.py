@@ -56,10 +56,13 @@ from regen_suspension.cli import StartError, check_ros_environment, wall_seconds
 from regen_suspension.params import ParamsFileError, parse_value, write_params_file
 from regen_suspension.summary import Summary, SummaryCollector
 
-RECORDER_PLACES = ("inline", "process")
+RECORDER_PLACES = ("inline", "process", "subscribed")
 """Where ``--record``'s recorder runs (``--recorder``): the first is the default (inline: in
 a composed run every message would otherwise cross to another process, which costs the
-publishing thread about as much as recording it here, see docs/design.md)."""
+publishing thread about as much as recording it here, see docs/design.md). Inline, in a
+composed run, it takes the per-block topics and ``/clock`` from their publishers
+(:class:`~regen_graph.node_support.PublishTap`); ``subscribed`` is inline with every topic
+through DDS, as a recorder elsewhere takes them (the tap's reference)."""
 
 
 class SimulationError(RuntimeError):
@@ -151,8 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--recorder",
         choices=RECORDER_PLACES,
         default=RECORDER_PLACES[0],
-        help="with --record: the recorder in this process's executor (default) or as a "
-        "process of its own (the installed record, as ros2 bag record runs)",
+        help="with --record: the recorder in this process's executor (default; in a "
+        "composed run it takes the per-block topics straight from their publishers), as a "
+        "process of its own (the installed record, as ros2 bag record runs), or in this "
+        "process taking every topic through DDS (subscribed)",
     )
     p.add_argument(
         "--replay-road",
@@ -349,18 +354,37 @@ def _road_timing(planned: Mapping[str, Mapping[str, Any]]) -> tuple[int, int]:
 def _listeners(args: argparse.Namespace) -> list[Node]:
     """A recorder in this process (``--recorder inline``) and a bridge, when asked.
 
-    They must get every message from the first.
+    They must get every message from the first. An inline recorder of a composed run
+    installs its tap (:func:`tapped_topics`) before the graph's publishers exist.
     """
     nodes: list[Node] = []
-    if args.record is not None and args.recorder == "inline":
+    if args.record is not None and args.recorder in ("inline", "subscribed"):
+        from regen_graph.node_support import install_tap
         from regen_suspension.record import Recorder
 
-        nodes.append(Recorder(args.record, progress=True))
+        recorder = Recorder(args.record, progress=True, tapped=tapped_topics(args))
+        install_tap(recorder.tap())
+        nodes.append(recorder)
     if args.rerun is not None:
         from regen_suspension.rerun_bridge import RerunBridge
 
         nodes.append(RerunBridge.from_spec(args.rerun))
     return nodes
+
+
+def tapped_topics(args: argparse.Namespace) -> frozenset[str]:
+    """The topics an inline recorder takes from their publishers' tap (the rest: DDS).
+
+    In a composed run, the per-block topics and ``/clock``: one owner each, made in this
+    process and spun by its single-threaded executor (strangers are refused). Not those
+    of a replayed road (its thread publishes them), nor any with ``--recorder subscribed``.
+    """
+    if args.recorder != "inline" or args.processes != "composed":
+        return frozenset()
+    names = {graph.CLOCK.name, *(t.name for t in graph.PER_BLOCK_TOPICS)}
+    if args.replay_road is not None:
+        names -= {graph.CLOCK.name, graph.ROAD_PROFILE.name}
+    return frozenset(names)
 
 
 def _waited_on(node: Node, namespace: str) -> list[str]:
@@ -807,7 +831,7 @@ def run_graph(
         args: The parsed command line (``args.namespace`` set by :func:`prepare`).
         extra: Further nodes of this process.
     """
-    from regen_graph.node_support import make_executor
+    from regen_graph.node_support import install_tap, make_executor
     from regen_suspension.replay import Replayer
 
     composed = args.processes == "composed"
@@ -906,6 +930,7 @@ def run_graph(
                 late = str(exc)
         summary = collector.summary()
     finally:
+        install_tap(None)  # (the publishers made keep it until they are destroyed)
         _stop_children(children)
         errors = [] if recorder is None else _finish_recorder(recorder, nodes)
         errors += _teardown(executor, nodes)
