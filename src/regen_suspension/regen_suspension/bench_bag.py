@@ -4,9 +4,11 @@ Three writers take the same stream (the recorded graph's twelve topics, their me
 sizes, one message every 1/240 s of sim time) in this process, alternately, and the
 median per-message time of each is printed with its ratio to the floor:
 
-* ``McapFileWriter``: the recorder's path (the library's ``Writer`` with the 0.5 s
-  sim-time flush policy and the counts the bag's metadata needs);
-* ``mcap.Writer`` alone (``add_message``, ``flush`` at the same chunks);
+* ``McapFileWriter``: the recorder's path (its messages packed into the library
+  ``Writer``'s open chunk, :func:`~regen_suspension.bag.writer.fast_add_message`, with
+  the 0.5 s sim-time flush policy and the counts the bag's metadata needs);
+* ``mcap.Writer`` alone (``add_message``, ``flush`` at the same chunks): what the
+  recorder's writer would cost on the library's own per-message path;
 * the floor: message records packed by hand into a chunk buffer that is written out
   whole at each flush, as the former hand-written ``bag.py`` did; no format around it.
 
@@ -94,7 +96,7 @@ def _floor(path: Path, stream: list[tuple[int, int, bytes]]) -> float:
 
 
 WRITERS: dict[str, Callable[[Path, list[tuple[int, int, bytes]]], float]] = {
-    "McapFileWriter (mcap.Writer + the flush policy)": _ours,
+    "McapFileWriter (fast add_message + the flush policy)": _ours,
     "mcap.Writer alone": _library,
     "floor: records packed by hand, no indexes": _floor,
 }
@@ -129,6 +131,8 @@ def run(
         print(f"{name:52s} {us:8.2f} {us / floor:8.2f} {100 * share:6.2f}%")
         out[key] = us
     out["ours_vs_floor"] = med[next(iter(WRITERS))] / floor
+    out["library_vs_ours"] = out["library_us"] / out["ours_us"]
+    print(f"the recorder's writer takes 1/{out['library_vs_ours']:.2f} of mcap.Writer's time")
     print(
         f"share: the writer's fraction of wall time at {messages_per_sim_s:g} messages per "
         f"sim second and {real_time_factor:g}× real time (lockstep, composed)"
@@ -137,15 +141,17 @@ def run(
 
 
 HISTORY_DESCRIPTION = (
-    "Writing the recorded graph's stream: the recorder's writer (mcap's Writer with the 0.5 s "
-    "sim-time flush policy), mcap's Writer alone and the floor (records packed by hand), "
-    "median microseconds per message over alternating rounds in one process."
+    "Writing the recorded graph's stream: the recorder's writer (records packed into mcap's "
+    "Writer's open chunk, with the 0.5 s sim-time flush policy), mcap's Writer.add_message "
+    "alone and the floor (records packed by hand, no indexes), median microseconds per "
+    "message over alternating rounds in one process."
 )
 HISTORY_COLUMNS = (
     "recorder (us/msg)",
     "mcap Writer (us/msg)",
     "floor (us/msg)",
     "recorder / floor",
+    "mcap Writer / recorder",
 )
 
 
@@ -157,5 +163,6 @@ def history_rows(result: dict[str, float]) -> list[list[str]]:
             f"{result['library_us']:.2f}",
             f"{result['floor_us']:.2f}",
             f"{result['ours_vs_floor']:.2f}",
+            f"{result['library_vs_ours']:.2f}",
         ]
     ]

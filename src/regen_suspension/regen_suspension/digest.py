@@ -231,9 +231,10 @@ def _bench_graph(rows: list[dict[str, str]]) -> list[str]:
 ONE_ROW_BENCHMARKS: Mapping[str, tuple[str, str, str, str]] = {
     "bag": (
         "writing the recorded stream",
-        "{floor (us/msg)} µs/msg (records packed by hand)",
-        "{recorder (us/msg)} µs/msg (the recorder on mcap's Writer)",
-        "{recorder / floor}× the floor",
+        "{mcap Writer (us/msg)} µs/msg (mcap's Writer.add_message)",
+        "{recorder (us/msg)} µs/msg (the recorder's writer; the floor, records packed by "
+        "hand without indexes: {floor (us/msg)})",
+        "{mcap Writer / recorder}×",
     ),
     "sweep": (
         "design study engine, {cells x duration} cells",
