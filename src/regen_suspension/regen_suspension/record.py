@@ -307,7 +307,7 @@ class Recorder(Node):
         return PublishTap(self.get_name(), dict(self._sinks))
 
     def _add(self, st: _Topic) -> None:
-        if self._progress_pub is not None and st.name in _PER_BLOCK:
+        if st.name in _PER_BLOCK:
             st.slot = len(self._marks)
             self._marks.append(None)
         self._topics[st.name] = st
@@ -457,6 +457,19 @@ class Recorder(Node):
     def progress_ns(self) -> int:
         """The last progress reported on ``record/progress`` (ns; -1: none yet)."""
         return self._reported_ns
+
+    @property
+    def recorded_through_ns(self) -> int:
+        """How far the recording has got, with or without ``progress`` (ns).
+
+        The least of the per-block topics' last stamps recorded (-1 until each has one;
+        ``graph.RECORD_RELEASED_NS`` after a failure): every message of them up to it is
+        in the bag.
+        """
+        if self._closed:
+            return graph.RECORD_RELEASED_NS
+        marks = self._marks
+        return -1 if not marks or None in marks else min(m for m in marks if m is not None)
 
     @property
     def message_counts(self) -> dict[str, int]:

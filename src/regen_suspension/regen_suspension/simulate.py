@@ -205,8 +205,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         value = getattr(args, attr)
         if value is not None:
             road[key] = value
-    if args.record is not None:  # the recorder process is in the flow control
-        road["recorder_lag_blocks"] = MAX_RECORDER_LAG_BLOCKS
+    if args.record is not None and not _recorder_keeps_up(args):
+        road["recorder_lag_blocks"] = MAX_RECORDER_LAG_BLOCKS  # the recorder's flow control
     if args.preference is not None:
         o["harvest_controller"]["preference"] = args.preference
     if args.strategy is not None:
@@ -362,7 +362,9 @@ def _listeners(args: argparse.Namespace) -> list[Node]:
         from regen_graph.node_support import install_tap
         from regen_suspension.record import Recorder
 
-        recorder = Recorder(args.record, progress=True, tapped=tapped_topics(args))
+        # (its progress on record/progress is for a road that waits for it)
+        progress = not _recorder_keeps_up(args)
+        recorder = Recorder(args.record, progress=progress, tapped=tapped_topics(args))
         install_tap(recorder.tap())
         nodes.append(recorder)
     if args.rerun is not None:
@@ -385,6 +387,15 @@ def tapped_topics(args: argparse.Namespace) -> frozenset[str]:
     if args.replay_road is not None:
         names -= {graph.CLOCK.name, graph.ROAD_PROFILE.name}
     return frozenset(names)
+
+
+def _recorder_keeps_up(args: argparse.Namespace) -> bool:
+    """The recorder takes every per-block topic from the publishers' tap.
+
+    It then records each message as it is published and cannot fall behind, so the road
+    need not wait for it.
+    """
+    return {t.name for t in graph.PER_BLOCK_TOPICS} <= tapped_topics(args)
 
 
 def _waited_on(node: Node, namespace: str) -> list[str]:
@@ -952,7 +963,7 @@ def _recorded_through(
 
     for n in nodes:
         if isinstance(n, Recorder):
-            return lambda: n.progress_ns
+            return lambda: n.recorded_through_ns
     return None
 
 

@@ -16,6 +16,7 @@ cut back to its last whole flush, and :meth:`BagWriter.salvage` closes it there 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import struct
 import time
@@ -25,6 +26,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
@@ -74,6 +77,27 @@ _MESSAGE_OPCODE = 0x05
 _MESSAGE_FIXED = 22  # the record's bytes before the data: channel, sequence, two times
 
 
+class _PackedMessageIndex(MessageIndex):
+    """A chunk's message index for one channel, its record packed in one ``struct`` call.
+
+    ``MessageIndex.write`` writes each entry's two numbers one call at a time: a third of
+    the writer's time at the graph's chunks (a hundred messages each). The same bytes.
+    """
+
+    def write(self, stream: RecordBuilder) -> None:
+        n = len(self.records)
+        stream.write(
+            struct.pack(
+                f"<BQHI{2 * n}Q",
+                Opcode.MESSAGE_INDEX,
+                6 + 16 * n,
+                self.channel_id,
+                16 * n,
+                *itertools.chain.from_iterable(self.records),
+            )
+        )
+
+
 def fast_add_message(writer: Writer, chunk_size: int) -> AddMessage | None:
     """``writer.add_message`` without its per-message objects: the same bytes, a third the time.
 
@@ -82,7 +106,8 @@ def fast_add_message(writer: Writer, chunk_size: int) -> AddMessage | None:
     of the recorder's path together; ``benchmark bag``). This packs the message record in
     one ``struct`` call into the library writer's open chunk and keeps the writer's own
     statistics, chunk times and message index as ``add_message`` does (mcap 1.6.0's
-    ``Writer`` and ``ChunkBuilder``); chunks, indexes, CRCs and the summary stay the
+    ``Writer`` and ``ChunkBuilder``; the index's records packed in one call too, by
+    :class:`_PackedMessageIndex`); chunks, chunk indexes, CRCs and the summary stay the
     library's. The files are byte for byte those of ``add_message``
     (tests/unit/test_bag_writer_fast.py).
 
@@ -118,7 +143,7 @@ def fast_add_message(writer: Writer, chunk_size: int) -> AddMessage | None:
             builder.message_end_time = log_time
         index = indices.get(channel_id)
         if index is None:
-            index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index = indices[channel_id] = _PackedMessageIndex(channel_id, [])
         buf = builder.record_writer._buffer  # (a new one after each chunk)
         index.records.append((log_time, buf.tell()))
         builder.num_messages += 1
