@@ -374,14 +374,24 @@ class PublishTap:
     one owner; a second publisher is refused), with the consumer spun by the same
     single-threaded executor as the publishers (it is called in the publishing thread).
 
+    A tapped publisher appends ``(key, bytes)`` to ``queue`` and calls ``drain`` once
+    ``batch`` messages wait (the consumer drains it too whenever it needs to be current):
+    no Python call per message.
+
     Attributes:
         consumer: The consumer's node name: a tapped publisher does not wait for its
             subscription (:class:`HeldPublisher`).
-        sinks: Per resolved topic name, what takes each message's serialised bytes.
+        keys: Per resolved topic name, the key the consumer knows the topic by.
+        queue: Where the messages wait for the consumer, in the order published.
+        drain: The consumer's: take what waits in ``queue``.
+        batch: Messages that may wait before a publisher drains the queue.
     """
 
     consumer: str
-    sinks: Mapping[str, Callable[[bytes], None]]
+    keys: Mapping[str, int]
+    queue: list[tuple[int, bytes]]
+    drain: Callable[[], None]
+    batch: int = 10
 
 
 _tap: PublishTap | None = None
@@ -399,14 +409,18 @@ class TappedPublisher:
     Args:
         pub: The rclpy publisher (anything else is its attribute).
         tap: The tap.
-        sink: The tap's consumer of this topic.
+        key: The tap's key of this topic.
     """
 
-    __slots__ = ("_pub", "_sink", "tap")
+    __slots__ = ("_append", "_batch", "_drain", "_key", "_pub", "_queue", "tap")
 
-    def __init__(self, pub: Any, tap: PublishTap, sink: Callable[[bytes], None]) -> None:
+    def __init__(self, pub: Any, tap: PublishTap, key: int) -> None:
         self._pub = pub
-        self._sink = sink
+        self._key = key
+        self._queue = tap.queue
+        self._append = tap.queue.append
+        self._drain = tap.drain
+        self._batch = tap.batch
         self.tap = tap
 
     def publish(self, msg: Any) -> None:
@@ -418,7 +432,9 @@ class TappedPublisher:
         """
         data = msg if isinstance(msg, bytes) else serialize_message(msg)
         self._pub.publish(data)
-        self._sink(data)
+        self._append((self._key, data))
+        if len(self._queue) >= self._batch:
+            self._drain()
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._pub, name)
@@ -427,8 +443,8 @@ class TappedPublisher:
 def tapped(pub: Any) -> Any:
     """``pub``, tapped when the installed :class:`PublishTap` takes its topic."""
     tap = _tap
-    sink = None if tap is None else tap.sinks.get(pub.topic_name)
-    return pub if sink is None or tap is None else TappedPublisher(pub, tap, sink)
+    key = None if tap is None else tap.keys.get(pub.topic_name)
+    return pub if key is None or tap is None else TappedPublisher(pub, tap, key)
 
 
 def subscription(

@@ -238,7 +238,9 @@ class Recorder(Node):
                 graph.RECORD_PROGRESS.relative,
                 graph.RECORD_PROGRESS.qos,
             )
-        self._sinks: dict[str, Callable[[bytes], None]] = {}
+        self._tapped: list[_Topic] = []  # by their tap keys
+        self._tap_keys: dict[str, int] = {}
+        self._tap_queue: list[tuple[int, bytes]] = []
         for t in graph.ALL_TOPICS:
             if wanted is None or t.name in wanted:
                 if t.name in tapped:
@@ -300,11 +302,62 @@ class Recorder(Node):
         st.resolved = self.resolve_topic_name(topic.relative)
         st.name = self.bag_name(st.resolved)
         self._add(st)
-        self._sinks[st.resolved] = self._callback(st)
+        self._tap_keys[st.resolved] = len(self._tapped)
+        self._tapped.append(st)
 
     def tap(self) -> PublishTap:
         """The tap for the publishers of the ``tapped`` topics (to install before they exist)."""
-        return PublishTap(self.get_name(), dict(self._sinks))
+        return PublishTap(self.get_name(), dict(self._tap_keys), self._tap_queue, self.drain_tap)
+
+    def drain_tap(self) -> None:
+        """Record what the tapped publishers have handed over (:meth:`tap`), in their order.
+
+        The tap's hot path: one loop over the waiting messages (the stamp read from the
+        bytes as :meth:`_callback` reads it), then one call of the writer for them all.
+        """
+        queue = self._tap_queue
+        if not queue:
+            return
+        items = queue[:]
+        queue.clear()
+        self._taken[0] += len(items)
+        if self._closed:
+            return
+        topics, marks, unpack = self._tapped, self._marks, _STAMP_LE.unpack_from
+        batch = []
+        try:
+            for key, data in items:
+                st = topics[key]
+                cid = st.channel
+                if cid is None:
+                    cid = self._open_channel(st)
+                if st.stamp is not None and len(data) >= 12 and data[1] == 1:
+                    sec, nsec = unpack(data, 4)
+                    t = sec * 1_000_000_000 + nsec if sec >= 0 else self.sim_time_ns
+                else:
+                    t = self._slow_stamp(st, data)
+                if st.is_clock:
+                    self._sim_now_ns = t
+                    self._clock_seen = True
+                elif self._clock_seen and abs(t - self._sim_now_ns) > _FOREIGN_STAMP_NS:
+                    t = self._sim_now_ns  # (see _callback)
+                    self._foreign_stamps += 1
+                batch.append((cid, t, data))
+                if st.slot >= 0:
+                    marks[st.slot] = t
+            self._bag.mcap.write_many(batch)
+        except (OSError, BagError) as exc:
+            self._fail(exc)
+            return
+        if self._progress_pub is not None:
+            self._unreported[0] += len(items)
+            if self._unreported[0] >= PROGRESS_EVERY:
+                self._report_progress()
+
+    def _slow_stamp(self, st: _Topic, data: bytes) -> int:
+        """The stamp of a stampless (the last sim time) or big-endian message."""
+        stamp = None if st.stamp is None else st.stamp(data)
+        return self.sim_time_ns if stamp is None else stamp
 
     def _add(self, st: _Topic) -> None:
         if st.name in _PER_BLOCK:
@@ -328,8 +381,12 @@ class Recorder(Node):
         taken = self._taken
         cid = -1
 
+        tap_queue = self._tap_queue
+
         def on_message(data: bytes) -> None:
             nonlocal cid, slot
+            if tap_queue:  # what was published before it, first (e.g. the /clock)
+                self.drain_tap()
             taken[0] += 1
             if self._closed:
                 return
@@ -422,6 +479,7 @@ class Recorder(Node):
         return st.channel
 
     def _on_timer(self) -> None:
+        self.drain_tap()
         if self._closed:
             return
         try:
@@ -468,12 +526,14 @@ class Recorder(Node):
         """
         if self._closed:
             return graph.RECORD_RELEASED_NS
+        self.drain_tap()
         marks = self._marks
         return -1 if not marks or None in marks else min(m for m in marks if m is not None)
 
     @property
     def message_counts(self) -> dict[str, int]:
         """Messages recorded so far, per topic."""
+        self.drain_tap()
         return self._bag.message_counts
 
     @property
@@ -487,6 +547,7 @@ class Recorder(Node):
 
     def flush(self) -> None:
         """Write everything received so far to the file."""
+        self.drain_tap()
         if not self._bag.closed:
             self._bag.flush()
 
@@ -498,6 +559,7 @@ class Recorder(Node):
                 error; the bag is closed as far as it got and the message says what it
                 holds). Raised by the first call after the failure only.
         """
+        self.drain_tap()
         self._closed = True
         if not self._bag.closed:
             try:

@@ -347,6 +347,34 @@ class McapFileWriter:
         if log_time_ns >= self._flush_at_ns:
             self.flush()
 
+    def write_many(self, messages: Sequence[tuple[int, int, bytes]]) -> None:
+        """:meth:`write` of each ``(channel_id, log_time_ns, data)``, in one call.
+
+        Raises:
+            BagWriteError: a write failed (the file keeps what was flushed before).
+            BagError: the writer is closed.
+        """
+        if self._closed:
+            self._check_open()
+        add, counts = self._add, self._counts
+        for channel_id, t, data in messages:
+            if not self._pending:
+                self._open_chunk(t)
+            self._pending += 1
+            counts[channel_id] += 1
+            if t < self._start_ns:  # noqa: PLR1730
+                self._start_ns = t
+            if t > self._end_ns:  # noqa: PLR1730
+                self._end_ns = t
+            try:
+                add(channel_id, t, data, t, 0)
+            except OSError as exc:
+                raise self._fail(exc) from exc
+            if t >= self._flush_at_ns:
+                self.flush()
+        if messages:
+            self._last_ns = messages[-1][1]
+
     def _open_chunk(self, log_time_ns: int) -> None:
         self._chunk_opened_wall = time.monotonic()
         if self._flushed_through_ns is None:
