@@ -43,3 +43,13 @@ def ros_context():
     rclpy.init(context=context)
     yield context
     rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture()
+def ros():
+    """rclpy initialised (its default context) for one in-process test."""
+    import rclpy
+
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()

@@ -7,11 +7,9 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-import rclpy
 from rclpy.duration import Duration
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -25,13 +23,6 @@ from support import synthetic_graph as sg
 pytestmark = pytest.mark.ros
 
 TOPICS = (graph.ROAD_PROFILE, graph.CONVERTER_STATE, graph.CLOCK)
-
-
-@pytest.fixture()
-def ros() -> Iterator[None]:
-    rclpy.init()
-    yield
-    rclpy.try_shutdown()
 
 
 def same_cdr(a: bytes, b: bytes) -> bool:

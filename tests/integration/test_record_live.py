@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-import rclpy
 import yaml
 from rclpy.executors import Executor
 from rclpy.experimental import EventsExecutor
@@ -22,13 +21,6 @@ from regen_suspension.record import Recorder
 from support import synthetic_graph as sg
 
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture()
-def ros() -> Iterator[None]:
-    rclpy.init()
-    yield
-    rclpy.try_shutdown()
 
 
 def spin_for(executor: Executor, seconds: float) -> None:

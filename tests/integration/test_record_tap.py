@@ -5,7 +5,6 @@ holds exactly what a subscriber received."""
 from __future__ import annotations
 
 import subprocess
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -19,13 +18,6 @@ from regen_suspension.record import Recorder
 from support import synthetic_graph as sg
 
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture()
-def ros() -> Iterator[None]:
-    rclpy.init()
-    yield
-    rclpy.try_shutdown()
 
 
 def test_a_tapped_recorder_records_what_a_subscriber_receives(tmp_path: Path, ros: None) -> None:

@@ -7,11 +7,9 @@ import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-import rclpy
 from rclpy.executors import Executor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -30,13 +28,6 @@ from support.what_if import bag_energy, what_if
 pytestmark = pytest.mark.ros
 
 N_BLOCKS = 150
-
-
-@pytest.fixture()
-def ros() -> Iterator[None]:
-    rclpy.init()
-    yield
-    rclpy.try_shutdown()
 
 
 @pytest.fixture()

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 import rerun.chunk as rc
 
 from regen_graph import graph
@@ -25,13 +23,6 @@ from support import synthetic_graph as sg
 pytestmark = pytest.mark.ros
 
 N_BLOCKS = 100
-
-
-@pytest.fixture()
-def ros() -> Iterator[None]:
-    rclpy.init()
-    yield
-    rclpy.try_shutdown()
 
 
 def read_rrd(path: Path) -> tuple[dict[str, int], dict[str, np.ndarray], set[str], list[str]]:
