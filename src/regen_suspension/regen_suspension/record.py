@@ -312,8 +312,9 @@ class Recorder(Node):
     def drain_tap(self) -> None:
         """Record what the tapped publishers have handed over (:meth:`tap`), in their order.
 
-        The tap's hot path: one loop over the waiting messages (the stamp read from the
-        bytes as :meth:`_callback` reads it), then one call of the writer for them all.
+        The tap's hot path: one loop over the waiting messages (each filed at
+        :meth:`_file_time`, as a subscribed message is), then one call of the writer for
+        them all.
         """
         queue = self._tap_queue
         if not queue:
@@ -323,7 +324,7 @@ class Recorder(Node):
         self._taken[0] += len(items)
         if self._closed:
             return
-        topics, marks, unpack = self._tapped, self._marks, _STAMP_LE.unpack_from
+        topics, marks, file_time = self._tapped, self._marks, self._file_time
         batch = []
         try:
             for key, data in items:
@@ -331,18 +332,8 @@ class Recorder(Node):
                 cid = st.channel
                 if cid is None:
                     cid = self._open_channel(st)
-                if st.stamp is not None and len(data) >= 12 and data[1] == 1:
-                    sec, nsec = unpack(data, 4)
-                    t = sec * 1_000_000_000 + nsec if sec >= 0 else self.sim_time_ns
-                else:
-                    t = self._slow_stamp(st, data)
-                if st.is_clock:
-                    self._sim_now_ns = t
-                    self._clock_seen = True
-                elif self._clock_seen and abs(t - self._sim_now_ns) > _FOREIGN_STAMP_NS:
-                    t = self._sim_now_ns  # (see _callback)
-                    self._foreign_stamps += 1
-                batch.append((cid, t, data))
+                t = file_time(st, data)
+                batch.append((cid, t, data, t, 0))
                 if st.slot >= 0:
                     marks[st.slot] = t
             self._bag.mcap.write_many(batch)
@@ -354,10 +345,29 @@ class Recorder(Node):
             if self._unreported[0] >= PROGRESS_EVERY:
                 self._report_progress()
 
-    def _slow_stamp(self, st: _Topic, data: bytes) -> int:
-        """The stamp of a stampless (the last sim time) or big-endian message."""
-        stamp = None if st.stamp is None else st.stamp(data)
-        return self.sim_time_ns if stamp is None else stamp
+    def _file_time(self, st: _Topic, data: bytes) -> int:
+        """The sim time (ns) a message of ``st`` is filed at (the module doc's "Times").
+
+        Its own stamp, read from the bytes; a stampless one's, the last sim time; a
+        ``/clock`` message's stamp is the sim time from then on.
+        """
+        if st.stamp is None:  # std_msgs/String and other stampless types
+            t = self.sim_time_ns
+        elif len(data) >= 12 and data[1] == 1:  # little-endian CDR, the usual case
+            sec, nsec = _STAMP_LE.unpack_from(data, 4)
+            t = sec * 1_000_000_000 + nsec if sec >= 0 else self.sim_time_ns
+        else:
+            stamp = st.stamp(data)
+            t = self.sim_time_ns if stamp is None else stamp
+        if st.is_clock:
+            self._sim_now_ns = t
+            self._clock_seen = True
+        elif self._clock_seen and abs(t - self._sim_now_ns) > _FOREIGN_STAMP_NS:
+            # stamped from another clock (a node not on sim time: the wall clock, or 0):
+            # file it at the sim time it arrived instead
+            t = self._sim_now_ns
+            self._foreign_stamps += 1
+        return t
 
     def _add(self, st: _Topic) -> None:
         if st.name in _PER_BLOCK:
@@ -371,9 +381,7 @@ class Recorder(Node):
         A closure over locals, since every attribute lookup counts at ~10k messages/s.
         """
         write = self._bag.mcap.write
-        unpack = _STAMP_LE.unpack_from
-        slow_stamp = st.stamp
-        is_clock = st.is_clock
+        file_time = self._file_time
         slot = -1  # (st.slot is set once the subscription exists: read at the first message)
         marks = self._marks
         unreported = self._unreported
@@ -394,22 +402,7 @@ class Recorder(Node):
                 if cid < 0:
                     cid = self._open_channel(st)
                     slot = st.slot
-                if slow_stamp is None:  # std_msgs/String and other stampless types
-                    t = self.sim_time_ns
-                elif data[1] == 1 and len(data) >= 12:  # little-endian CDR, the usual case
-                    sec, nsec = unpack(data, 4)
-                    t = sec * 1_000_000_000 + nsec if sec >= 0 else self.sim_time_ns
-                else:
-                    stamp = slow_stamp(data)
-                    t = self.sim_time_ns if stamp is None else stamp
-                if is_clock:
-                    self._sim_now_ns = t
-                    self._clock_seen = True
-                elif self._clock_seen and abs(t - self._sim_now_ns) > _FOREIGN_STAMP_NS:
-                    # stamped from another clock (a node not on sim time: the wall clock,
-                    # or 0): file it at the sim time it arrived instead
-                    t = self._sim_now_ns
-                    self._foreign_stamps += 1
+                t = file_time(st, data)
                 write(cid, t, data)
                 if slot >= 0:  # a per-block topic: the recorder's progress
                     marks[slot] = t

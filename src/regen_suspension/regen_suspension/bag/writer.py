@@ -310,7 +310,7 @@ class McapFileWriter:
         publish_time_ns: int | None = None,
         sequence: int = 0,
     ) -> None:
-        """Append one message to the open chunk (the hot path).
+        """Append one message to the open chunk (:meth:`write_many` of one).
 
         Args:
             channel_id: From :meth:`add_channel`.
@@ -323,32 +323,15 @@ class McapFileWriter:
             BagWriteError: the write failed (the file keeps what was flushed before).
             BagError: the writer is closed.
         """
-        if self._closed:
-            self._check_open()
-        if not self._pending:
-            self._open_chunk(log_time_ns)
-        self._pending += 1
-        self._counts[channel_id] += 1
-        self._last_ns = log_time_ns
-        if log_time_ns < self._start_ns:  # noqa: PLR1730 (the hot path: cheaper than min)
-            self._start_ns = log_time_ns
-        if log_time_ns > self._end_ns:  # noqa: PLR1730
-            self._end_ns = log_time_ns
-        try:
-            self._add(
-                channel_id,
-                log_time_ns,
-                data,
-                log_time_ns if publish_time_ns is None else publish_time_ns,
-                sequence,
-            )
-        except OSError as exc:  # the library wrote a chunk that filled its size
-            raise self._fail(exc) from exc
-        if log_time_ns >= self._flush_at_ns:
-            self.flush()
+        publish = log_time_ns if publish_time_ns is None else publish_time_ns
+        self.write_many(((channel_id, log_time_ns, data, publish, sequence),))
 
-    def write_many(self, messages: Sequence[tuple[int, int, bytes]]) -> None:
-        """:meth:`write` of each ``(channel_id, log_time_ns, data)``, in one call.
+    def write_many(self, messages: Sequence[tuple[int, int, bytes, int, int]]) -> None:
+        """Append messages to the open chunk (the hot path), in order.
+
+        Each is ``(channel_id, log_time_ns, data, publish_time_ns, sequence)``. A chunk
+        is finished and flushed to the file once its messages span ``flush_period_ns`` of
+        log time (and when it reaches ``chunk_size``).
 
         Raises:
             BagWriteError: a write failed (the file keeps what was flushed before).
@@ -357,18 +340,18 @@ class McapFileWriter:
         if self._closed:
             self._check_open()
         add, counts = self._add, self._counts
-        for channel_id, t, data in messages:
+        for channel_id, t, data, publish, sequence in messages:
             if not self._pending:
                 self._open_chunk(t)
             self._pending += 1
             counts[channel_id] += 1
-            if t < self._start_ns:  # noqa: PLR1730
+            if t < self._start_ns:  # noqa: PLR1730 (the hot path: cheaper than min)
                 self._start_ns = t
             if t > self._end_ns:  # noqa: PLR1730
                 self._end_ns = t
             try:
-                add(channel_id, t, data, t, 0)
-            except OSError as exc:
+                add(channel_id, t, data, publish, sequence)
+            except OSError as exc:  # the library wrote a chunk that filled its size
                 raise self._fail(exc) from exc
             if t >= self._flush_at_ns:
                 self.flush()
