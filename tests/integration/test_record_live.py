@@ -36,12 +36,7 @@ def test_records_every_message_as_it_arrived(tmp_path: Path, ros: None) -> None:
     assert res.blocks == 150
     rec.close()
     with BagReader(tmp_path / "bag") as r:
-        assert r.complete and r.problems == []
-        for topic, sent in tap.raw.items():
-            got = [m.data for m in r.messages([topic])] if topic in r.topics else []
-            assert got == sent, topic  # same bytes, same order
-        assert r.topics[graph.SUSPENSION_STATE.name].message_count == 150
-        assert r.topics[graph.CLOCK.name].message_count == 151
+        sg.assert_recorded_as_received(r, tap, 150)
         # log time = the message's own sim stamp
         read = leading_stamp_reader("sensor_msgs/msg/PointCloud2")
         assert read is not None

@@ -36,12 +36,7 @@ def test_a_tapped_recorder_records_what_a_subscriber_receives(tmp_path: Path, ro
     assert not {s.topic_name for s in rec.subscriptions} & names
     rec.close()
     with BagReader(tmp_path / "bag") as r:
-        assert r.complete and r.problems == []
-        for topic, sent in dds.raw.items():
-            got = [m.data for m in r.messages([topic])] if topic in r.topics else []
-            assert got == sent, topic  # same bytes, same order
-        assert r.topics[graph.SUSPENSION_STATE.name].message_count == 150
-        assert r.topics[graph.CLOCK.name].message_count == 151
+        sg.assert_recorded_as_received(r, dds, 150)
         qos = r.topics[graph.SUSPENSION_STATE.name].offered_qos_profiles[0]
     assert qos["reliability"] == "reliable" and qos["durability"] == "volatile"
 

@@ -64,6 +64,17 @@ class Listener(Node):
             )
 
 
+def assert_recorded_as_received(reader: Any, listener: Listener, n_blocks: int) -> None:
+    """The bag (an open ``BagReader``) holds, topic by topic, the bytes ``listener``
+    received, in its order: whole, one state a block and one ``/clock`` more."""
+    assert reader.complete and reader.problems == []
+    for topic, sent in listener.raw.items():
+        got = [m.data for m in reader.messages([topic])] if topic in reader.topics else []
+        assert got == sent, topic  # same bytes, same order
+    assert reader.topics[graph.SUSPENSION_STATE.name].message_count == n_blocks
+    assert reader.topics[graph.CLOCK.name].message_count == n_blocks + 1
+
+
 def road_samples(k: int) -> np.ndarray:
     """Road block k (shape SAMPLES × ROAD_CHANNELS): a deterministic pseudo-random road."""
     i = np.arange(k * SAMPLES + 1, (k + 1) * SAMPLES + 1, dtype=np.float64)
