@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from road_profile_node.drive import DriveError, RoadBlockSource, RoughnessSchedule, SpeedProfile
+from regen_graph.contract import ROAD_CHANNELS
+from road_profile_node.drive import (
+    DRIVE_CHANNELS,
+    DriveError,
+    RoadBlockSource,
+    RoughnessSchedule,
+    SpeedProfile,
+)
 from road_profile_node.road import RoadSpec
 
 
@@ -39,3 +46,27 @@ def test_schedule_scales_the_road_by_the_root_of_phi0() -> None:
     assert a == pytest.approx([1.0, 4.0])
     with pytest.raises(DriveError, match="as many segment starts"):
         RoughnessSchedule((0.0,), (4e-6, 64e-6))
+
+
+@pytest.mark.parametrize(
+    ("speed", "schedule"),
+    [
+        (SpeedProfile.constant(60 / 3.6), None),
+        (SpeedProfile.constant(60 / 3.6), RoughnessSchedule((0.0, 300.0), (16e-6, 256e-6))),
+        (SpeedProfile((0.0, 20.0), (10.0, 25.0)), None),
+    ],
+    ids=["constant", "schedule", "accelerating"],
+)
+def test_without_the_slope_the_elevation_distance_and_speed_are_the_same_to_the_bit(
+    speed: SpeedProfile, schedule: RoughnessSchedule | None
+) -> None:
+    """The reference loop's road (``slope=False``, half the transforms) is the node's."""
+    spec = RoadSpec.from_class("C")
+    full = RoadBlockSource(spec, 5, 1e-3, 50, speed, schedule)
+    drive = RoadBlockSource(spec, 5, 1e-3, 50, speed, schedule, slope=False)
+    assert full.channels == ROAD_CHANNELS and drive.channels == DRIVE_CHANNELS
+    for k in (0, 1, 599, 600, 1234):  # (chunks of 600 blocks)
+        a, b = full.block(k), drive.block(k)
+        assert b.shape == (50, len(DRIVE_CHANNELS))
+        for j, name in enumerate(DRIVE_CHANNELS):
+            np.testing.assert_array_equal(b[:, j], a[:, ROAD_CHANNELS.index(name)], name)

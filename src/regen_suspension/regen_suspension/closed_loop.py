@@ -9,7 +9,8 @@ graph, composed and in separate processes, to it), and its totals come from the 
 
     cmd_0 = controller.initial_command();  law_0 = chain.law_for(cmd_0)
     for each block k = 0, 1, ...:
-        road_k  = RoadBlockSource.block(k)                 (s = ∫v dt at the physics dt)
+        road_k  = RoadBlockSource.block(k)                 (s = ∫v dt at the physics dt;
+                                                            without the slope, unused)
         state_k = car.step_block(road_k elevation, law_k)
         cmd_k+1 = controller.update(state_k times, body and wheel accelerations,
                                     speed of road_k, SOC after block k − 1)
@@ -65,7 +66,6 @@ from regen_graph import cdr
 from regen_graph.contract import (
     CONVERTER_CHANNELS,
     NODE_NAMES,
-    ROAD_CHANNELS,
     STATE_CHANNELS,
     Mode,
 )
@@ -220,12 +220,14 @@ class ClosedLoopScenario:
             regen_damping_ns_per_m=self.regen_damping_ns_per_m,
         )
 
-    def road_source(self) -> RoadBlockSource:
-        """The road core for this scenario."""
+    def road_source(self, *, slope: bool = True) -> RoadBlockSource:
+        """The road core for this scenario (``slope``: see :class:`RoadBlockSource`)."""
         speed = self.speed_profile or SpeedProfile.constant(self.speed_kmh / 3.6)
         spec = RoadSpec(self.phi0_m3_per_rad, **dict(self.road_spec_kwargs))  # type: ignore[arg-type]
         t = self.timing
-        return RoadBlockSource(spec, self.seed, t.dt_s, t.samples, speed, self.schedule)
+        return RoadBlockSource(
+            spec, self.seed, t.dt_s, t.samples, speed, self.schedule, slope=slope
+        )
 
 
 @dataclass(frozen=True)
@@ -489,7 +491,9 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
     timing = sc.timing
     n, blocks, block_ns, dt_ns = timing.samples, sc.blocks, timing.block_ns, timing.dt_ns
     state = np.empty((blocks * n, len(STATE_CHANNELS)))
-    source = sc.road_source()
+    # (the car takes the elevation and the speed of the road node's blocks: the same
+    # numbers to the bit without the slope, which is half the road's transforms)
+    source = sc.road_source(slope=False)
     # The car writes each block into the run's state table; the controller and the
     # converter read it there (views, no copies).
     car = CarStage(sc.car_config(), kernel, timing, out=state)
@@ -499,7 +503,7 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
     converter = ConverterStage(sc.chain_params(), kernel, timing)
     totals = RunTotals(block_ns * 1e-9)
     damper_power, actuator_power = _DAMPER_POWER, _ACTUATOR_POWER
-    elevation, speed = _ROAD_ELEVATION, _ROAD_SPEED
+    elevation, speed = (source.channels.index(c) for c in ("elevation_m", "speed_mps"))
     # The per-block records, in block order (made arrays at the end): flat lists of
     # numbers, so that no container per block lives through the run (a run's worth of
     # them made the garbage collector sweep the whole heap every few runs).
@@ -570,7 +574,7 @@ def run_closed_loop(scenario: ClosedLoopScenario, kernel: Kernel = COMPILED) -> 
         class_estimate=np.array(classes, dtype=np.int64),
         estimate_valid=np.array(valid, dtype=bool),
         force_limit_n=np.array(limits[:blocks]),
-        distance_m=float(road[-1, _DISTANCE]),
+        distance_m=float(road[-1, source.channels.index("distance_m")]),
         energy_balance_error_j=float(converter.chain.totals.balance_error_j),
         totals=totals,
     )
@@ -607,6 +611,3 @@ _FLOAT32 = struct.Struct("<f")
 _HARVESTED = CONVERTER_CHANNELS.index("harvested_power_w")
 _DAMPER_POWER = STATE_CHANNELS.index("damper_power_w")
 _ACTUATOR_POWER = STATE_CHANNELS.index("actuator_power_w")
-_DISTANCE = ROAD_CHANNELS.index("distance_m")
-_ROAD_ELEVATION = ROAD_CHANNELS.index("elevation_m")
-_ROAD_SPEED = ROAD_CHANNELS.index("speed_mps")

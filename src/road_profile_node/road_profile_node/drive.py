@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from regen_graph.contract import ROAD_CHANNELS
 from road_profile_node.road import (
     RoadParameterError,
     RoadRealisation,
@@ -29,6 +30,11 @@ from road_profile_node.road import (
 )
 
 FloatArray = npt.NDArray[np.float64]
+
+DRIVE_CHANNELS: tuple[str, ...] = ("elevation_m", "distance_m", "speed_mps")
+"""The columns of a :class:`RoadBlockSource` made without the slope: what the car and the
+reference closed loop use of a road block (``ROAD_CHANNELS`` less the slope and the
+elevation rate, which the road node publishes)."""
 
 CHUNK_S: float = 30.0
 """Simulated time whose road samples are computed at once (s): one chirp-z transform per
@@ -170,7 +176,11 @@ class RoadBlockSource:
     """The road samples of each exchange block, at the physics time step.
 
     Block k covers (t_k, t_k + N·dt] with t_k = k·N·dt; its samples are the
-    ``graph.ROAD_CHANNELS``: elevation, elevation rate, slope, distance, speed.
+    ``ROAD_CHANNELS``: elevation, elevation rate, slope, distance, speed; or, made
+    with ``slope=False``, the :data:`DRIVE_CHANNELS` (elevation, distance, speed): the
+    same elevations to the bit, for half the transforms (at a constant speed the slope is
+    a second chirp-z transform as costly as the elevation's). ``channels`` names the
+    columns.
     """
 
     def __init__(
@@ -181,6 +191,8 @@ class RoadBlockSource:
         samples_per_block: int,
         speed: SpeedProfile,
         schedule: RoughnessSchedule | None = None,
+        *,
+        slope: bool = True,
     ) -> None:
         """Build the source.
 
@@ -191,6 +203,8 @@ class RoadBlockSource:
             samples_per_block: Samples per block N.
             speed: Speed profile.
             schedule: Roughness by segment (default: spec.phi0 everywhere).
+            slope: Compute the slope and the elevation rate (``ROAD_CHANNELS``); without
+                them the blocks hold the ``DRIVE_CHANNELS``.
         """
         check_drive(spec, dt_s, samples_per_block, speed)
         self.spec = spec
@@ -198,6 +212,8 @@ class RoadBlockSource:
         self.n = int(samples_per_block)
         self.speed = speed
         self.schedule = schedule or RoughnessSchedule.uniform(spec.phi0)
+        self.slope = bool(slope)
+        self.channels = ROAD_CHANNELS if self.slope else DRIVE_CHANNELS
         self.track = RoadTrack(RoadRealisation(spec, seed))
         # Blocks are computed a chunk (about CHUNK_S) at a time: one chirp-z transform per
         # chunk instead of one per block.
@@ -207,14 +223,14 @@ class RoadBlockSource:
         # differed in its last bits from chunk to chunk, and each spacing made a plan).
         self._spacing_m = speed.speeds_mps[0] * self.dt_s if len(speed.speeds_mps) == 1 else None
         self._chunk_index = -1
-        self._chunk: FloatArray = np.empty((0, 5))
+        self._chunk: FloatArray = np.empty((0, len(self.channels)))
 
     def times(self, k: int) -> FloatArray:
         """Sample times (s) of block k."""
         return (k * self.n + np.arange(1, self.n + 1, dtype=np.float64)) * self.dt_s
 
     def block(self, k: int) -> FloatArray:
-        """Samples of block k, shape (N, 5), columns as ``graph.ROAD_CHANNELS``.
+        """Samples of block k, shape (N, len(``channels``)), columns as ``channels``.
 
         A view into the chunk the block lies in (not to be written: the next blocks of the
         chunk come from it).
@@ -230,11 +246,17 @@ class RoadBlockSource:
         t = (k0 * self.n + np.arange(1, n_blocks * self.n + 1, dtype=np.float64)) * self.dt_s
         s = self.speed.distance(t)
         v = self.speed.speed(t)
-        if self._spacing_m is not None:
-            z, dz = self.track.realisation.elevation_and_slope_uniform(
-                float(s[0]), self._spacing_m, s.size
-            )
+        realisation = self.track.realisation
+        ds = self._spacing_m
+        if ds is not None and not self.slope:
+            # (the elevation's own transform: its numbers are those of the batched one)
+            z = realisation.elevation_uniform(float(s[0]), ds, s.size)
+            dz = z  # (not used)
+        elif ds is not None:
+            z, dz = realisation.elevation_and_slope_uniform(float(s[0]), ds, s.size)
         else:
+            # (the direct sum's matrix product takes both rows either way: the elevation
+            # of a product of one row could differ from the batched one's in its last bits)
             z, dz = self.track.sample(s)
         if self.schedule.phi0s == (self.spec.phi0,):
             # One segment of the spec's own Φ0: a = 1 and da/ds = 0 exactly, so a·z is z
@@ -243,7 +265,9 @@ class RoadBlockSource:
         else:
             a, da = self.schedule.scale(s, self.spec.phi0)
             elevation = a * z
-            slope = a * dz + da * z
+            slope = a * dz + da * z if self.slope else dz
+        if not self.slope:
+            return np.column_stack((elevation, s, v))
         return np.column_stack((elevation, v * slope, slope, s, v))
 
 
