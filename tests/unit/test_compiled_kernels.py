@@ -10,6 +10,7 @@ assertion.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import subprocess
@@ -27,7 +28,12 @@ from harvest_controller.roughness import RoughnessEstimator, RoughnessParams
 from quarter_car_node.integrator import QuarterCar
 from quarter_car_node.model import state_space
 from quarter_car_node.vehicle import DEFAULT_VEHICLE
-from regen_graph.kernels import COMPILING_MESSAGE, KernelError, check_kernel
+from regen_graph.kernels import (
+    COMPILING_MESSAGE,
+    KernelError,
+    check_kernel,
+    pairwise_stack_size,
+)
 from regen_graph.wire import ActuatorLaw
 from regen_suspension.bench_core import default_scenario, summary_figures, switching_scenario
 from regen_suspension.closed_loop import run_closed_loop
@@ -148,12 +154,17 @@ def test_roughness_leaves_unweighable_blocks_out_as_the_reference() -> None:
 
 def test_pairwise_sum_is_numpys() -> None:
     rng = np.random.default_rng(4)
-    for n in [*range(1, 300), 1000, 1023, 4097, 33333]:
+    for n in [*range(1, 300), 1000, 1023, 4097, 33333, 10**6 + 3]:
         x = rng.normal(size=n) * 10.0 ** rng.uniform(-6, 6, n)
-        assert chain_kernel._pairwise(x, 0, n) == np.add.reduce(x), n
+        size = pairwise_stack_size(n)
+        assert size <= n  # (a spare row of a work table holds it)
+        stack = np.full(size, np.nan)
+        assert chain_kernel._pairwise(x, 0, n, stack) == np.add.reduce(x), n
         # a stretch of a longer array, as the kernels sum the rows of their work tables
         padded = np.concatenate((rng.normal(size=7), x, rng.normal(size=3)))
-        assert chain_kernel._pairwise(padded, 7, n) == np.add.reduce(x), n
+        assert chain_kernel._pairwise(padded, 7, n, stack) == np.add.reduce(x), n
+        if size:  # a stack too short gives NaN, not a write past its end
+            assert math.isnan(chain_kernel._pairwise(x, 0, n, np.zeros(4))), n
 
 
 def _golden_module():  # type: ignore[no-untyped-def]
@@ -228,8 +239,12 @@ def test_chain_kernel_refuses_non_finite_samples() -> None:
 # ----------------------------------------------------------------------------- compiled code
 
 
-def test_kernels_are_compiled_without_fused_multiply_adds(tmp_path: Path) -> None:
-    """fastmath off: LLVM contracts no a·b + c into an FMA (it would round once, not twice).
+def test_kernels_are_compiled_without_fused_multiply_adds_or_reference_counts(
+    tmp_path: Path,
+) -> None:
+    """fastmath off: LLVM contracts no a·b + c into an FMA (it would round once, not twice);
+    and no kernel calls numba's reference counting (``_nrt=False``, numba's private flag:
+    a numba that dropped it would bring the atomic counts back).
 
     numba shows no machine code of a kernel it loaded from its cache, so this compiles them
     afresh in a process of its own (an empty NUMBA_CACHE_DIR).
@@ -253,6 +268,7 @@ def test_kernels_are_compiled_without_fused_multiply_adds(tmp_path: Path) -> Non
                 if getattr(kernel, "signatures", None):
                     for asm in kernel.inspect_asm().values():
                         assert not fma.search(asm), name
+                        assert "NRT_incref" not in asm and "NRT_decref" not in asm, name
                         checked += 1
         print("checked", checked)
         """
@@ -341,3 +357,45 @@ def test_where_the_install_space_is_not_writable_the_users_cache_is_used(tmp_pat
     assert result.returncode == 0, result.stderr
     assert COMPILING_MESSAGE in result.stderr
     assert list((home / ".cache" / "numba").rglob("car_kernel.step_block*.nbi"))
+
+
+def test_the_compile_options_are_in_the_cache_key(tmp_path: Path) -> None:
+    """numba's own key leaves the options out: a kernel whose file did not change would load
+    the code of other options. Here a kernel cached with one set of options is compiled
+    again with another (then each is loaded from the cache)."""
+    module = tmp_path / "optkernel.py"
+    module.write_text(
+        textwrap.dedent(
+            """
+            import sys
+            import numpy as np
+            from regen_graph import kernels
+            if sys.argv[1] == "other":
+                kernels.KERNEL_OPTIONS["boundscheck"] = True
+
+            @kernels.kernel
+            def total(a):
+                s = 0.0
+                for i in range(a.size):
+                    s += a[i]
+                return s
+
+            total(np.ones(3))
+            print("loaded", sum(total.stats.cache_hits.values()))
+            """
+        )
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+
+    def loaded(options: str) -> bool:
+        out = subprocess.run(
+            [sys.executable, str(module), options], env=env, cwd=tmp_path,
+            capture_output=True, text=True, timeout=300, check=False,
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr[-2000:]
+        return "loaded 1" in out.stdout
+
+    assert not loaded("same")  # a cold cache: compiled
+    assert loaded("same")
+    assert not loaded("other")  # other options: compiled again, not the first's code
+    assert loaded("other") and loaded("same")  # each kept beside the other

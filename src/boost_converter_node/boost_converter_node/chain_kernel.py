@@ -616,7 +616,7 @@ def process_block(
 ) -> int:  # pragma: no cover - compiled
     """The flows of one block (PowerChain._rows), their sums, energies and running totals.
 
-    (Few arguments: each array costs the call about 0.1 µs to hand over.) The energies,
+    (Few arguments: each array costs the call about 0.04 µs to hand over.) The energies,
     the totals and the RMS velocity are ``PowerChain.process_block``'s Python arithmetic
     (n·dt, mean × duration, total + energy, √(Σv²/n)), in its order.
 
@@ -689,13 +689,14 @@ def process_block(
                 synchronous[i] = False
             else:
                 _synchronous_or_idle(c, converter, v, f, rows, masks, i, idle_duty, idle_voltage)
-    flat = arrays.reshape(-1)  # (row r at r·n: a view per row costs two atomic counts)
+    flat = arrays.reshape(-1)  # (row r at r·n)
+    stack = spare[1]  # (the sums' stack: the passive rows are no longer needed)
     for r in range(FLOW_ROWS):
-        sums[r] = _pairwise(flat, r * n, n)
+        sums[r] = _pairwise(flat, r * n, n, stack)
         sums[MEANS + r] = sums[r] / n
     for i in range(n):
         spare[0, i] = v[i] * v[i]
-    sums[SUM_V2] = _pairwise(flat, FLOW_ROWS * n, n)
+    sums[SUM_V2] = _pairwise(flat, FLOW_ROWS * n, n, stack)
     n_sync = 0
     n_feasible = 0
     n_limit = 0

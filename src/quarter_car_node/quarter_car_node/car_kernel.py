@@ -51,6 +51,8 @@ CHANNELS: tuple[str, ...] = (
 LOOP_SIGNALS = 10
 STATES = 10
 ROWS = len(CHANNELS)
+WORK_ROWS = ROWS + 1
+"""Rows of :func:`step_into`'s work table: :func:`step_block`'s, then room for the sums."""
 (
     _TIME,
     _ROAD,
@@ -138,7 +140,7 @@ def step_block(
         linear: The law has neither dead band nor saturation.
         car: ``CAR_VALUES``.
         steps_start: Steps taken before the block (for the sample times).
-        out: The outputs (``ROWS`` × n), ``CHANNELS``.
+        out: The outputs (``ROWS`` × n, ``CHANNELS``; rows beyond are left).
 
     Returns:
         ``OK``, or ``NON_FINITE_ROAD`` (nothing done).
@@ -262,7 +264,8 @@ def step_into(
         linear: As :func:`step_block`.
         car: As :func:`step_block`.
         steps_start: As :func:`step_block`.
-        rows: Its work and output rows (``ROWS`` × n).
+        rows: Its work and output rows (``WORK_ROWS`` × n: :func:`step_block`'s rows,
+            then the stack of the sums).
         columns: For each row of ``CHANNELS``, the column of ``out`` it goes to (< 0: none).
         out: The samples (n × columns), e.g. a block of a run's state table.
         sums: The sum of each column of ``out`` the rows fill (the others are left).
@@ -274,13 +277,14 @@ def step_into(
     if status != OK:
         return status
     n = road.size
-    flat = rows.reshape(-1)  # (one view: a view per row costs two atomic reference counts)
+    flat = rows.reshape(-1)  # (row r at r·n)
+    stack = rows[ROWS]
     for r in range(ROWS):
         c = columns[r]
         if c >= 0:
             for i in range(n):
                 out[i, c] = rows[r, i]
-            sums[c] = pairwise_sum(flat, r * n, n)
+            sums[c] = pairwise_sum(flat, r * n, n, stack)
     return OK
 
 
@@ -301,7 +305,7 @@ def preload() -> None:
     car = np.ones(CAR_VALUES)
     columns = np.full(ROWS, -1, dtype=np.int64)
     for samples in (np.zeros(2), np.zeros((2, 2))[:, 0]):  # contiguous, strided
-        rows = np.empty((ROWS, 2))
+        rows = np.empty((WORK_ROWS, 2))
         step_block(np.zeros(4), 0.0, samples, tables, law, True, car, 0, rows)
         step_into(
             np.zeros(4), 0.0, samples, tables, law, True, car, 0, rows, columns,

@@ -456,7 +456,7 @@ class QuarterCar:
         self._y0 = 0.0
         self._steps = 0
         # step_into: its work rows, and the last channel layout with each kernel row's column
-        self._rows = np.empty((car_kernel.ROWS, 0))
+        self._rows = np.empty((car_kernel.WORK_ROWS, 0))
         self._sums = np.empty(car_kernel.ROWS)  # (the sums nobody asked for)
         self._columns: tuple[Sequence[str] | None, npt.NDArray[np.int64]] = (
             None,
@@ -689,7 +689,7 @@ class QuarterCar:
     def _work(self, n: int) -> FloatArray:
         """The compiled step's rows for blocks of n samples (reused from block to block)."""
         if self._rows.shape[1] != n:
-            self._rows = np.empty((car_kernel.ROWS, n))
+            self._rows = np.empty((car_kernel.WORK_ROWS, n))
         return self._rows
 
     def _stepped(self, road: FloatArray, status: int) -> None:

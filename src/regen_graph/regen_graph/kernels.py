@@ -12,8 +12,9 @@ first call and cached on disk, so that a user pays the compilation once per inst
 * ``cache=True``: numba keeps the machine code next to the module, in the install space's
   ``__pycache__`` (one cache per colcon install); where that is not writable (an install
   owned by another user, a read-only image), in the user's ``~/.cache/numba``; and wherever
-  ``NUMBA_CACHE_DIR`` points, if it is set. An entry is reused while the source file, numba
-  and the CPU are the same; anything else recompiles it (a rebuilt workspace does).
+  ``NUMBA_CACHE_DIR`` points, if it is set. An entry is reused while the source file, numba,
+  the CPU and the options below are the same; anything else recompiles it (a rebuilt
+  workspace does).
 * ``fastmath=False``: IEEE arithmetic in the order written. LLVM may neither reassociate
   sums nor contract ``a*b + c`` into a fused multiply-add (checked in the tests on the
   kernels' machine code), so a kernel that writes an expression as the numpy code did gets
@@ -22,6 +23,14 @@ first call and cached on disk, so that a user pays the compilation once per inst
   SIMD ``expm1``), the kernel's result differs in the last bits (see each kernel).
 * ``error_model="numpy"``: a division by zero gives inf or NaN, as in numpy, instead of
   raising; the kernels rely on it exactly where the numpy code did.
+* No reference counting (numba's ``_nrt=False``): the kernels allocate nothing (their
+  callers own every array) and so need none of numba's runtime. With it, every array a
+  kernel hands to a helper or slices costs two atomic reference counts, which numba's
+  pruning pass leaves wherever they straddle a branch (numba issue 2350): measured on the
+  power chain's block step, 5.1 µs of its 9.6 µs in active mode went on them. ``_nrt``
+  is numba's private flag (numba is pinned; a test checks the kernels' machine code holds
+  no reference count). Without the runtime a kernel cannot allocate: where one needs
+  room (:func:`pairwise_sum`'s stack) its caller hands it over.
 
 ``REFERENCE`` selects the pure-Python implementations the kernels were checked against
 (the oracle of the tests, and the baseline of ``benchmark core``).
@@ -38,6 +47,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 from numba.core import event
+from numba.core.caching import FunctionCache
 
 Kernel = Literal["compiled", "reference"]
 COMPILED: Final = "compiled"
@@ -52,6 +62,7 @@ KERNEL_OPTIONS: Final[dict[str, Any]] = {
     "error_model": "numpy",
     "nogil": True,
     "boundscheck": False,
+    "_nrt": False,
 }
 """Options of every kernel (see the module docstring)."""
 
@@ -77,9 +88,39 @@ def check_kernel(kernel: str) -> Kernel:
     raise KernelError(f"unknown kernel {kernel!r}: allowed are {', '.join(KERNELS)}")
 
 
+class _OptionsCache(FunctionCache):
+    """numba's on-disk cache of a kernel, with the kernel's compile options in its key.
+
+    numba keys an entry by the signature, the CPU and the function's bytecode, and drops
+    its entries when the function's source file changes; options set here, in another
+    file, are in neither, so a kernel whose own file did not change would load its code
+    compiled with the old options. Here they are in the key: other options, another entry.
+    """
+
+    def __init__(self, py_func: Callable[..., Any], options: dict[str, Any]) -> None:
+        super().__init__(py_func)
+        self._options_key = repr(sorted(options.items()))
+
+    def _index_key(self, sig: Any, codegen: Any) -> tuple[Any, ...]:
+        key: tuple[Any, ...] = super()._index_key(sig, codegen)
+        return (*key, self._options_key)
+
+
+def _compile(function: _F, options: dict[str, Any]) -> _F:
+    dispatcher = numba.njit(**{**options, "cache": False})(function)
+    if options["cache"]:
+        # (what njit's cache=True does, with the options in the key: Dispatcher._cache)
+        dispatcher._cache = _OptionsCache(function, options)
+    return dispatcher
+
+
 def kernel(function: _F) -> _F:
-    """Compile ``function`` with :data:`KERNEL_OPTIONS` (lazily, at its first call)."""
-    return numba.njit(**KERNEL_OPTIONS)(function)
+    """Compile ``function`` with :data:`KERNEL_OPTIONS` (lazily, at its first call).
+
+    It must not allocate (no ``np.empty``, no array returned): without numba's runtime
+    that does not compile.
+    """
+    return _compile(function, KERNEL_OPTIONS)
 
 
 def flat64(values: npt.ArrayLike) -> npt.NDArray[np.float64]:
@@ -137,50 +178,67 @@ def _pairwise_leaf(
     return res
 
 
+def pairwise_stack_size(n: int) -> int:
+    """Entries of the stack :func:`pairwise_sum` needs for n elements.
+
+    None up to 128, and never more than n (4 a level of halving, and a level for the leaves).
+    """
+    if n <= 128:
+        return 0
+    levels = 1
+    m = n
+    while m > 128:
+        m = m // 2 + 8  # (the larger half is at most n/2 + 8)
+        levels += 1
+    return 4 * (levels + 1)
+
+
 @kernel
 def pairwise_sum(
-    a: npt.NDArray[np.float64], start: int, n: int
+    a: npt.NDArray[np.float64], start: int, n: int, stack: npt.NDArray[np.float64]
 ) -> float:  # pragma: no cover - compiled
     """Sum of a[start:start + n] as ``np.add.reduce`` adds it (``pairwise_sum_DOUBLE``).
 
     Above 128 elements numpy adds the sums of two halves (the first a multiple of 8
     long), recursively; here the same tree is walked with a stack (a recursive kernel
-    crashes when numba loads it from its cache: numba issue 6061). The start lets a kernel
-    sum a row of its work table through one flat view of it: a view made per row costs
-    two atomic reference counts.
+    crashes when numba loads it from its cache: numba issue 6061), in ``stack``, the
+    caller's (a kernel allocates nothing): :func:`pairwise_stack_size` entries, at most n
+    (a spare row of a work table); NaN if it is shorter. The start lets a kernel sum a row
+    of its work table through one flat view of it.
     """
     if n <= 128:
         return _pairwise_leaf(a, start, n)
-    depth = 64  # halving from 2**63 elements
-    los = np.empty(depth, dtype=np.int64)
-    ns = np.empty(depth, dtype=np.int64)
-    stage = np.empty(depth, dtype=np.int64)
-    values = np.empty(depth)
+    # Entry 4k + 0, 1, 2: the k-th pending stretch (start, length, stage); 4k + 3: the
+    # k-th partial sum. The depth is at most a quarter of the stack.
+    depth = stack.size // 4
     top = 0
-    los[0], ns[0], stage[0] = start, n, 0
-    count = 0  # values on their stack
+    stack[0], stack[1], stack[2] = start, n, 0.0
+    count = 0  # partial sums on the stack
     while top >= 0:
-        lo, m = los[top], ns[top]
+        lo, m = int(stack[4 * top]), int(stack[4 * top + 1])
         if m <= 128:
-            values[count] = _pairwise_leaf(a, lo, m)
+            stack[4 * count + 3] = _pairwise_leaf(a, lo, m)
             count += 1
             top -= 1
             continue
+        if top + 1 >= depth:
+            return np.nan  # (a stack too short for n: see pairwise_stack_size)
         half = m // 2
         half -= half % 8
-        if stage[top] == 0:
-            stage[top] = 1
+        stage = stack[4 * top + 2]
+        if stage == 0.0:
+            stack[4 * top + 2] = 1.0
             top += 1
-            los[top], ns[top], stage[top] = lo, half, 0
-        elif stage[top] == 1:
-            stage[top] = 2
+            stack[4 * top], stack[4 * top + 1], stack[4 * top + 2] = lo, half, 0.0
+        elif stage == 1.0:
+            stack[4 * top + 2] = 2.0
             top += 1
-            los[top], ns[top], stage[top] = lo + half, m - half, 0
+            stack[4 * top], stack[4 * top + 1], stack[4 * top + 2] = lo + half, m - half, 0.0
         else:
             count -= 1
-            values[count - 1] = values[count - 1] + values[count]
+            stack[4 * count - 1] = stack[4 * count - 1] + stack[4 * count + 3]
             top -= 1
-    return values[0]
+    return stack[3]
 
 
 class _CompileNotice(event.Listener):
