@@ -186,3 +186,58 @@ def test_bad_inputs() -> None:
         ControllerParams(mechanical_damping_ns_per_m=-1.0)
     with pytest.raises(ControllerError, match="regen_damping"):
         ControllerParams(regen_damping_ns_per_m=math.nan)
+
+
+def _state_blocks(scenario: object) -> tuple[list[npt.NDArray[np.float64]], list[float]]:
+    from regen_suspension.closed_loop import run_closed_loop
+
+    result = run_closed_loop(scenario)  # type: ignore[arg-type]
+    n = result.scenario.samples_per_block
+    blocks = [result.state[k * n : (k + 1) * n] for k in range(result.mode.size)]
+    return blocks, [result.scenario.chain_params().battery.initial_soc, *result.soc.tolist()]
+
+
+@pytest.mark.parametrize("case", ["b_d_b", "accelerating"])
+def test_decide_block_decides_as_decide_and_refuses_as_it(case: str) -> None:
+    """The compiled block path (mean speed, estimate and class in one kernel call) gives
+    decide's commands and estimates to the bit, and what decide refuses it refuses with
+    decide's error, its state untouched."""
+    from regen_graph.contract import STATE_CHANNELS
+    from regen_suspension.bench_core import switching_scenario
+    from regen_suspension.closed_loop import ClosedLoopScenario
+
+    if case == "b_d_b":
+        scenario = switching_scenario()
+    else:
+        scenario = ClosedLoopScenario(
+            road_class="D", duration_s=30.0, strategy="adaptive",
+            speed_profile=SpeedProfile((0.0, 30.0), (8.0, 25.0)),
+        )  # fmt: skip
+    blocks, socs = _state_blocks(scenario)
+    body, wheel, speed = (
+        STATE_CHANNELS.index(c)
+        for c in ("body_acceleration_mps2", "wheel_acceleration_mps2", "speed_mps")
+    )
+    params = scenario.controller_params()
+    a, b = HarvestController(params), HarvestController(params)
+    bad_speed = blocks[3].copy()
+    bad_speed[:, speed] = 0.0
+    bad_sample = blocks[3].copy()
+    bad_sample[7, body] = np.nan
+    modes = set()
+    for k, s in enumerate(blocks):
+        t = (k + 1) * 0.05
+        if k == 3:  # refused inputs, then the block itself
+            for block, soc in ((bad_speed, 0.5), (bad_sample, 0.5), (s, 1.5), (bad_speed, -1.0)):
+                errors = []
+                for c, decide in ((a, a.decide), (b, b.decide_block)):
+                    with pytest.raises(ValueError) as info:
+                        decide(t, block[:, body], block[:, wheel], block[:, speed], soc)
+                    errors.append((type(info.value), str(info.value)))
+                assert errors[0] == errors[1]
+        ca = a.decide(t, s[:, body], s[:, wheel], s[:, speed], socs[k])
+        cb = b.decide_block(t, s[:, body], s[:, wheel], s[:, speed], socs[k])
+        assert ca == cb, k
+        assert a.roughness == b.roughness, k
+        modes.add(ca.mode)
+    assert len(modes) >= 2  # (the runs switch: the law changes between blocks)

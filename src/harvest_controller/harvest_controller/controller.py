@@ -380,6 +380,30 @@ class HarvestController:
             raise ControllerError(f"{body.size} body samples for {times.size} sample times")
         return self.decide(float(times[-1]), body, wheel_acc_mps2, speed_mps, soc)
 
+    def decide_block(
+        self,
+        time_s: float,
+        body_acc_mps2: FloatArray,
+        wheel_acc_mps2: FloatArray,
+        speeds_mps: FloatArray,
+        soc: float,
+    ) -> Command:
+        """:meth:`decide` on a block's 1-D float64 columns (a state block's views).
+
+        The same decision; with the compiled estimator the block's mean speed, the
+        estimator's update and the estimate's class are one kernel call. Anything that call
+        refuses (and any other kernel) goes through :meth:`decide`, which raises as it does.
+        """
+        if math.isfinite(soc) and 0.0 <= soc <= 1.0:
+            estimator = self._estimator
+            speed = estimator.update_speeds(
+                body_acc_mps2, wheel_acc_mps2, speeds_mps, self._in_force
+            )
+            if speed is not None:
+                self._speed_mps = speed
+                return self._decided(time_s, estimator.estimate, soc)
+        return self.decide(time_s, body_acc_mps2, wheel_acc_mps2, speeds_mps, soc)
+
     def decide(
         self,
         time_s: float,
@@ -413,6 +437,10 @@ class HarvestController:
             raise ControllerError(f"soc must be in [0, 1], got {soc!r}")
         self._speed_mps = speed
         estimate = self._estimator.update(body_acc_mps2, wheel_acc_mps2, speed, self._in_force)
+        return self._decided(time_s, estimate, soc)
+
+    def _decided(self, time_s: float, estimate: RoughnessEstimate, soc: float) -> Command:
+        """The mode and command after the block's estimate (the second half of decide)."""
         fixed = self._fixed_mode
         if fixed is None:
             mode = self._decider.update(time_s, estimate.phi0_m3_per_rad, estimate.valid, soc)

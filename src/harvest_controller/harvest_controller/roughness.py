@@ -148,6 +148,14 @@ class RoughnessEstimate(NamedTuple):
         return [self.phi0_m3_per_rad, float(self.class_index), 1.0 if self.valid else 0.0]
 
 
+def _is_flat64(values: object) -> bool:
+    """A 1-D float64 ndarray (what :func:`flat64` passes through)."""
+    return type(values) is np.ndarray and values.dtype is _FLOAT64 and values.ndim == 1
+
+
+_FLOAT64 = np.dtype(np.float64)
+
+
 def class_index_of(phi0: float) -> int:
     """ISO 8608 class index (0 = A) of a Φ0 (m³/rad); 0 for Φ0 ≤ 0."""
     return class_index(phi0) if (math.isfinite(phi0) and phi0 > 0.0) else 0
@@ -234,6 +242,7 @@ class RoughnessEstimator:
         # its integer state and the kernel's outputs.
         self._ring = np.zeros((3, self._window_n + 2))
         self._io = np.zeros(roughness_kernel.IO)
+        self._io[roughness_kernel.UNIT_SPEED] = math.nan  # (no σ²₁ yet)
         # σ²₁ of the last block's law and speed: (law, speed, σ²₁, whether it exists)
         self._last_unit: tuple[LinearLaw | None, float, float, bool] = (None, 0.0, 0.0, False)
 
@@ -265,6 +274,63 @@ class RoughnessEstimator:
             self._cache.clear()
         self._cache[key] = value
         return value
+
+    def update_speeds(
+        self, body: FloatArray, wheel: FloatArray, speeds: FloatArray, law: LinearLaw
+    ) -> float | None:
+        """:meth:`update` of a block with its speed per sample, in one compiled call.
+
+        For 1-D float64 blocks (a controller's views of a state block; others return None):
+        the block's mean speed as ``np.mean`` takes it, then :meth:`update` at that speed,
+        the estimate's class with it. Returns the mean speed, or None when it did nothing:
+        not the compiled kernel, a block of more than 128 samples, or a speed or samples
+        :meth:`update` would refuse (the caller's own checks then raise, in their order).
+        """
+        if self.kernel != COMPILED or not (
+            _is_flat64(body) and _is_flat64(wheel) and _is_flat64(speeds)
+        ):
+            return None
+        io = self._io
+        if law is not self._last_unit[0]:
+            io[roughness_kernel.UNIT_SPEED] = math.nan  # (σ²₁ is another law's)
+        status = roughness_kernel.update_speeds(
+            self._sos, self._zi, body, wheel, speeds, self._m1, self._m2, self._settle_n,
+            self._window_n, io, self._ring,
+        )  # fmt: skip
+        if status == roughness_kernel.NEW_SPEED:
+            self._weigh(io.item(roughness_kernel.SPEED), law)
+            status = roughness_kernel.update_speeds(
+                self._sos, self._zi, body, wheel, speeds, self._m1, self._m2, self._settle_n,
+                self._window_n, io, self._ring,
+            )  # fmt: skip
+        if status != roughness_kernel.OK:
+            return None
+        phi0, samples, changed, index, speed = io.tolist()[
+            roughness_kernel.PHI0 : roughness_kernel.UNIT
+        ]
+        if changed:
+            total = int(samples)
+            # (tuple.__new__: the named tuple without its Python-level __new__)
+            self._estimate = tuple.__new__(
+                RoughnessEstimate,
+                (phi0, int(index), total >= self._window_n, total * self.dt_s),
+            )
+        return speed
+
+    def _weigh(self, speed_mps: float, law: LinearLaw) -> None:
+        """σ²₁ of the law and speed for the compiled update (its ``io`` inputs too)."""
+        try:
+            unit = self.unit_variance(speed_mps, law)
+            counted = True
+        except PlantError:
+            # No stationary model (see the reference update): the block is filtered
+            # but left out of the window.
+            unit, counted = 0.0, False
+        self._last_unit = (law, speed_mps, unit, counted)
+        io = self._io
+        io[roughness_kernel.UNIT] = unit
+        io[roughness_kernel.COUNTED] = 1.0 if counted else 0.0
+        io[roughness_kernel.UNIT_SPEED] = speed_mps
 
     def update(
         self,
@@ -298,14 +364,8 @@ class RoughnessEstimator:
                 raise RoughnessError(f"speed must be > 0 m/s, got {speed_mps!r}")
             last_law, last_speed, unit, counted = self._last_unit
             if law is not last_law or speed_mps != last_speed:
-                try:
-                    unit = self.unit_variance(speed_mps, law)
-                    counted = True
-                except PlantError:
-                    # No stationary model (see the reference update): the block is filtered
-                    # but left out of the window.
-                    unit, counted = 0.0, False
-                self._last_unit = (law, speed_mps, unit, counted)
+                self._weigh(speed_mps, law)
+                _, _, unit, counted = self._last_unit
             io = self._io
             status = roughness_kernel.update(
                 self._sos,
@@ -323,7 +383,7 @@ class RoughnessEstimator:
             )
             if status != roughness_kernel.OK:
                 raise RoughnessError("accelerometer samples must be finite")
-            phi0, samples, changed = io.tolist()[roughness_kernel.PHI0 :]
+            phi0, samples, changed = io.tolist()[roughness_kernel.PHI0 : roughness_kernel.CLASS]
             if changed:
                 total = int(samples)
                 # (tuple.__new__: the named tuple without its Python-level __new__)

@@ -18,23 +18,34 @@ typically a few 1e-16), and so is the estimate Φ0 = Σ F² / Σ σ²₁ made of
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
-from regen_graph.kernels import kernel
+from regen_graph.kernels import kernel, pairwise_leaf
+from road_profile_node.iso8608 import CLASS_LETTERS
 
 FloatArray = npt.NDArray[np.float64]
 
-HEAD, COUNT, TOTAL, SEEN, PHI0, WINDOW, CHANGED, IO = range(8)
+HEAD, COUNT, TOTAL, SEEN, PHI0, WINDOW, CHANGED, CLASS, SPEED, UNIT, COUNTED, UNIT_SPEED, IO = (
+    range(13)
+)
 """Entries of ``io``: the oldest block in the ring, the blocks in it, their samples, the
 samples seen since the reset (the state, whole numbers as floats), then the outputs: Φ0,
-the samples in the window, and 1.0 if the block changed the estimate (else 0.0); its size."""
+the samples in the window, 1.0 if the block changed the estimate (else 0.0), the ISO 8608
+class index of Φ0 (:func:`update_speeds`), the block's mean speed (m/s, its too); then
+:func:`update_speeds`' inputs: σ²₁, whether the block is counted (1.0 or 0.0) and the
+speed σ²₁ is for (NaN: none yet); its size."""
 SAMPLES, SUMSQ, EXPECTED = range(3)
 """Rows of the ring of blocks: samples kept, their sum of squares (N²), their number times
 σ²₁."""
 
-OK, NON_FINITE = 0, 1
-"""Return codes of :func:`update`."""
+OK, NON_FINITE, BAD_SPEED, NEW_SPEED, LONG_BLOCK = 0, 1, 2, 3, 4
+"""Return codes of :func:`update` (``OK``, ``NON_FINITE``) and :func:`update_speeds`."""
+
+_LOG_4 = math.log(4.0)  # (as iso8608.class_index takes it)
+_LAST_CLASS = len(CLASS_LETTERS) - 1
 
 
 @kernel
@@ -121,6 +132,56 @@ def update(
     return OK
 
 
+@kernel
+def update_speeds(
+    sos: FloatArray,
+    zi: FloatArray,
+    body: FloatArray,
+    wheel: FloatArray,
+    speeds: FloatArray,
+    m1: float,
+    m2: float,
+    settle_n: int,
+    window_n: int,
+    io: FloatArray,
+    ring: FloatArray,
+) -> int:  # pragma: no cover - compiled
+    """:func:`update` of a block with the vehicle's speed per sample, and the class of Φ0.
+
+    The block's speed is the mean of ``speeds`` as ``np.mean`` takes it (numpy's pairwise
+    sum over the count), into ``io[SPEED]``; the block is weighed with ``io[UNIT]`` and
+    ``io[COUNTED]``, the caller's σ²₁ for the speed ``io[UNIT_SPEED]``. Nothing else is done
+    (``io`` but its ``SPEED`` as it was, the filter and the window too) when the speed is not
+    a number > 0 (``BAD_SPEED``), when it is not the one σ²₁ is for (``NEW_SPEED``: the
+    caller sets σ²₁ for it and calls again), when a sample is not finite (``NON_FINITE``),
+    or when the block has more than 128 samples (``LONG_BLOCK``: numpy sums those in a tree
+    of halves, which would need room here; the caller takes the mean). After a block that
+    changed the estimate, ``io[CLASS]`` is the class index of Φ0 as
+    ``roughness.class_index_of`` takes it.
+    """
+    n = speeds.size
+    if n > 128:
+        return LONG_BLOCK  # (the caller takes the mean: numpy's tree of halves)
+    speed = pairwise_leaf(speeds, 0, n) / n if n else np.nan
+    io[SPEED] = speed
+    if not (np.isfinite(speed) and speed > 0.0):
+        return BAD_SPEED
+    if speed != io[UNIT_SPEED]:
+        return NEW_SPEED
+    status = update(
+        sos, zi, body, wheel, m1, m2, settle_n, io[UNIT], io[COUNTED] != 0.0, window_n, io,
+        ring,
+    )  # fmt: skip
+    if status == OK and io[CHANGED] != 0.0:
+        phi0 = io[PHI0]
+        index = 0
+        if np.isfinite(phi0) and phi0 > 0.0:
+            index = math.floor(math.log(phi0 / 1e-6) / _LOG_4 + 0.5)
+            index = 0 if index < 0 else (_LAST_CLASS if index > _LAST_CLASS else index)
+        io[CLASS] = index
+    return status
+
+
 _PRELOADED = False
 
 
@@ -135,6 +196,10 @@ def preload() -> None:
     for samples in (np.zeros(2), np.zeros((2, 2))[:, 0]):  # contiguous, strided
         update(
             np.zeros((1, 6)), np.zeros((1, 2)), samples, samples, 1.0, 1.0, 0, 1.0, True, 1,
+            np.zeros(IO), np.zeros((3, 3)),
+        )  # fmt: skip
+        update_speeds(
+            np.zeros((1, 6)), np.zeros((1, 2)), samples, samples, samples, 1.0, 1.0, 0, 1,
             np.zeros(IO), np.zeros((3, 3)),
         )  # fmt: skip
     _PRELOADED = True

@@ -272,7 +272,7 @@ class ControllerStage:
         n, sample_ns = self._shape
         end_ns = (k + 1) * n * sample_ns
         controller = self.controller
-        command = controller.decide(
+        command = controller.decide_block(
             end_ns * 1e-9, samples[:, _BODY], samples[:, _WHEEL], speed, min(max(soc, 0.0), 1.0)
         )
         # (tuple.__new__: the named tuple without its Python-level __new__, once a block)

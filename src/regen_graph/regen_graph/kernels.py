@@ -147,10 +147,13 @@ def minimum(a: float, b: float) -> float:  # pragma: no cover - compiled
 
 
 @kernel
-def _pairwise_leaf(
+def pairwise_leaf(
     a: npt.NDArray[np.float64], lo: int, n: int
 ) -> float:  # pragma: no cover - compiled
-    """Sum of at most 128 elements as numpy adds them: eight accumulators, then the rest."""
+    """Sum of a[lo:lo + n], n ≤ 128, as numpy adds it: eight accumulators, then the rest.
+
+    (numpy's pairwise sum of at most 128 elements, any stride: :func:`pairwise_sum`'s leaf.)
+    """
     if n < 8:
         res = 0.0
         for i in range(n):
@@ -207,7 +210,7 @@ def pairwise_sum(
     of its work table through one flat view of it.
     """
     if n <= 128:
-        return _pairwise_leaf(a, start, n)
+        return pairwise_leaf(a, start, n)
     # Entry 4k + 0, 1, 2: the k-th pending stretch (start, length, stage); 4k + 3: the
     # k-th partial sum. The depth is at most a quarter of the stack.
     depth = stack.size // 4
@@ -217,7 +220,7 @@ def pairwise_sum(
     while top >= 0:
         lo, m = int(stack[4 * top]), int(stack[4 * top + 1])
         if m <= 128:
-            stack[4 * count + 3] = _pairwise_leaf(a, lo, m)
+            stack[4 * count + 3] = pairwise_leaf(a, lo, m)
             count += 1
             top -= 1
             continue

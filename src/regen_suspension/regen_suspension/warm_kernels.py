@@ -50,6 +50,7 @@ def warm() -> None:
             car.step_into(road, law, np.empty((road.size, 2)), ("body_acceleration_mps2",))
         estimator = RoughnessEstimator(DEFAULT_VEHICLE, 400.0, 1e-3)
         estimator.update(velocity, road, 16.0, LinearLaw(damping_ns_per_m=900.0))
+        estimator.update_speeds(velocity, road, force, LinearLaw(damping_ns_per_m=900.0))
         for converter in (True, False):
             chain = PowerChain(PowerChainParams().replace(converter_enabled=converter))
             for command in (
