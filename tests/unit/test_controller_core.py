@@ -230,7 +230,7 @@ def test_decide_block_decides_as_decide_and_refuses_as_it(case: str) -> None:
         if k == 3:  # refused inputs, then the block itself
             for block, soc in ((bad_speed, 0.5), (bad_sample, 0.5), (s, 1.5), (bad_speed, -1.0)):
                 errors = []
-                for c, decide in ((a, a.decide), (b, b.decide_block)):
+                for decide in (a.decide, b.decide_block):
                     with pytest.raises(ValueError) as info:
                         decide(t, block[:, body], block[:, wheel], block[:, speed], soc)
                     errors.append((type(info.value), str(info.value)))

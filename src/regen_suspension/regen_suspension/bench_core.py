@@ -151,6 +151,113 @@ def measure(case: Case, repeats: int) -> dict[str, Any]:
     return out
 
 
+def _stage_steps() -> list[tuple[str, type, str]]:
+    """(what, class, method) of each stage's per-block step in the reference loop."""
+    from boost_converter_node.stage import ConverterStage
+    from harvest_controller.stage import ControllerStage
+    from quarter_car_node.stage import CarStage
+    from road_profile_node.drive import RoadBlockSource
+
+    return [
+        ("road (its chirp-z transforms)", RoadBlockSource, "block"),
+        ("car", CarStage, "step"),
+        ("controller", ControllerStage, "step"),
+        ("converter (power chain)", ConverterStage, "step"),
+    ]
+
+
+def _kernels() -> dict[str, tuple[Any, str]]:
+    """The compiled kernel of each stage: (its module, its name), by the stage's label."""
+    from boost_converter_node import chain_kernel
+    from harvest_controller import roughness_kernel
+    from quarter_car_node import car_kernel
+
+    return {
+        "car": (car_kernel, "step_into"),
+        "controller": (roughness_kernel, "update_speeds"),
+        "converter (power chain)": (chain_kernel, "process_block"),
+    }
+
+
+def stage_split(scenario: ClosedLoopScenario, repeats: int = 5) -> list[dict[str, Any]]:
+    """Where a block's time goes: each stage's step, and its kernel, in the compiled loop.
+
+    A stage's cost is the loop's CPU time less the loop's with that stage's step replaced
+    by a replay of what it returned in a recorded run (so its memory traffic and the
+    processor's caches count, as they do in the loop); its kernel's is the time inside
+    the kernel's calls, timed around each in one more run. Medians of ``repeats`` runs.
+    """
+
+    def loop_time() -> float:
+        times = []
+        for _ in range(repeats):
+            start = time.process_time()
+            run_closed_loop(scenario)
+            times.append(time.process_time() - start)
+        return statistics.median(times) / scenario.blocks
+
+    run_closed_loop(scenario)  # warm
+    base = loop_time()
+    rows = []
+    kernels = _kernels()
+    for label, cls, name in _stage_steps():
+        original = getattr(cls, name)
+        returned: list[Any] = []
+
+        def record(self: Any, *args: Any, _f: Any = original, _out: Any = returned) -> Any:
+            value = _f(self, *args)
+            _out.append(value)
+            return value
+
+        kernel_s = 0.0
+        try:
+            setattr(cls, name, record)
+            if label in kernels:
+                module, kname = kernels[label]
+                compiled = getattr(module, kname)
+
+                def timed(*args: Any, _k: Any = compiled) -> Any:
+                    nonlocal kernel_s
+                    start = time.perf_counter()
+                    value = _k(*args)
+                    kernel_s += time.perf_counter() - start
+                    return value
+
+                setattr(module, kname, timed)
+                try:
+                    run_closed_loop(scenario)
+                finally:
+                    setattr(module, kname, compiled)
+            else:
+                run_closed_loop(scenario)
+            replay: list[Any] = []
+
+            def replayed(self: Any, *args: Any, _r: Any = replay) -> Any:
+                return next(_r[0])
+
+            setattr(cls, name, replayed)
+            times = []
+            for _ in range(repeats):
+                replay[:] = [iter(returned)]
+                start = time.process_time()
+                run_closed_loop(scenario)
+                times.append(time.process_time() - start)
+        finally:
+            setattr(cls, name, original)
+        step = base - statistics.median(times) / scenario.blocks
+        rows.append(
+            {
+                "stage": label,
+                "step_us": 1e6 * step,
+                "kernel_us": 1e6 * kernel_s / scenario.blocks if label in kernels else None,
+            }
+        )
+    rows.append(
+        {"stage": "the loop's block (all of it)", "step_us": 1e6 * base, "kernel_us": None}
+    )
+    return rows
+
+
 HISTORY_DESCRIPTION = (
     "The closed loop without ROS: real-time factors from the CPU time of the benchmark's "
     "process, median [min-max] over the repeats, the pure-Python reference kernels and the "
@@ -222,12 +329,23 @@ def run(
         f"before the compiled cores): {'met' if met else 'not met'}, "
         f"{d['compiled_rtf'] / BEFORE_RTF:.0f}x that speed"
     )
+    split = stage_split(chosen[0].scenario, repeats)
+    print(f"where a block of the compiled {labels['default']} goes (CPU µs, by replay):")
+    for r in split:
+        kernel = "" if r["kernel_us"] is None else f", its kernel {r['kernel_us']:.1f}"
+        print(f"  {r['stage']:40s} {r['step_us']:6.1f}{kernel}")
     if history is not None:
         bench_history.append(
             history, "core", HISTORY_DESCRIPTION, HISTORY_COLUMNS, history_rows(rows, labels), load
         )
         print(f"history: {history}")
-    return {**rows, "load": load, "machine": bench_history.machine(), "goals_met": float(met)}
+    return {
+        **rows,
+        "stages": split,
+        "load": load,
+        "machine": bench_history.machine(),
+        "goals_met": float(met),
+    }
 
 
 if __name__ == "__main__":

@@ -93,7 +93,7 @@ def _same(a: Sequence[CellOutcome], b: Sequence[CellOutcome]) -> bool:
     return all(x.status == y.status and x.metrics == y.metrics for x, y in zip(a, b, strict=True))
 
 
-def run(cells: int = 16, duration_s: float = 60.0, rounds: int = 3) -> dict[str, Any]:
+def run(cells: int = 64, duration_s: float = 60.0, rounds: int = 3) -> dict[str, Any]:
     """Run the benchmark, print its table, return the numbers.
 
     Args:

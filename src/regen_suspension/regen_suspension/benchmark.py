@@ -70,8 +70,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--sweep-cells",
         type=positive_count,
-        default=16,
-        help="sweep benchmark: cells per measurement (at least 2, default 16)",
+        default=64,
+        help=(
+            "sweep benchmark: cells per measurement (at least 2, default 64: a 60 s cell "
+            "takes some 50 ms, and 16 were less than one of the engine's 1 s tasks)"
+        ),
     )
     p.add_argument(
         "--sweep-duration",
