@@ -207,10 +207,16 @@ def sweep(results: Path) -> str:
 
 def _bench_core(rows: list[dict[str, str]]) -> list[str]:
     r = next((r for r in rows if r["case"].startswith("default scenario")), rows[0])
+    cost = ""
+    cell = next((c for c in rows if c["case"].startswith("study control cell")), None)
+    match = re.search(r"\((\d+(?:\.\d+)?) s,", cell["case"]) if cell else None
+    if cell is not None and match:  # what a study's cell costs: its time over the median RTF
+        seconds = float(match.group(1)) / float(cell["compiled RTF"].split()[0])
+        cost = f"; a {match.group(1)} s study cell {1e3 * seconds:.0f} ms of one core"
     return [
         f"closed loop without ROS, {r['case']}",
         f"{r['reference RTF']}× real time (pure-Python kernels)",
-        f"{r['compiled RTF']}× (compiled kernels), {r['compiled us/block']} µs a block",
+        f"{r['compiled RTF']}× (compiled kernels), {r['compiled us/block']} µs a block{cost}",
         f"{r['ratio']}×",
     ]
 
