@@ -58,6 +58,12 @@ from regen_graph.wire import Command
 
 _sum = np.add.reduce
 
+
+def _valid_soc(soc: float) -> bool:
+    """A state of charge :meth:`HarvestController.decide` takes: a number in [0, 1]."""
+    return math.isfinite(soc) and 0.0 <= soc <= 1.0
+
+
 FloatArray = npt.NDArray[np.float64]
 Gains = tuple[float, float, float, float]
 
@@ -394,7 +400,7 @@ class HarvestController:
         estimator's update and the estimate's class are one kernel call. Anything that call
         refuses (and any other kernel) goes through :meth:`decide`, which raises as it does.
         """
-        if math.isfinite(soc) and 0.0 <= soc <= 1.0:
+        if _valid_soc(soc):
             estimator = self._estimator
             speed = estimator.update_speeds(
                 body_acc_mps2, wheel_acc_mps2, speeds_mps, self._in_force
@@ -433,7 +439,7 @@ class HarvestController:
         )
         if not (math.isfinite(speed) and speed > 0.0):
             raise ControllerError(f"speed must be > 0 m/s, got {speed_mps!r}")
-        if not (math.isfinite(soc) and 0.0 <= soc <= 1.0):
+        if not _valid_soc(soc):
             raise ControllerError(f"soc must be in [0, 1], got {soc!r}")
         self._speed_mps = speed
         estimate = self._estimator.update(body_acc_mps2, wheel_acc_mps2, speed, self._in_force)

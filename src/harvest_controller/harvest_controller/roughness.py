@@ -58,7 +58,7 @@ from harvest_controller.plant import (
     road_psd_per_phi0,
 )
 from quarter_car_node.vehicle import VehicleParams
-from regen_graph.kernels import COMPILED, Kernel, check_kernel, flat64
+from regen_graph.kernels import COMPILED, Kernel, check_kernel, flat64, is_flat64
 from road_profile_node.iso8608 import CLASS_LETTERS, DEFAULT_WAVINESS, class_index
 
 FloatArray = npt.NDArray[np.float64]
@@ -146,14 +146,6 @@ class RoughnessEstimate(NamedTuple):
     def as_values(self) -> list[float]:
         """Values in the order of ``graph.ROUGHNESS_CHANNELS``."""
         return [self.phi0_m3_per_rad, float(self.class_index), 1.0 if self.valid else 0.0]
-
-
-def _is_flat64(values: object) -> bool:
-    """A 1-D float64 ndarray (what :func:`flat64` passes through)."""
-    return type(values) is np.ndarray and values.dtype is _FLOAT64 and values.ndim == 1
-
-
-_FLOAT64 = np.dtype(np.float64)
 
 
 def class_index_of(phi0: float) -> int:
@@ -287,22 +279,20 @@ class RoughnessEstimator:
         :meth:`update` would refuse (the caller's own checks then raise, in their order).
         """
         if self.kernel != COMPILED or not (
-            _is_flat64(body) and _is_flat64(wheel) and _is_flat64(speeds)
+            is_flat64(body) and is_flat64(wheel) and is_flat64(speeds)
         ):
             return None
         io = self._io
         if law is not self._last_unit[0]:
             io[roughness_kernel.UNIT_SPEED] = math.nan  # (σ²₁ is another law's)
-        status = roughness_kernel.update_speeds(
-            self._sos, self._zi, body, wheel, speeds, self._m1, self._m2, self._settle_n,
-            self._window_n, io, self._ring,
-        )  # fmt: skip
-        if status == roughness_kernel.NEW_SPEED:
-            self._weigh(io.item(roughness_kernel.SPEED), law)
+        for _ in range(2):  # (a second time when σ²₁ had to be made for the block's speed)
             status = roughness_kernel.update_speeds(
                 self._sos, self._zi, body, wheel, speeds, self._m1, self._m2, self._settle_n,
                 self._window_n, io, self._ring,
             )  # fmt: skip
+            if status != roughness_kernel.NEW_SPEED:
+                break
+            self._weigh(io.item(roughness_kernel.SPEED), law)
         if status != roughness_kernel.OK:
             return None
         phi0, samples, changed, index, speed = io.tolist()[

@@ -18,13 +18,11 @@ typically a few 1e-16), and so is the estimate Φ0 = Σ F² / Σ σ²₁ made of
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import numpy.typing as npt
 
 from regen_graph.kernels import kernel, pairwise_leaf
-from road_profile_node.iso8608 import CLASS_LETTERS
+from road_profile_node.iso8608 import class_index
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -44,8 +42,8 @@ SAMPLES, SUMSQ, EXPECTED = range(3)
 OK, NON_FINITE, BAD_SPEED, NEW_SPEED, LONG_BLOCK = 0, 1, 2, 3, 4
 """Return codes of :func:`update` (``OK``, ``NON_FINITE``) and :func:`update_speeds`."""
 
-_LOG_4 = math.log(4.0)  # (as iso8608.class_index takes it)
-_LAST_CLASS = len(CLASS_LETTERS) - 1
+_class_index = kernel(class_index)
+"""``iso8608.class_index`` compiled (the same function: the same numbers)."""
 
 
 @kernel
@@ -174,11 +172,8 @@ def update_speeds(
     )  # fmt: skip
     if status == OK and io[CHANGED] != 0.0:
         phi0 = io[PHI0]
-        index = 0
-        if np.isfinite(phi0) and phi0 > 0.0:
-            index = math.floor(math.log(phi0 / 1e-6) / _LOG_4 + 0.5)
-            index = 0 if index < 0 else (_LAST_CLASS if index > _LAST_CLASS else index)
-        io[CLASS] = index
+        # (roughness.class_index_of: 0 for a Φ0 that is not a positive number)
+        io[CLASS] = _class_index(phi0) if (np.isfinite(phi0) and phi0 > 0.0) else 0
     return status
 
 

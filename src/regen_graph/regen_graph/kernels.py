@@ -123,10 +123,15 @@ def kernel(function: _F) -> _F:
     return _compile(function, KERNEL_OPTIONS)
 
 
+def is_flat64(values: object) -> bool:
+    """A 1-D float64 ndarray: what :func:`flat64` passes through as it is."""
+    return type(values) is np.ndarray and values.dtype is _FLOAT64 and values.ndim == 1
+
+
 def flat64(values: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """``np.asarray(values, dtype=np.float64).reshape(-1)``, without the view when 1-D."""
-    if type(values) is np.ndarray and values.dtype is _FLOAT64 and values.ndim == 1:
-        return values  # (the cores' blocks, several a block: asarray's keywords cost more)
+    if is_flat64(values):
+        return values  # type: ignore[return-value]  # (the cores' blocks, several a block)
     a = np.asarray(values, dtype=np.float64)
     return a if a.ndim == 1 else a.reshape(-1)
 

@@ -248,26 +248,28 @@ class RoadBlockSource:
         v = self.speed.speed(t)
         realisation = self.track.realisation
         ds = self._spacing_m
-        if ds is not None and not self.slope:
-            # (the elevation's own transform: its numbers are those of the batched one)
-            z = realisation.elevation_uniform(float(s[0]), ds, s.size)
-            dz = z  # (not used)
-        elif ds is not None:
+        # One segment of the spec's own Φ0: a = 1 and da/ds = 0 exactly, so a·z is z and
+        # a·dz + da·z is dz (up to the sign of a zero).
+        one_segment = self.schedule.phi0s == (self.spec.phi0,)
+        if not self.slope:
+            if ds is not None:  # (its own transform: the numbers of the batched one)
+                z = realisation.elevation_uniform(float(s[0]), ds, s.size)
+            else:
+                # (the direct sum's matrix product takes both rows either way: the
+                # elevation of a product of one row could differ in its last bits)
+                z = self.track.sample(s)[0]
+            elevation = z if one_segment else self.schedule.scale(s, self.spec.phi0)[0] * z
+            return np.column_stack((elevation, s, v))
+        if ds is not None:
             z, dz = realisation.elevation_and_slope_uniform(float(s[0]), ds, s.size)
         else:
-            # (the direct sum's matrix product takes both rows either way: the elevation
-            # of a product of one row could differ from the batched one's in its last bits)
             z, dz = self.track.sample(s)
-        if self.schedule.phi0s == (self.spec.phi0,):
-            # One segment of the spec's own Φ0: a = 1 and da/ds = 0 exactly, so a·z is z
-            # and a·dz + da·z is dz (up to the sign of a zero).
+        if one_segment:
             elevation, slope = z, dz
         else:
             a, da = self.schedule.scale(s, self.spec.phi0)
             elevation = a * z
-            slope = a * dz + da * z if self.slope else dz
-        if not self.slope:
-            return np.column_stack((elevation, s, v))
+            slope = a * dz + da * z
         return np.column_stack((elevation, v * slope, slope, s, v))
 
 
