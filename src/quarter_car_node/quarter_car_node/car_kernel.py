@@ -156,8 +156,7 @@ def step_block(
     offset = ce * vdb
     x0, x1, x2, x3 = x[0], x[1], x[2], x[3]
     u = y0_start
-    # The tables through one flat view, table j at 28·j (a row view made per sample costs
-    # two atomic reference counts a step).
+    # The tables through one flat view, table j at 28·j.
     t = tables.reshape(-1)
     for i in range(n):
         un = road[i]
